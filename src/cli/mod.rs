@@ -1,0 +1,28 @@
+//! Command-line interface: clap definitions, one file per subcommand.
+//!
+//! Each subcommand's `run` returns the process exit code for an outcome that
+//! is not an error (for example 3 for a fleet refused as blocked), or an error
+//! whose cause chain `main` prints and maps with [`crate::exit::code_of`].
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "mavdock",
+    version,
+    about = "Dock many MAVLink vehicles at one terminal on provably conflict-free paths"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    // One variant per subcommand; each lives in its own file.
+}
+
+/// Runs the parsed command; returns the exit code.
+pub fn run(cli: Cli) -> anyhow::Result<u8> {
+    match cli.command {}
+}

@@ -1,0 +1,8 @@
+//! The planning hierarchy: a pure core with no tokio, no sockets, no clock and
+//! no file I/O, so it can be tested and benchmarked alone.
+//!
+//! One module per level, each with its predicate as a public function that
+//! checks any plan, however it was made:
+//! - Level 2 (`discrete`): strings of cells, predicate P2.
+//! - Level 1 (`spline`, `separation`): monotone smoothing splines, predicate P1.
+//! - Level 0 (`flight`): spline → timed waypoints; predicate P0 on trajectories.
