@@ -43,7 +43,9 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         };
     }
     // Add each module's error type here.
-    try_types!();
-    let _ = cause;
+    try_types!(
+        crate::config::ConfigError,
+        crate::hierarchy::discrete::PlanError,
+    );
     None
 }

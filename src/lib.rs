@@ -9,5 +9,8 @@
 //! - `cli`: clap definitions, one file per subcommand.
 
 pub mod cli;
+pub mod config;
 pub mod exit;
+pub mod geo;
 pub mod hierarchy;
+pub mod report;

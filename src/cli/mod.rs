@@ -6,6 +6,8 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod plan;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "mavdock",
@@ -20,9 +22,13 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     // One variant per subcommand; each lives in its own file.
+    /// Level 2: plan conflict-free discrete paths for the configured fleet.
+    Plan(plan::PlanArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
 pub fn run(cli: Cli) -> anyhow::Result<u8> {
-    match cli.command {}
+    match cli.command {
+        Command::Plan(args) => plan::run(args),
+    }
 }

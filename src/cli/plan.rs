@@ -1,0 +1,129 @@
+//! `mavdock plan`: load the config (and scenario), run Level 2, print the
+//! plan per level with the P2 verdict, optionally write the JSON report.
+//! Thin: all logic lives in `config`, `hierarchy::discrete` and `report`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+
+use crate::config::Config;
+use crate::exit;
+use crate::hierarchy::discrete::{self, DiscretePlan, P2Report, Policy};
+use crate::report::plan::PlanJson;
+
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// Config file (TOML); default: the embedded config/default.toml.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Scenario laid over the config: a built-in name (fig1a-quadrant,
+    /// fig1b-level, fig1c-adjacent, dense, random-large) or a TOML file.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub scenario: Option<String>,
+    /// Override `[plan] policy`.
+    #[arg(long, value_enum)]
+    pub policy: Option<PolicyArg>,
+    /// Write the plan as JSON to this file.
+    #[arg(long, value_name = "OUT")]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum PolicyArg {
+    Refuse,
+    Hold,
+}
+
+pub fn run(args: PlanArgs) -> anyhow::Result<u8> {
+    let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
+    let policy = match args.policy {
+        Some(PolicyArg::Refuse) => Policy::Refuse,
+        Some(PolicyArg::Hold) => Policy::Hold,
+        None => cfg.plan.policy,
+    };
+    let fleet = cfg.fleet()?;
+    let plan = discrete::plan(&fleet, policy)?;
+    let report = discrete::p2(&plan);
+    print!("{}", render(&plan, &report));
+    if let Some(out) = &args.json {
+        let json = PlanJson::new(&plan, &report, cfg.grid.cell_m, cfg.grid.step_s);
+        let text = serde_json::to_string(&json)?;
+        std::fs::write(out, text + "\n")
+            .with_context(|| format!("cannot write {}", out.display()))?;
+    }
+    Ok(if !report.violations.is_empty() {
+        exit::UNSAFE
+    } else if !report.unplanned.is_empty() {
+        exit::BLOCKED
+    } else {
+        exit::OK
+    })
+}
+
+/// The human-readable plan: per level, each vehicle's cells and holds; the
+/// blocked levels; one line with the P2 verdict.
+pub fn render(plan: &DiscretePlan, p2: &P2Report) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "policy {}: {} planned, {} docked at start, {} unplanned",
+        plan.policy,
+        plan.paths.len(),
+        plan.docked.len(),
+        plan.unplanned.len()
+    );
+    for v in &plan.docked {
+        let _ = writeln!(s, "  vehicle {} is in the terminal cell: docked", v.sysid);
+    }
+    let mut levels: Vec<u32> = plan
+        .paths
+        .iter()
+        .map(|p| p.start.level())
+        .chain(plan.unplanned.iter().map(|v| v.cell.level()))
+        .collect();
+    levels.sort_unstable();
+    levels.dedup();
+    for level in levels {
+        let _ = writeln!(s, "level {level}:");
+        for b in plan.blocked.iter().filter(|b| b.level == level) {
+            let _ = writeln!(s, "  BLOCKED {b}");
+        }
+        for p in plan.paths.iter().filter(|p| p.start.level() == level) {
+            let cells: Vec<String> = p.cells().map(|c| c.to_string()).collect();
+            let holds = match p.holds() {
+                0 => String::new(),
+                h => format!(" [holds {h} at steps {:?}]", p.hold_steps()),
+            };
+            let _ = writeln!(
+                s,
+                "  vehicle {} dock step {}{}: {}",
+                p.sysid,
+                p.dock_step(),
+                holds,
+                cells.join(" ")
+            );
+        }
+        for v in plan.unplanned.iter().filter(|v| v.cell.level() == level) {
+            let _ = writeln!(
+                s,
+                "  vehicle {} at {}: not planned (level blocked)",
+                v.sysid, v.cell
+            );
+        }
+    }
+    if let Some(m) = plan.hold_method {
+        let _ = writeln!(
+            s,
+            "holds: {} step(s) in total ({})",
+            plan.total_holds(),
+            match m {
+                discrete::HoldMethod::Exact => "exact minimum",
+                discrete::HoldMethod::Heuristic => "heuristic, not proven minimal",
+            }
+        );
+    }
+    let _ = writeln!(s, "{}", p2.verdict());
+    s
+}

@@ -1,0 +1,685 @@
+//! The TOML configuration: schema, defaults, scenario overlays, validation,
+//! and the map from configured vehicle positions to start cells.
+//!
+//! Sections (every field's unit in its doc comment): `[terminal]`, `[grid]`,
+//! `[safety]` are required; `[plan]`, `[spline]` default; `[[vehicle]]` is the
+//! fleet. Unknown keys are errors. A scenario is a second TOML document laid
+//! over the base: its tables merge key by key into the base's, and any other
+//! value — in particular the `[[vehicle]]` array — replaces the base's. To add
+//! a section: one field in [`Config`] (with `#[serde(default)]` if optional)
+//! and one `validate` call in [`Config::validate`].
+//!
+//! Depends on [`crate::geo`], [`crate::hierarchy::grid`] and the
+//! [`crate::hierarchy::discrete::Policy`] enum; reads files only in
+//! [`Config::load`] / [`read_scenario`].
+
+use std::path::Path;
+
+use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
+
+use crate::geo::{Geo, LocalFrame};
+use crate::hierarchy::discrete::{Policy, Vehicle};
+use crate::hierarchy::grid::{Cell, MAX_COORD_CELLS, z_enu};
+
+/// `config/default.toml`, embedded so `mavdock plan` works from anywhere.
+pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
+
+/// The built-in scenarios of `config/scenarios/`, by name.
+pub const SCENARIOS: &[(&str, &str)] = &[
+    (
+        "fig1a-quadrant",
+        include_str!("../config/scenarios/fig1a-quadrant.toml"),
+    ),
+    (
+        "fig1b-level",
+        include_str!("../config/scenarios/fig1b-level.toml"),
+    ),
+    (
+        "fig1c-adjacent",
+        include_str!("../config/scenarios/fig1c-adjacent.toml"),
+    ),
+    ("dense", include_str!("../config/scenarios/dense.toml")),
+    (
+        "random-large",
+        include_str!("../config/scenarios/random-large.toml"),
+    ),
+];
+
+/// A whole, validated configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub terminal: Terminal,
+    pub grid: Grid,
+    pub safety: Safety,
+    #[serde(default)]
+    pub plan: PlanSection,
+    #[serde(default)]
+    pub spline: SplineSection,
+    /// The fleet: `[[vehicle]]` entries.
+    #[serde(default, rename = "vehicle")]
+    pub vehicles: Vec<VehicleEntry>,
+}
+
+/// `[terminal]`: the docking point, origin of the local ENU frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Terminal {
+    /// Latitude, degrees (WGS84), in [-90, 90].
+    pub lat_deg: f64,
+    /// Longitude, degrees (WGS84), in [-180, 360].
+    pub lon_deg: f64,
+    /// Altitude, metres AMSL; vehicles fly at this altitude (held, not planned).
+    pub alt_m: f64,
+}
+
+impl Terminal {
+    pub fn geo(&self) -> Geo {
+        Geo {
+            lat_deg: self.lat_deg,
+            lon_deg: self.lon_deg,
+            alt_m: self.alt_m,
+        }
+    }
+}
+
+/// `[grid]`: the discretisation of space and time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    /// Cell side, metres (> 0). Cell (i, j) is centred at (i·cell_m, j·cell_m) ENU.
+    pub cell_m: f64,
+    /// Duration of one discrete step, seconds (> 0).
+    pub step_s: f64,
+}
+
+/// `[safety]`: the bounds the hierarchy guarantees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Safety {
+    /// Tracking bound ε of the vehicles, cells (0 < ε < 1/2).
+    pub epsilon_cells: f64,
+    /// Required separation ρ between vehicles, cells (≥ 0).
+    pub rho_cells: f64,
+}
+
+/// `[plan]`: Level 2 options.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanSection {
+    /// What to do with levels that violate Assumption 3.1: `"refuse"`
+    /// (default; name them, exit 3) or `"hold"` (delay the fewest vehicles).
+    #[serde(default)]
+    pub policy: Policy,
+}
+
+/// How a Level 1 spline ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SplineEnd {
+    /// At rest in the terminal at the dock step.
+    #[default]
+    Dock,
+    /// In the terminal at the dock step, end velocity free.
+    Free,
+}
+
+/// `[spline]`: Level 1 options (consumed by the Level 1 planner).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SplineSection {
+    /// Weight τ of the waypoint term, per cell² (dimensionless units; ≥ 0,
+    /// default 100).
+    #[serde(default = "default_tau")]
+    pub tau: f64,
+    /// `"dock"` (default) or `"free"`.
+    #[serde(default)]
+    pub end: SplineEnd,
+    /// Samples per step used to sample and check splines (integer ≥ 1,
+    /// default 4).
+    #[serde(default = "default_samples_per_step")]
+    pub samples_per_step: u32,
+}
+
+fn default_tau() -> f64 {
+    100.0
+}
+
+fn default_samples_per_step() -> u32 {
+    4
+}
+
+impl Default for SplineSection {
+    fn default() -> Self {
+        SplineSection {
+            tau: default_tau(),
+            end: SplineEnd::default(),
+            samples_per_step: default_samples_per_step(),
+        }
+    }
+}
+
+/// One `[[vehicle]]`: a MAVLink system id and exactly one position.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleEntry {
+    /// MAVLink system id, 1..=255, unique in the fleet.
+    #[serde(deserialize_with = "de_sysid")]
+    pub sysid: u8,
+    /// Start cell `[x, y]` (cells east, north of the terminal cell).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cell: Option<Cell>,
+    /// Start position `[east, north]`, metres in the local ENU frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub enu_m: Option<[f64; 2]>,
+    /// Start position `[lat_deg, lon_deg]`, degrees (WGS84).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub geo: Option<[f64; 2]>,
+}
+
+fn de_sysid<'de, D: Deserializer<'de>>(d: D) -> Result<u8, D::Error> {
+    let v = i64::deserialize(d)?;
+    u8::try_from(v)
+        .ok()
+        .filter(|&s| s >= 1)
+        .ok_or_else(|| D::Error::custom(format!("sysid must be in 1..=255, got {v}")))
+}
+
+/// Where a vehicle starts, as configured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Position {
+    Cell(Cell),
+    EnuM([f64; 2]),
+    Geo { lat_deg: f64, lon_deg: f64 },
+}
+
+impl VehicleEntry {
+    /// The one configured position (validated by [`Config::validate`]).
+    pub fn position(&self) -> Option<Position> {
+        match (self.cell, self.enu_m, self.geo) {
+            (Some(c), None, None) => Some(Position::Cell(c)),
+            (None, Some(e), None) => Some(Position::EnuM(e)),
+            (None, None, Some([lat_deg, lon_deg])) => Some(Position::Geo { lat_deg, lon_deg }),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{what} is not valid TOML")]
+    Syntax {
+        what: String,
+        #[source]
+        source: toml::de::Error,
+    },
+    /// The TOML is well-formed but does not fit the schema (unknown key,
+    /// wrong type, missing section); `message` is toml's, on one line.
+    #[error("{what}: {message}")]
+    Schema { what: String, message: String },
+    #[error("{field} {problem}")]
+    Invalid { field: String, problem: String },
+    #[error(
+        "scenario `{name}` is neither a built-in scenario ({}) nor a readable file",
+        SCENARIOS.iter().map(|s| s.0).collect::<Vec<_>>().join(", ")
+    )]
+    UnknownScenario {
+        name: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+impl crate::exit::Coded for ConfigError {
+    fn exit_code(&self) -> u8 {
+        crate::exit::BAD_INPUT
+    }
+}
+
+fn invalid(field: impl Into<String>, problem: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        field: field.into(),
+        problem: problem.into(),
+    }
+}
+
+fn finite_gt0(field: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("must be > 0, got {v}")))
+    }
+}
+
+impl Terminal {
+    fn validate(&self) -> Result<(), ConfigError> {
+        self.geo()
+            .validate("terminal")
+            .map_err(|e| invalid("terminal", e.to_string()))
+    }
+}
+
+impl Grid {
+    fn validate(&self) -> Result<(), ConfigError> {
+        finite_gt0("grid.cell_m", self.cell_m)?;
+        finite_gt0("grid.step_s", self.step_s)
+    }
+}
+
+impl Safety {
+    fn validate(&self) -> Result<(), ConfigError> {
+        let e = self.epsilon_cells;
+        if !(e.is_finite() && e > 0.0 && e < 0.5) {
+            return Err(invalid(
+                "safety.epsilon_cells",
+                format!("must be in (0, 0.5), got {e}"),
+            ));
+        }
+        let r = self.rho_cells;
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(invalid(
+                "safety.rho_cells",
+                format!("must be >= 0, got {r}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl PlanSection {
+    fn validate(&self) -> Result<(), ConfigError> {
+        Ok(()) // every value of the enum is valid
+    }
+}
+
+impl SplineSection {
+    fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.tau.is_finite() && self.tau >= 0.0) {
+            return Err(invalid(
+                "spline.tau",
+                format!("must be >= 0, got {}", self.tau),
+            ));
+        }
+        if self.samples_per_step < 1 {
+            return Err(invalid(
+                "spline.samples_per_step",
+                format!("must be >= 1, got {}", self.samples_per_step),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl Config {
+    /// Parses and validates one TOML document; `what` names it in errors.
+    pub fn from_toml(text: &str, what: &str) -> Result<Config, ConfigError> {
+        Config::from_layers(&[(text, what)])
+    }
+
+    /// Parses TOML documents laid over one another (base first) and
+    /// validates the result.
+    pub fn from_layers(layers: &[(&str, &str)]) -> Result<Config, ConfigError> {
+        let mut merged = toml::Table::new();
+        for (text, what) in layers {
+            let table: toml::Table =
+                toml::from_str(text).map_err(|source| ConfigError::Syntax {
+                    what: what.to_string(),
+                    source,
+                })?;
+            merge(&mut merged, table);
+        }
+        let what = layers.iter().map(|l| l.1).collect::<Vec<_>>().join(" + ");
+        let cfg: Config = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Schema {
+                what,
+                message: e.message().trim().replace('\n', " "),
+            })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Loads `--config FILE` (or the embedded default) and lays
+    /// `--scenario NAME|FILE` over it.
+    pub fn load(config: Option<&Path>, scenario: Option<&str>) -> Result<Config, ConfigError> {
+        let (base, base_name) = match config {
+            Some(p) => (read(p)?, p.display().to_string()),
+            None => (
+                DEFAULT_TOML.to_string(),
+                "embedded config/default.toml".to_string(),
+            ),
+        };
+        match scenario {
+            None => Config::from_toml(&base, &base_name),
+            Some(s) => {
+                let (text, name) = read_scenario(s)?;
+                Config::from_layers(&[(&base, &base_name), (&text, &name)])
+            }
+        }
+    }
+
+    /// Checks every value; errors name the field and what is wrong.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.terminal.validate()?;
+        self.grid.validate()?;
+        self.safety.validate()?;
+        self.plan.validate()?;
+        self.spline.validate()?;
+        self.validate_vehicles()
+    }
+
+    fn validate_vehicles(&self) -> Result<(), ConfigError> {
+        if self.vehicles.is_empty() {
+            return Err(invalid(
+                "vehicle",
+                "list is empty: add at least one [[vehicle]]",
+            ));
+        }
+        let mut seen: [Option<usize>; 256] = [None; 256];
+        for (i, v) in self.vehicles.iter().enumerate() {
+            let field = format!("vehicle[{i}]");
+            if let Some(j) = seen[v.sysid as usize] {
+                return Err(invalid(
+                    format!("{field}.sysid"),
+                    format!("{} is already used by vehicle[{j}]", v.sysid),
+                ));
+            }
+            seen[v.sysid as usize] = Some(i);
+            let given = [v.cell.is_some(), v.enu_m.is_some(), v.geo.is_some()];
+            if given.iter().filter(|&&g| g).count() != 1 {
+                return Err(invalid(
+                    field,
+                    format!(
+                        "(sysid {}) needs exactly one of `cell`, `enu_m`, `geo`, got {}",
+                        v.sysid,
+                        given.iter().filter(|&&g| g).count()
+                    ),
+                ));
+            }
+            match v.position() {
+                Some(Position::Cell(c)) => {
+                    if i64::from(c.x).abs() > MAX_COORD_CELLS
+                        || i64::from(c.y).abs() > MAX_COORD_CELLS
+                    {
+                        return Err(invalid(
+                            format!("{field}.cell"),
+                            format!(
+                                "must be within {MAX_COORD_CELLS} cells of the terminal, got {c}"
+                            ),
+                        ));
+                    }
+                }
+                Some(Position::EnuM(e)) => {
+                    if let Some(x) = e.iter().find(|x| !x.is_finite()) {
+                        return Err(invalid(
+                            format!("{field}.enu_m"),
+                            format!("must be finite, got {x}"),
+                        ));
+                    }
+                }
+                Some(Position::Geo { lat_deg, lon_deg }) => {
+                    let g = Geo {
+                        lat_deg,
+                        lon_deg,
+                        alt_m: self.terminal.alt_m,
+                    };
+                    g.validate(&format!("{field}.geo"))
+                        .map_err(|e| invalid(format!("{field}.geo"), e.to_string()))?;
+                }
+                None => unreachable!("exactly one position was checked above"),
+            }
+        }
+        Ok(())
+    }
+
+    /// The fleet as the planner sees it: each vehicle's start cell by Z
+    /// (positions in metres or degrees are mapped through the local ENU frame
+    /// of the terminal).
+    pub fn fleet(&self) -> Result<Vec<Vehicle>, ConfigError> {
+        let frame =
+            LocalFrame::new(self.terminal.geo()).map_err(|e| invalid("terminal", e.to_string()))?;
+        self.vehicles
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                let cell = match v.position() {
+                    Some(Position::Cell(c)) => c,
+                    Some(Position::EnuM([e, n])) => {
+                        z_enu(e, n, self.grid.cell_m, &format!("vehicle[{i}].enu_m"))
+                            .map_err(|e| invalid(format!("vehicle[{i}].enu_m"), e.to_string()))?
+                    }
+                    Some(Position::Geo { lat_deg, lon_deg }) => {
+                        let [e, n] = frame.horizontal_enu_m(lat_deg, lon_deg);
+                        z_enu(e, n, self.grid.cell_m, &format!("vehicle[{i}].geo"))
+                            .map_err(|e| invalid(format!("vehicle[{i}].geo"), e.to_string()))?
+                    }
+                    None => {
+                        return Err(invalid(
+                            format!("vehicle[{i}]"),
+                            "needs exactly one of `cell`, `enu_m`, `geo`",
+                        ));
+                    }
+                };
+                Ok(Vehicle {
+                    sysid: u32::from(v.sysid),
+                    cell,
+                })
+            })
+            .collect()
+    }
+}
+
+fn read(p: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+        path: p.display().to_string(),
+        source,
+    })
+}
+
+/// A scenario's text and display name: a built-in name (with or without
+/// `.toml`), else a file path.
+pub fn read_scenario(name_or_path: &str) -> Result<(String, String), ConfigError> {
+    let name = name_or_path.strip_suffix(".toml").unwrap_or(name_or_path);
+    if let Some((n, text)) = SCENARIOS.iter().find(|(n, _)| *n == name) {
+        return Ok((text.to_string(), format!("scenario {n}")));
+    }
+    std::fs::read_to_string(name_or_path)
+        .map(|t| (t, name_or_path.to_string()))
+        .map_err(|source| ConfigError::UnknownScenario {
+            name: name_or_path.to_string(),
+            source,
+        })
+}
+
+/// Lays `top` over `base`: tables merge key by key, anything else replaces.
+fn merge(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hierarchy::discrete::fleets::random_fleet;
+
+    const MIN: &str = r#"
+[terminal]
+lat_deg = 47.0
+lon_deg = 8.0
+alt_m = 400.0
+[grid]
+cell_m = 10.0
+step_s = 2.0
+[safety]
+epsilon_cells = 0.1
+rho_cells = 0.2
+[[vehicle]]
+sysid = 1
+cell = [2, -1]
+"#;
+
+    fn with(extra: &str) -> Result<Config, ConfigError> {
+        Config::from_layers(&[(MIN, "min"), (extra, "extra")])
+    }
+
+    fn err(extra: &str) -> String {
+        with(extra).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn minimal_file_is_complete_with_defaults() {
+        let c = Config::from_toml(MIN, "min").unwrap();
+        assert_eq!(c.plan.policy, Policy::Refuse);
+        assert_eq!(
+            c.spline,
+            SplineSection {
+                tau: 100.0,
+                end: SplineEnd::Dock,
+                samples_per_step: 4
+            }
+        );
+        assert_eq!(
+            c.fleet().unwrap(),
+            vec![Vehicle {
+                sysid: 1,
+                cell: Cell::new(2, -1)
+            }]
+        );
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        assert_eq!(
+            err("[grid]\ncell_m = -3"),
+            "grid.cell_m must be > 0, got -3"
+        );
+        assert_eq!(
+            err("[grid]\nstep_s = nan"),
+            "grid.step_s must be > 0, got NaN"
+        );
+        assert!(
+            err("[safety]\nepsilon_cells = 0.5")
+                .starts_with("safety.epsilon_cells must be in (0, 0.5)")
+        );
+        assert!(err("[safety]\nrho_cells = -1").starts_with("safety.rho_cells"));
+        assert!(
+            err("[spline]\nsamples_per_step = 0")
+                .starts_with("spline.samples_per_step must be >= 1")
+        );
+        assert!(err("[spline]\ntau = inf").starts_with("spline.tau"));
+        assert!(err("[terminal]\nlat_deg = 95").contains("terminal latitude"));
+        let e = err("[[vehicle]]\nsysid = 3\ncell = [1, 0]\nenu_m = [3.0, 4.0]");
+        assert!(
+            e.contains("vehicle[0] (sysid 3) needs exactly one of"),
+            "{e}"
+        );
+        let e = err("[[vehicle]]\nsysid = 3\n");
+        assert!(e.contains("got 0"), "{e}");
+        let e = err("[[vehicle]]\nsysid = 3\ncell = [1, 0]\n[[vehicle]]\nsysid = 3\ncell = [2, 0]");
+        assert_eq!(e, "vehicle[1].sysid 3 is already used by vehicle[0]");
+        let e = err("[[vehicle]]\nsysid = 300\ncell = [1, 0]");
+        assert!(e.contains("sysid must be in 1..=255, got 300"), "{e}");
+        let e = err("[[vehicle]]\nsysid = 0\ncell = [1, 0]");
+        assert!(e.contains("got 0"), "{e}");
+        let e = err("[[vehicle]]\nsysid = 4\nenu_m = [nan, 1.0]");
+        assert_eq!(e, "vehicle[0].enu_m must be finite, got NaN");
+        let e = err("[[vehicle]]\nsysid = 4\ngeo = [47.0, inf]");
+        assert!(e.starts_with("vehicle[0].geo"), "{e}");
+        let e = err("vehicle = []");
+        assert!(e.contains("vehicle list is empty"), "{e}");
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_types_are_errors() {
+        let e = err("[grid]\ncel_m = 3.0");
+        assert!(e.contains("cel_m"), "{e}");
+        let e = err("[plan]\npolicy = \"wait\"");
+        assert!(e.contains("wait"), "{e}");
+        let e = err("[mystery]\nx = 1");
+        assert!(e.contains("mystery"), "{e}");
+        let e = Config::from_toml("[grid\n", "broken.toml").unwrap_err();
+        assert_eq!(e.to_string(), "broken.toml is not valid TOML");
+        let e =
+            Config::from_toml("[grid]\ncell_m = 1.0\nstep_s = 1.0", "partial.toml").unwrap_err();
+        assert!(e.to_string().contains("terminal"), "{e}");
+    }
+
+    #[test]
+    fn scenario_layers_merge_tables_and_replace_the_fleet() {
+        let c = with("[grid]\ncell_m = 5.0\n[plan]\npolicy = \"hold\"\n[[vehicle]]\nsysid = 9\nenu_m = [12.5, -7.6]")
+            .unwrap();
+        assert_eq!(
+            c.grid,
+            Grid {
+                cell_m: 5.0,
+                step_s: 2.0
+            }
+        );
+        assert_eq!(c.plan.policy, Policy::Hold);
+        // 12.5 m is a border at 5 m cells: toward the terminal.
+        assert_eq!(
+            c.fleet().unwrap(),
+            vec![Vehicle {
+                sysid: 9,
+                cell: Cell::new(2, -2)
+            }]
+        );
+    }
+
+    #[test]
+    fn geo_positions_map_through_the_terminal_frame() {
+        let frame = LocalFrame::new(Geo {
+            lat_deg: 47.0,
+            lon_deg: 8.0,
+            alt_m: 400.0,
+        })
+        .unwrap();
+        let g = frame.to_geo(crate::geo::Enu {
+            east_m: -31.0,
+            north_m: 19.0,
+            up_m: 0.0,
+        });
+        let extra = format!(
+            "[[vehicle]]\nsysid = 5\ngeo = [{}, {}]",
+            g.lat_deg, g.lon_deg
+        );
+        let c = with(&extra).unwrap();
+        assert_eq!(c.fleet().unwrap()[0].cell, Cell::new(-3, 2));
+    }
+
+    #[test]
+    fn embedded_default_and_scenarios_are_valid() {
+        let d = Config::load(None, None).unwrap();
+        let fleet = d.fleet().unwrap();
+        assert!(fleet.len() >= 12);
+        for (name, _) in SCENARIOS {
+            let c = Config::load(None, Some(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+            c.fleet().unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+        assert!(matches!(
+            Config::load(None, Some("no-such-scenario")),
+            Err(ConfigError::UnknownScenario { .. })
+        ));
+    }
+
+    #[test]
+    fn random_large_scenario_is_the_seeded_fleet() {
+        // config/scenarios/random-large.toml was written from this generator;
+        // its header names the seed, count and radius.
+        let c = Config::load(None, Some("random-large")).unwrap();
+        let expect = random_fleet(2026, 200, 14);
+        assert_eq!(c.fleet().unwrap(), expect);
+    }
+}

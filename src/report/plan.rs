@@ -1,0 +1,116 @@
+//! The `plan --json` document. A plain struct so later levels can add fields
+//! (objective, pieces, min_separation_cells, ...) without touching these.
+
+use serde::{Deserialize, Serialize};
+
+use crate::hierarchy::discrete::{DiscretePlan, P2Report};
+use crate::hierarchy::grid::Cell;
+
+/// The whole `plan --json` output.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanJson {
+    /// True when every vehicle docks with no holds.
+    pub feasible: bool,
+    /// `"refuse"` or `"hold"`.
+    pub policy: String,
+    /// Every Assumption 3.1 violation of the input fleet (under `hold` they
+    /// were resolved by holds).
+    pub blocked: Vec<BlockedJson>,
+    /// One entry per planned vehicle, by start level then sysid.
+    pub vehicles: Vec<VehicleJson>,
+    /// Sysids of vehicles already in the terminal cell (not planned).
+    pub docked: Vec<u32>,
+    /// Sysids of vehicles left unplanned (blocked levels under `refuse`).
+    pub unplanned: Vec<u32>,
+    /// The P2 verdict on the plan.
+    pub p2: P2Json,
+    /// Grid step and cell size, so the steps and cells can be read in
+    /// seconds and metres.
+    pub step_s: f64,
+    pub cell_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BlockedJson {
+    pub level: u32,
+    /// `quadrant`, `adjacent_quadrants` or `level`.
+    pub rule: String,
+    /// The region the rule counts in: `NE`, `NE+NW`, ..., `all`.
+    pub region: String,
+    pub vehicles: Vec<u32>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleJson {
+    pub sysid: u32,
+    pub start_cell: Cell,
+    /// Start level (Manhattan distance to the terminal, cells).
+    pub level: u32,
+    /// The cell at every step from 0 to docking (a hold repeats the cell).
+    pub cells: Vec<Cell>,
+    /// Number of hold steps.
+    pub holds: u32,
+    /// The steps k at which the vehicle holds (cell k = cell k − 1).
+    pub hold_steps: Vec<u32>,
+    /// The step at which the vehicle reaches the terminal.
+    pub dock_step: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct P2Json {
+    pub ok: bool,
+    pub verdict: String,
+    pub total_holds: u64,
+    /// `"exact"` (minimum total holds) or `"heuristic"`, when holds were planned.
+    pub hold_method: Option<String>,
+    pub violations: Vec<String>,
+}
+
+impl PlanJson {
+    pub fn new(plan: &DiscretePlan, p2: &P2Report, cell_m: f64, step_s: f64) -> Self {
+        PlanJson {
+            feasible: plan.feasible(),
+            policy: plan.policy.to_string(),
+            blocked: plan
+                .blocked
+                .iter()
+                .map(|b| BlockedJson {
+                    level: b.level,
+                    rule: b.rule.as_str().to_string(),
+                    region: b.region.clone(),
+                    vehicles: b.vehicles.clone(),
+                })
+                .collect(),
+            vehicles: plan
+                .paths
+                .iter()
+                .map(|p| VehicleJson {
+                    sysid: p.sysid,
+                    start_cell: p.start,
+                    level: p.start.level(),
+                    cells: p.cells().collect(),
+                    holds: p.holds(),
+                    hold_steps: p.hold_steps(),
+                    dock_step: p.dock_step(),
+                })
+                .collect(),
+            docked: plan.docked.iter().map(|v| v.sysid).collect(),
+            unplanned: plan.unplanned.iter().map(|v| v.sysid).collect(),
+            p2: P2Json {
+                ok: p2.ok(),
+                verdict: p2.verdict(),
+                total_holds: p2.total_holds,
+                hold_method: plan.hold_method.map(|m| {
+                    match m {
+                        crate::hierarchy::discrete::HoldMethod::Exact => "exact",
+                        crate::hierarchy::discrete::HoldMethod::Heuristic => "heuristic",
+                    }
+                    .to_string()
+                }),
+                violations: p2.violations.iter().map(|v| v.to_string()).collect(),
+            },
+            step_s,
+            cell_m,
+        }
+    }
+}

@@ -1,0 +1,210 @@
+//! End-to-end tests of `mavdock plan`: exit codes, the printed plan, and the
+//! JSON document, on the embedded default, the built-in scenarios and bad
+//! input written to temporary files.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use mavdock::hierarchy::grid::Cell;
+use mavdock::report::plan::PlanJson;
+
+fn mavdock(args: &[&str]) -> (u8, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_mavdock"))
+        .args(args)
+        .output()
+        .expect("run mavdock");
+    (
+        out.status.code().expect("exit code") as u8,
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mavdock-plan-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn read_json(p: &PathBuf) -> PlanJson {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// The JSON's own cell strings obey the move rules and never share a cell.
+fn check_json_paths(j: &PlanJson) {
+    for v in &j.vehicles {
+        assert_eq!(v.cells[0], v.start_cell);
+        assert_eq!(*v.cells.last().unwrap(), Cell::new(0, 0));
+        assert_eq!(v.cells.len() as u32, v.dock_step + 1);
+        let holds = v.cells.windows(2).filter(|w| w[0] == w[1]).count() as u32;
+        assert_eq!(holds, v.holds);
+        assert_eq!(v.dock_step, v.level + v.holds);
+    }
+    let horizon = j.vehicles.iter().map(|v| v.cells.len()).max().unwrap_or(0);
+    for k in 0..horizon {
+        let mut at: Vec<Cell> = j
+            .vehicles
+            .iter()
+            .filter_map(|v| v.cells.get(k).copied())
+            .filter(|&c| c != Cell::new(0, 0))
+            .collect();
+        let n = at.len();
+        at.sort();
+        at.dedup();
+        assert_eq!(at.len(), n, "shared cell at step {k}");
+    }
+}
+
+#[test]
+fn default_plan_is_feasible_and_exits_0() {
+    let out = tmp("default.json");
+    let (code, stdout, stderr) = mavdock(&["plan", "--json", out.to_str().unwrap()]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(stdout.contains("P2 satisfied"), "{stdout}");
+    assert!(stdout.contains("level 6:"), "{stdout}");
+    let j = read_json(&out);
+    assert!(j.feasible && j.blocked.is_empty() && j.p2.ok);
+    assert!(j.vehicles.len() >= 12);
+    assert!(j.vehicles.iter().all(|v| v.holds == 0));
+    check_json_paths(&j);
+}
+
+#[test]
+fn blocked_figures_exit_3_under_refuse_and_dock_under_hold() {
+    for (scenario, rule, level) in [
+        ("fig1a-quadrant", "quadrant", 3),
+        ("fig1b-level", "level", 3),
+        ("fig1c-adjacent", "adjacent_quadrants", 3),
+    ] {
+        let out = tmp(&format!("{scenario}.json"));
+        let (code, stdout, _) = mavdock(&[
+            "plan",
+            "--scenario",
+            scenario,
+            "--json",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 3, "{scenario}: {stdout}");
+        assert!(stdout.contains("BLOCKED"), "{stdout}");
+        let j = read_json(&out);
+        assert!(!j.feasible);
+        assert!(
+            j.blocked.iter().any(|b| b.rule == rule && b.level == level),
+            "{scenario}: {:?}",
+            j.blocked
+        );
+
+        let (code, stdout, _) = mavdock(&[
+            "plan",
+            "--scenario",
+            &format!("{scenario}.toml"),
+            "--policy",
+            "hold",
+            "--json",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{scenario}: {stdout}");
+        assert!(stdout.contains("P2 satisfied with holds"), "{stdout}");
+        let j = read_json(&out);
+        assert!(!j.feasible && j.p2.ok && j.unplanned.is_empty());
+        assert_eq!(j.p2.hold_method.as_deref(), Some("exact"));
+        assert!(j.vehicles.iter().any(|v| v.holds > 0));
+        check_json_paths(&j);
+    }
+}
+
+#[test]
+fn large_scenarios_plan() {
+    let out = tmp("random.json");
+    // random-large selects policy hold itself.
+    let (code, stdout, _) = mavdock(&[
+        "plan",
+        "--scenario",
+        "random-large",
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}");
+    let j = read_json(&out);
+    assert_eq!(j.vehicles.len(), 200);
+    assert!(j.p2.ok);
+    check_json_paths(&j);
+    let (code, _, _) = mavdock(&["plan", "--scenario", "random-large", "--policy", "refuse"]);
+    assert_eq!(code, 3);
+    let (code, stdout, _) = mavdock(&[
+        "plan",
+        "--scenario",
+        "dense",
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}");
+    let j = read_json(&out);
+    assert!(j.feasible && j.vehicles.len() == 48);
+    check_json_paths(&j);
+}
+
+#[test]
+fn bad_input_exits_2_with_a_named_cause() {
+    let cases = [
+        ("[grid]\ncell_m = -3\n", "grid.cell_m must be > 0, got -3"),
+        ("[grid]\nbogus = 1\n", "unknown field `bogus`"),
+        (
+            "[[vehicle]]\nsysid = 1\ncell = [1, 1]\n[[vehicle]]\nsysid = 1\ncell = [2, 1]\n",
+            "vehicle[1].sysid 1 is already used",
+        ),
+        (
+            "[[vehicle]]\nsysid = 1\ncell = [1, 1]\n[[vehicle]]\nsysid = 2\nenu_m = [9.0, 11.0]\n",
+            "start in the same cell (1, 1)",
+        ),
+        (
+            "[[vehicle]]\nsysid = 1\nenu_m = [nan, 0.0]\n",
+            "vehicle[0].enu_m must be finite",
+        ),
+        ("vehicle = []\n", "list is empty"),
+        ("[grid\n", "not valid TOML"),
+    ];
+    for (i, (text, expect)) in cases.iter().enumerate() {
+        let p = tmp(&format!("bad{i}.toml"));
+        std::fs::write(&p, text).unwrap();
+        let (code, stdout, stderr) = mavdock(&["plan", "--scenario", p.to_str().unwrap()]);
+        assert_eq!(code, 2, "{text}: {stdout}{stderr}");
+        assert!(stderr.contains(expect), "{text}: {stderr}");
+        assert!(stderr.starts_with("mavdock: error:"), "{stderr}");
+    }
+    let (code, _, stderr) = mavdock(&["plan", "--config", "/nonexistent/mavdock.toml"]);
+    assert_eq!(code, 2);
+    assert!(
+        stderr.contains("cannot read /nonexistent/mavdock.toml"),
+        "{stderr}"
+    );
+    let (code, _, stderr) = mavdock(&["plan", "--scenario", "no-such"]);
+    assert_eq!(code, 2);
+    assert!(stderr.contains("fig1a-quadrant"), "{stderr}");
+}
+
+#[test]
+fn docked_vehicle_is_reported_and_left_out() {
+    let p = tmp("docked.toml");
+    std::fs::write(
+        &p,
+        "[[vehicle]]\nsysid = 5\nenu_m = [2.0, -3.0]\n[[vehicle]]\nsysid = 6\ncell = [0, 2]\n",
+    )
+    .unwrap();
+    let out = tmp("docked.json");
+    let (code, stdout, _) = mavdock(&[
+        "plan",
+        "--scenario",
+        p.to_str().unwrap(),
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}");
+    assert!(
+        stdout.contains("vehicle 5 is in the terminal cell: docked"),
+        "{stdout}"
+    );
+    let j = read_json(&out);
+    assert_eq!(j.docked, vec![5]);
+    assert_eq!(j.vehicles.len(), 1);
+}
