@@ -389,3 +389,209 @@ impl Bfs {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hierarchy::discrete::{DiscretePlan, Policy, fleets, p2, plan_with};
+
+    fn v(sysid: u32, x: i32, y: i32) -> Vehicle {
+        Vehicle {
+            sysid,
+            cell: Cell::new(x, y),
+        }
+    }
+
+    fn plan_of(paths: Vec<VehiclePath>) -> DiscretePlan {
+        DiscretePlan {
+            policy: Policy::Hold,
+            paths,
+            docked: vec![],
+            blocked: vec![],
+            unplanned: vec![],
+            hold_method: None,
+        }
+    }
+
+    /// Every path from `c` with exactly `h` holds placed anywhere before
+    /// docking (independent of the planner: plain enumeration).
+    fn all_paths(
+        c: Cell,
+        h: u32,
+        start_only: bool,
+        prefix: &mut Vec<Cell>,
+        out: &mut Vec<Vec<Cell>>,
+    ) {
+        prefix.push(c);
+        if c == TERMINAL {
+            if h == 0 {
+                out.push(prefix.clone());
+            }
+        } else {
+            if h > 0 {
+                all_paths(c, h - 1, start_only, prefix, out);
+            }
+            // With holds only at the start, no hold may follow a move.
+            if !(start_only && h > 0) {
+                for n in c.inward_neighbours() {
+                    all_paths(n, h, start_only, prefix, out);
+                }
+            }
+        }
+        prefix.pop();
+    }
+
+    fn fits(path: &[Cell], taken: &HashSet<(usize, Cell)>) -> bool {
+        path.iter()
+            .enumerate()
+            .all(|(k, &c)| c == TERMINAL || !taken.contains(&(k, c)))
+    }
+
+    fn search(
+        fleet: &[Vehicle],
+        i: usize,
+        budget: u32,
+        start_only: bool,
+        taken: &mut HashSet<(usize, Cell)>,
+    ) -> bool {
+        if i == fleet.len() {
+            return true;
+        }
+        for h in 0..=budget {
+            let mut paths = Vec::new();
+            all_paths(fleet[i].cell, h, start_only, &mut Vec::new(), &mut paths);
+            for p in paths {
+                if !fits(&p, taken) {
+                    continue;
+                }
+                let keys: Vec<(usize, Cell)> = p
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, c)| **c != TERMINAL)
+                    .map(|(k, &c)| (k, c))
+                    .collect();
+                taken.extend(keys.iter().copied());
+                let ok = search(fleet, i + 1, budget - h, start_only, taken);
+                for k in &keys {
+                    taken.remove(k);
+                }
+                if ok {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+
+    /// The minimum total hold steps by brute force over hold placements.
+    fn brute_min(fleet: &[Vehicle], start_only: bool) -> u32 {
+        (0..)
+            .find(|&h| search(fleet, 0, h, start_only, &mut HashSet::new()))
+            .unwrap()
+    }
+
+    fn small_fleets() -> Vec<Vec<Vehicle>> {
+        let mut out = vec![
+            vec![v(1, 3, 0), v(2, 2, 1), v(3, 1, 2)], // Figure 1 (a)
+            vec![
+                v(1, 2, 1),
+                v(2, 1, 2),
+                v(3, -1, 2),
+                v(4, -2, -1),
+                v(5, 1, -2),
+            ], // (b)
+            vec![v(1, 3, 0), v(2, 1, 2), v(3, -1, 2), v(4, -3, 0)], // (c)
+            vec![
+                v(1, 0, 1),
+                v(2, 0, 2),
+                v(3, 0, 3),
+                v(4, 1, 1),
+                v(5, 1, 2),
+                v(6, 2, 1),
+            ],
+        ];
+        for seed in 0..60 {
+            let n = 2 + (seed as usize % 5);
+            out.push(fleets::random_fleet(seed, n, 3));
+        }
+        out
+    }
+
+    #[test]
+    fn exact_hold_plans_match_brute_force_minimum() {
+        for fleet in small_fleets() {
+            let paths = exact_joint(&fleet, 1_000_000).expect("within budget");
+            let plan = plan_of(paths);
+            let r = p2(&plan);
+            assert!(r.ok(), "{fleet:?}: {r:?}");
+            let brute = brute_min(&fleet, false);
+            assert_eq!(r.total_holds, u64::from(brute), "{fleet:?}");
+            // The heuristic is sound and never beats the minimum.
+            let h = plan_of(prioritized(&fleet));
+            let rh = p2(&h);
+            assert!(rh.ok(), "{fleet:?}: {rh:?}");
+            assert!(rh.total_holds >= r.total_holds);
+        }
+    }
+
+    /// Whether holding only at the start loses anything is checked, not
+    /// assumed: on every small fleet here (and on 20,000 random fleets of 5-8
+    /// vehicles within radius 2-5 in a one-off release-mode exploration with
+    /// this same brute force) the minimum with start-only holds equalled the
+    /// minimum over all hold placements. The planners do not rely on it: the
+    /// exact joint search and the heuristic both place holds anywhere.
+    #[test]
+    fn start_only_holds_reach_the_minimum_on_small_fleets() {
+        for fleet in small_fleets() {
+            let general = brute_min(&fleet, false);
+            let start_only = brute_min(&fleet, true);
+            assert_eq!(general, start_only, "{fleet:?}");
+        }
+        // The brute force does tell the two apart when holds are needed.
+        let f = [v(1, 3, 0), v(2, 2, 1), v(3, 1, 2)];
+        assert_eq!(brute_min(&f, false), 1);
+    }
+
+    #[test]
+    fn dock_rate_bound_is_a_lower_bound() {
+        // Six vehicles at level 1..: at most four dock per step.
+        assert_eq!(dock_rate_bound(&mut [1, 1, 1, 1, 1, 1]), 2);
+        assert_eq!(dock_rate_bound(&mut [0, 2, 1]), 0);
+        // Nine at level 3: four dock at 3, four at 4 (one hold each), one at 5.
+        assert_eq!(dock_rate_bound(&mut [3; 9]), 6);
+    }
+
+    #[test]
+    fn heuristic_docks_dense_random_fleets() {
+        for seed in 0..10 {
+            let fleet = fleets::random_fleet(seed, 150, 10);
+            let opts = PlanOptions {
+                policy: Policy::Hold,
+                ..PlanOptions::default()
+            };
+            let plan = plan_with(&fleet, &opts).unwrap();
+            assert_eq!(plan.hold_method, Some(HoldMethod::Heuristic));
+            let r = p2(&plan);
+            assert!(r.ok(), "seed {seed}: {:?}", r.violations.first());
+            assert_eq!(plan.paths.len(), 150);
+            assert!(r.total_holds > 0);
+        }
+    }
+
+    #[test]
+    fn start_hold_fallback_is_sound() {
+        // Force the two-leg fallback and check it against P2.
+        let fleet = fleets::random_fleet(5, 80, 8);
+        let mut order = fleet.clone();
+        order.sort_by_key(|v| (v.cell.level(), v.sysid));
+        let mut res = Reservations::new(8);
+        let mut paths = Vec::new();
+        for v in order {
+            let p = start_holds(v, &res);
+            res.reserve_path(&p);
+            paths.push(p);
+        }
+        let r = p2(&plan_of(paths));
+        assert!(r.ok(), "{:?}", r.violations.first());
+    }
+}

@@ -1,0 +1,57 @@
+//! Level 2 planner benchmarks on seeded fleets (issue 2's performance targets):
+//! (a) 10,000 vehicles satisfying Assumption 3.1, levels up to 5,000, refuse;
+//! (b) 10,000 vehicles in random distinct cells within radius 200 (most
+//!     levels blocked), refuse;
+//! (c) 1,000 vehicles within radius 60, hold.
+//! Baseline in the same run: `validate_fleet` alone (the input checks every
+//! plan starts with: one hash-set pass), so results can be read as ratios.
+//!
+//! Run: cargo bench -p mavdock --bench level2
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use mavdock::hierarchy::discrete::{Policy, fleets, p2, plan, validate_fleet};
+
+fn level2(c: &mut Criterion) {
+    let a = fleets::assumption_fleet(1, 10_000, 5_000);
+    let b = fleets::random_fleet(2, 10_000, 200);
+    let h = fleets::random_fleet(3, 1_000, 60);
+
+    // Sanity outside the timed loops: the plans are what the targets mean.
+    let pa = plan(&a, Policy::Refuse).unwrap();
+    assert!(pa.feasible() && pa.paths.len() == 10_000 && p2(&pa).ok());
+    let pb = plan(&b, Policy::Refuse).unwrap();
+    assert!(!pb.blocked.is_empty() && p2(&pb).violations.is_empty());
+    let ph = plan(&h, Policy::Hold).unwrap();
+    let rh = p2(&ph);
+    assert!(rh.ok());
+    eprintln!(
+        "fleet (b): {} of 10000 vehicles on blocked levels; fleet (c): {} hold steps, last dock step {}",
+        pb.unplanned.len(),
+        rh.total_holds,
+        ph.horizon()
+    );
+
+    let mut g = c.benchmark_group("level2");
+    g.measurement_time(Duration::from_secs(3));
+    g.bench_function("baseline_validate_10k", |bch| {
+        bch.iter(|| validate_fleet(black_box(&a)).unwrap())
+    });
+    g.bench_function("a_10k_assumption_levels_5000_refuse", |bch| {
+        bch.iter(|| plan(black_box(&a), Policy::Refuse).unwrap())
+    });
+    g.bench_function("b_10k_random_radius_200_refuse", |bch| {
+        bch.iter(|| plan(black_box(&b), Policy::Refuse).unwrap())
+    });
+    g.sample_size(10);
+    g.measurement_time(Duration::from_secs(8));
+    g.bench_function("c_1k_random_radius_60_hold", |bch| {
+        bch.iter(|| plan(black_box(&h), Policy::Hold).unwrap())
+    });
+    g.finish();
+}
+
+criterion_group!(benches, level2);
+criterion_main!(benches);
