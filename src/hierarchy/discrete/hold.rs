@@ -22,7 +22,7 @@
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, HashMap, HashSet};
 
-use super::assumption::{assign_axes, two_leg};
+use super::assumption::{assign_axes, constructive_paths, two_leg};
 use super::{HoldMethod, PlanOptions, Vehicle, VehiclePath};
 use crate::hierarchy::grid::{Cell, SemiAxis, TERMINAL};
 
@@ -175,12 +175,13 @@ fn reconstruct(
         .collect()
 }
 
-/// Occupied (step, cell) pairs of the paths fixed so far. Dense bitsets per
-/// step when the fleet's box is small, a hash set otherwise.
+/// Occupied (step, cell) pairs of the paths fixed so far: dense bitsets per
+/// step for cells within `radius` of the terminal (where the traffic is), a
+/// hash set beyond.
 struct Reservations {
     radius: i32,
     side: usize,
-    dense: Option<Vec<Vec<u64>>>,
+    dense: Vec<Vec<u64>>,
     sparse: HashSet<(u32, Cell)>,
     /// Last step with any reservation.
     horizon: u32,
@@ -188,59 +189,53 @@ struct Reservations {
 
 impl Reservations {
     fn new(radius: u32) -> Self {
-        let dense = radius <= 256;
-        let side = 2 * radius as usize + 1;
+        let radius = radius.min(128);
         Reservations {
             radius: radius as i32,
-            side,
-            dense: dense.then(Vec::new),
+            side: 2 * radius as usize + 1,
+            dense: Vec::new(),
             sparse: HashSet::new(),
             horizon: 0,
         }
     }
 
-    fn bit(&self, c: Cell) -> usize {
-        (c.y + self.radius) as usize * self.side + (c.x + self.radius) as usize
+    fn bit(&self, c: Cell) -> Option<usize> {
+        (c.x.abs() <= self.radius && c.y.abs() <= self.radius)
+            .then(|| (c.y + self.radius) as usize * self.side + (c.x + self.radius) as usize)
     }
 
     fn is_free(&self, step: u32, c: Cell) -> bool {
-        if c == TERMINAL {
+        if c == TERMINAL || step > self.horizon {
             return true;
         }
-        match &self.dense {
-            Some(d) => d.get(step as usize).is_none_or(|w| {
-                let b = self.bit(c);
-                w[b / 64] >> (b % 64) & 1 == 0
-            }),
+        match self.bit(c) {
+            Some(b) => self
+                .dense
+                .get(step as usize)
+                .is_none_or(|w| w[b / 64] >> (b % 64) & 1 == 0),
             None => !self.sparse.contains(&(step, c)),
         }
     }
 
     fn reserve_path(&mut self, p: &VehiclePath) {
+        let words = (self.side * self.side).div_ceil(64);
         for (k, c) in p.cells().enumerate() {
             if c == TERMINAL {
                 break;
             }
-            let k = k as u32;
-            self.horizon = self.horizon.max(k);
-            let b = self.bit_if_dense(c);
-            match (&mut self.dense, b) {
-                (Some(d), Some(b)) => {
-                    let words = (self.side * self.side).div_ceil(64);
-                    while d.len() <= k as usize {
-                        d.push(vec![0; words]);
+            self.horizon = self.horizon.max(k as u32);
+            match self.bit(c) {
+                Some(b) => {
+                    while self.dense.len() <= k {
+                        self.dense.push(vec![0; words]);
                     }
-                    d[k as usize][b / 64] |= 1 << (b % 64);
+                    self.dense[k][b / 64] |= 1 << (b % 64);
                 }
-                _ => {
-                    self.sparse.insert((k, c));
+                None => {
+                    self.sparse.insert((k as u32, c));
                 }
             }
         }
-    }
-
-    fn bit_if_dense(&self, c: Cell) -> Option<usize> {
-        self.dense.as_ref().map(|_| self.bit(c))
     }
 
     fn path_is_free(&self, p: &VehiclePath) -> bool {
@@ -250,10 +245,10 @@ impl Reservations {
     }
 }
 
-/// Cells (area) up to which a vehicle's earliest path is found by the
-/// space-time BFS; beyond it, two-leg paths with holds at the start are
+/// Work (cells × steps) up to which a vehicle's earliest path is found by
+/// the space-time BFS; beyond it, two-leg paths with holds at the start are
 /// tried instead (still sound, less economical).
-const BFS_MAX_AREA: u64 = 1 << 16;
+const BFS_MAX_WORK: u64 = 1 << 22;
 
 /// Prioritized planning (see the module header). Sound for any fleet with
 /// distinct non-terminal start cells.
@@ -264,7 +259,21 @@ pub fn prioritized(fleet: &[Vehicle]) -> Vec<VehiclePath> {
     let mut res = Reservations::new(radius);
     let mut bfs = Bfs::default();
     let mut out = Vec::with_capacity(order.len());
+    // The largest dock step of any reserved path. At a conflict two vehicles
+    // have equal step + level, which is a vehicle's start level plus its
+    // holds so far; so a level d > reach that satisfies Assumption 3.1 can
+    // neither meet a path fixed so far nor any later one (whose values are
+    // all > d) with its zero-hold paths: those need no reservations, which
+    // keeps huge, mostly feasible fleets cheap.
+    let mut reach = 0u32;
     for group in order.chunk_by(|a, b| a.cell.level() == b.cell.level()) {
+        let level = group[0].cell.level();
+        if level > reach
+            && let Some(paths) = constructive_paths(group)
+        {
+            out.extend(paths);
+            continue;
+        }
         // Within a level, a maximum semi-axis assignment goes first: those
         // vehicles can usually keep their zero-hold two-leg paths.
         let cells: Vec<Cell> = group.iter().map(|v| v.cell).collect();
@@ -279,7 +288,8 @@ pub fn prioritized(fleet: &[Vehicle]) -> Vec<VehiclePath> {
                 _ => {
                     let area = (u64::from(v.cell.x.unsigned_abs()) + 1)
                         * (u64::from(v.cell.y.unsigned_abs()) + 1);
-                    let found = if area <= BFS_MAX_AREA {
+                    let steps = u64::from(v.cell.level()) + u64::from(res.horizon) + 2;
+                    let found = if area * steps <= BFS_MAX_WORK {
                         bfs.earliest(v, &res)
                     } else {
                         None
@@ -288,6 +298,7 @@ pub fn prioritized(fleet: &[Vehicle]) -> Vec<VehiclePath> {
                 }
             };
             res.reserve_path(&path);
+            reach = reach.max(path.dock_step());
             out.push(path);
         }
     }
@@ -576,6 +587,44 @@ mod tests {
             assert_eq!(plan.paths.len(), 150);
             assert!(r.total_holds > 0);
         }
+    }
+
+    #[test]
+    fn hold_on_a_large_mostly_feasible_fleet() {
+        // 2,000 vehicles satisfying Assumption 3.1 up to level 1,000, plus a
+        // blocked corner at level 500 (the whole NE quadrant's cells near
+        // the diagonal) and two far vehicles that need the BFS-free fallback.
+        let mut fleet = fleets::assumption_fleet(11, 2_000, 1_000);
+        let taken: HashSet<Cell> = fleet.iter().map(|v| v.cell).collect();
+        let mut next = 10_000;
+        for x in 200..206 {
+            let c = Cell::new(x, 500 - x);
+            if !taken.contains(&c) {
+                fleet.push(v(next, c.x, c.y));
+                next += 1;
+            }
+        }
+        let far = [
+            Cell::new(300, 700),
+            Cell::new(301, 699),
+            Cell::new(302, 698),
+        ];
+        for c in far {
+            if !taken.contains(&c) {
+                fleet.push(v(next, c.x, c.y));
+                next += 1;
+            }
+        }
+        let opts = PlanOptions {
+            policy: Policy::Hold,
+            ..PlanOptions::default()
+        };
+        let plan = plan_with(&fleet, &opts).unwrap();
+        assert!(!plan.blocked.is_empty());
+        let r = p2(&plan);
+        assert!(r.ok(), "{:?}", r.violations.first());
+        assert_eq!(plan.paths.len(), fleet.len());
+        assert!(r.total_holds > 0);
     }
 
     #[test]
