@@ -563,6 +563,71 @@ mod tests {
         assert_eq!(brute_min(&f, false), 1);
     }
 
+    /// Six vehicles are always within the exact search's default budget,
+    /// even packed into one quadrant far out or spread over many levels.
+    #[test]
+    fn six_vehicle_fleets_are_solved_exactly() {
+        let hard = [
+            vec![
+                v(1, 6, 0),
+                v(2, 5, 1),
+                v(3, 4, 2),
+                v(4, 3, 3),
+                v(5, 2, 4),
+                v(6, 1, 5),
+            ],
+            vec![
+                v(1, 0, 6),
+                v(2, 0, 5),
+                v(3, 0, 4),
+                v(4, 0, 3),
+                v(5, 0, 2),
+                v(6, 0, 1),
+            ],
+            vec![
+                v(1, 8, 0),
+                v(2, 7, 1),
+                v(3, 1, 1),
+                v(4, 2, 1),
+                v(5, 1, 2),
+                v(6, 6, 2),
+            ],
+        ];
+        let random = (0..20).map(|s| fleets::random_fleet(100 + s, 6, 8));
+        for fleet in hard.into_iter().chain(random) {
+            let opts = PlanOptions {
+                policy: Policy::Hold,
+                ..PlanOptions::default()
+            };
+            let plan = plan_with(&fleet, &opts).unwrap();
+            let r = p2(&plan);
+            assert!(r.ok(), "{fleet:?}: {r:?}");
+            if !plan.blocked.is_empty() {
+                assert_eq!(plan.hold_method, Some(HoldMethod::Exact), "{fleet:?}");
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+        /// Under `hold` every random fleet docks entirely with P2, holds only
+        /// where Assumption 3.1 fails, and the holds never beat the
+        /// throughput bound of the terminal.
+        #[test]
+        fn hold_docks_every_random_fleet(seed in 0u64..1_000_000, count in 1usize..80, radius in 1u32..10) {
+            let fleet = fleets::random_fleet(seed, count, radius);
+            let opts = PlanOptions { policy: Policy::Hold, ..PlanOptions::default() };
+            let plan = plan_with(&fleet, &opts).unwrap();
+            let r = p2(&plan);
+            proptest::prop_assert!(r.ok(), "{:?}", r.violations.first());
+            proptest::prop_assert_eq!(plan.paths.len(), fleet.len());
+            proptest::prop_assert_eq!(plan.blocked.is_empty(), r.total_holds == 0);
+            let mut levels: Vec<u32> = fleet.iter().map(|v| v.cell.level()).collect();
+            proptest::prop_assert!(r.total_holds >= dock_rate_bound(&mut levels));
+        }
+    }
+
     #[test]
     fn dock_rate_bound_is_a_lower_bound() {
         // Six vehicles at level 1..: at most four dock per step.
