@@ -28,9 +28,11 @@ fn level2(c: &mut Criterion) {
     let rh = p2(&ph);
     assert!(rh.ok());
     eprintln!(
-        "fleet (b): {} of 10000 vehicles on blocked levels; fleet (c): {} hold steps, last dock step {}",
+        "fleet (b): {} of 10000 vehicles on blocked levels; fleet (c): {} hold steps \
+         (lower bound {}), last dock step {}",
         pb.unplanned.len(),
         rh.total_holds,
+        mavdock::hierarchy::discrete::hold::holds_lower_bound(&h),
         ph.horizon()
     );
 

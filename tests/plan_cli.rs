@@ -128,6 +128,11 @@ fn large_scenarios_plan() {
     let j = read_json(&out);
     assert_eq!(j.vehicles.len(), 200);
     assert!(j.p2.ok);
+    assert_eq!(j.p2.hold_method.as_deref(), Some("heuristic"));
+    // Regression guard on the heuristic's quality: on this fleet it meets
+    // the four-docks-per-step lower bound, so it is optimal here.
+    assert_eq!(j.p2.total_holds, j.p2.holds_lower_bound);
+    assert!(stdout.contains("equals the lower bound"), "{stdout}");
     check_json_paths(&j);
     let (code, _, _) = mavdock(&["plan", "--scenario", "random-large", "--policy", "refuse"]);
     assert_eq!(code, 3);

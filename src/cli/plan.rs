@@ -91,10 +91,18 @@ pub fn render(plan: &DiscretePlan, p2: &P2Report) -> String {
             let _ = writeln!(s, "  BLOCKED {b}");
         }
         for p in plan.paths.iter().filter(|p| p.start.level() == level) {
-            let cells: Vec<String> = p.cells().map(|c| c.to_string()).collect();
+            // A cell held for n steps prints once as `(x, y)×n`.
+            let all: Vec<_> = p.cells().collect();
+            let cells: Vec<String> = all
+                .chunk_by(|a, b| a == b)
+                .map(|run| match run.len() {
+                    1 => run[0].to_string(),
+                    n => format!("{}×{n}", run[0]),
+                })
+                .collect();
             let holds = match p.holds() {
                 0 => String::new(),
-                h => format!(" [holds {h} at steps {:?}]", p.hold_steps()),
+                h => format!(" [holds {h} at steps {}]", ranges(&p.hold_steps())),
             };
             let _ = writeln!(
                 s,
@@ -114,16 +122,56 @@ pub fn render(plan: &DiscretePlan, p2: &P2Report) -> String {
         }
     }
     if let Some(m) = plan.hold_method {
+        let starts: Vec<discrete::Vehicle> = plan
+            .paths
+            .iter()
+            .map(|p| discrete::Vehicle {
+                sysid: p.sysid,
+                cell: p.start,
+            })
+            .collect();
+        let bound = discrete::hold::holds_lower_bound(&starts);
+        let total = plan.total_holds();
+        let how = match m {
+            discrete::HoldMethod::Exact => "the exact minimum",
+            discrete::HoldMethod::Heuristic if total == bound => {
+                "heuristic, minimal: equals the lower bound"
+            }
+            discrete::HoldMethod::Heuristic => "heuristic, not proven minimal",
+        };
         let _ = writeln!(
             s,
-            "holds: {} step(s) in total ({})",
-            plan.total_holds(),
-            match m {
-                discrete::HoldMethod::Exact => "exact minimum",
-                discrete::HoldMethod::Heuristic => "heuristic, not proven minimal",
-            }
+            "holds: {total} step(s) in total ({how}; lower bound {bound}: at most 4 dock per step)"
         );
     }
     let _ = writeln!(s, "{}", p2.verdict());
     s
+}
+
+/// `1-3, 7, 9-10` for the sorted steps [1, 2, 3, 7, 9, 10].
+fn ranges(steps: &[u32]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < steps.len() {
+        let mut j = i;
+        while j + 1 < steps.len() && steps[j + 1] == steps[j] + 1 {
+            j += 1;
+        }
+        parts.push(if i == j {
+            steps[i].to_string()
+        } else {
+            format!("{}-{}", steps[i], steps[j])
+        });
+        i = j + 1;
+    }
+    parts.join(", ")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn ranges_compress_runs() {
+        assert_eq!(super::ranges(&[1, 2, 3, 7, 9, 10]), "1-3, 7, 9-10");
+        assert_eq!(super::ranges(&[]), "");
+    }
 }

@@ -3,7 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::hierarchy::discrete::{DiscretePlan, P2Report};
+use crate::hierarchy::discrete::hold::holds_lower_bound;
+use crate::hierarchy::discrete::{DiscretePlan, P2Report, Vehicle};
 use crate::hierarchy::grid::Cell;
 
 /// The whole `plan --json` output.
@@ -63,11 +64,23 @@ pub struct P2Json {
     pub total_holds: u64,
     /// `"exact"` (minimum total holds) or `"heuristic"`, when holds were planned.
     pub hold_method: Option<String>,
+    /// A lower bound on the total holds of any plan (at most four vehicles
+    /// dock per step); equal to `total_holds` proves a heuristic optimal.
+    pub holds_lower_bound: u64,
     pub violations: Vec<String>,
 }
 
 impl PlanJson {
     pub fn new(plan: &DiscretePlan, p2: &P2Report, cell_m: f64, step_s: f64) -> Self {
+        let starts: Vec<Vehicle> = plan
+            .paths
+            .iter()
+            .map(|p| Vehicle {
+                sysid: p.sysid,
+                cell: p.start,
+            })
+            .chain(plan.unplanned.iter().copied())
+            .collect();
         PlanJson {
             feasible: plan.feasible(),
             policy: plan.policy.to_string(),
@@ -107,6 +120,7 @@ impl PlanJson {
                     }
                     .to_string()
                 }),
+                holds_lower_bound: holds_lower_bound(&starts),
                 violations: p2.violations.iter().map(|v| v.to_string()).collect(),
             },
             step_s,

@@ -41,6 +41,14 @@ pub fn plan_holds(active: &[Vehicle], opts: &PlanOptions) -> (Vec<VehiclePath>, 
     (paths, method)
 }
 
+/// A lower bound on the total hold steps of any plan for `fleet`: the
+/// terminal has four level-1 neighbours, so at most four vehicles dock per
+/// step. Shown next to heuristic results to bound their excess.
+pub fn holds_lower_bound(fleet: &[Vehicle]) -> u64 {
+    let mut levels: Vec<u32> = fleet.iter().map(|v| v.cell.level()).collect();
+    dock_rate_bound(&mut levels)
+}
+
 /// Lower bound on the hold steps still needed by vehicles at `levels`
 /// (remaining distances; 0 = docked): at most four vehicles dock per step.
 fn dock_rate_bound(levels: &mut [u32]) -> u64 {
