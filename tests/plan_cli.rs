@@ -213,3 +213,60 @@ fn docked_vehicle_is_reported_and_left_out() {
     assert_eq!(j.docked, vec![5]);
     assert_eq!(j.vehicles.len(), 1);
 }
+
+#[test]
+fn whole_config_file_with_policy_from_the_file() {
+    let p = tmp("whole.toml");
+    std::fs::write(
+        &p,
+        r#"
+[terminal]
+lat_deg = -35.363261
+lon_deg = 149.165230
+alt_m = 584.0
+[grid]
+cell_m = 4.0
+step_s = 1.0
+[safety]
+epsilon_cells = 0.2
+rho_cells = 0.1
+[plan]
+policy = "hold"
+[[vehicle]]
+sysid = 11
+cell = [3, 0]
+[[vehicle]]
+sysid = 12
+enu_m = [8.0, 4.0]
+[[vehicle]]
+sysid = 13
+cell = [1, 2]
+"#,
+    )
+    .unwrap();
+    let out = tmp("whole.json");
+    let (code, stdout, stderr) = mavdock(&[
+        "plan",
+        "--config",
+        p.to_str().unwrap(),
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let j = read_json(&out);
+    assert_eq!(j.policy, "hold");
+    assert_eq!((j.cell_m, j.step_s), (4.0, 1.0));
+    // enu_m [8, 4] at 4 m cells is cell (2, 1): three vehicles in NE at level 3.
+    assert_eq!(j.blocked.len(), 1);
+    assert_eq!(j.p2.total_holds, 1);
+    check_json_paths(&j);
+    // --policy on the command line wins over the file.
+    let (code, _, _) = mavdock(&[
+        "plan",
+        "--config",
+        p.to_str().unwrap(),
+        "--policy",
+        "refuse",
+    ]);
+    assert_eq!(code, 3);
+}
