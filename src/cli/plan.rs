@@ -44,7 +44,7 @@ pub fn run(args: PlanArgs) -> anyhow::Result<u8> {
     };
     let fleet = cfg.fleet()?;
     let plan = discrete::plan(&fleet, policy)?;
-    let report = discrete::p2(&plan);
+    let report = discrete::p2_for_fleet(&plan, &fleet);
     print!("{}", render(&plan, &report));
     if let Some(out) = &args.json {
         let json = PlanJson::new(&plan, &report, cfg.grid.cell_m, cfg.grid.step_s);

@@ -420,7 +420,7 @@ impl Bfs {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hierarchy::discrete::{DiscretePlan, Policy, fleets, p2, plan_with};
+    use crate::hierarchy::discrete::{DiscretePlan, Policy, fleets, p2, p2_for_fleet, plan_with};
 
     fn v(sysid: u32, x: i32, y: i32) -> Vehicle {
         Vehicle {
@@ -635,7 +635,7 @@ mod tests {
             let fleet = fleets::random_fleet(seed, count, radius);
             let opts = PlanOptions { policy: Policy::Hold, ..PlanOptions::default() };
             let plan = plan_with(&fleet, &opts).unwrap();
-            let r = p2(&plan);
+            let r = p2_for_fleet(&plan, &fleet);
             proptest::prop_assert!(r.ok(), "{:?}", r.violations.first());
             proptest::prop_assert_eq!(plan.paths.len(), fleet.len());
             proptest::prop_assert_eq!(plan.blocked.is_empty(), r.total_holds == 0);

@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use super::grid::{Cell, MAX_COORD_CELLS, TERMINAL};
 pub use assumption::{Rule, Violation, check_assumption};
 pub use path::{Run, VehiclePath};
-pub use predicate::{P2Report, P2Violation, p2};
+pub use predicate::{P2Report, P2Violation, p2, p2_for_fleet};
 
 /// A vehicle as the planner sees it: an identifier (the MAVLink system id
 /// for real fleets; wider than u8 so benchmarks can plan 10,000 vehicles)
@@ -485,7 +485,7 @@ mod tests {
             let rule = plan_with(&fleet, &PlanOptions::default()).unwrap();
             let exact = plan_with(&fleet, &PlanOptions { solver: Solver::Exact, ..PlanOptions::default() }).unwrap();
             for p in [&rule, &exact] {
-                let r = p2(p);
+                let r = p2_for_fleet(p, &fleet);
                 proptest::prop_assert!(r.violations.is_empty(), "{:?}", r);
                 proptest::prop_assert_eq!(p.paths.len() + p.unplanned.len() + p.docked.len(), fleet.len());
                 let blocked: HashSet<u32> = p.blocked.iter().map(|b| b.level).collect();

@@ -6,7 +6,8 @@
 //! |y| never grow, exactly one changes by one) or holds in place, the path
 //! ends in the terminal cell, no two vehicles share a non-terminal cell at the
 //! same step, docked vehicles are in the terminal cell, and every vehicle is
-//! planned. Holds are reported as holds, not as violations.
+//! planned. Holds are reported as holds, not as violations. [`p2_for_fleet`]
+//! also checks that the plan covers exactly the given fleet.
 //!
 //! The conflict check never materialises the whole fleet at once: at step k a
 //! vehicle in cell c has k + level(c) equal to its start level plus the holds
@@ -16,7 +17,7 @@
 
 use std::collections::HashSet;
 
-use super::DiscretePlan;
+use super::{DiscretePlan, Vehicle};
 use crate::hierarchy::grid::{Cell, TERMINAL};
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -36,6 +37,12 @@ pub enum P2Violation {
     NotDocked { sysid: u32, end: Cell },
     /// A vehicle listed as docked is not in the terminal cell.
     DockedOutside { sysid: u32, cell: Cell },
+    /// A fleet vehicle the plan does not mention, or mentions with another
+    /// start cell (only from [`p2_for_fleet`]).
+    Missing { sysid: u32, cell: Cell },
+    /// A plan entry for a vehicle that is not in the fleet, or whose start
+    /// differs from the fleet's (only from [`p2_for_fleet`]).
+    Foreign { sysid: u32, cell: Cell },
     /// Two or more vehicles in one non-terminal cell at one step.
     Conflict {
         step: u32,
@@ -67,6 +74,15 @@ impl std::fmt::Display for P2Violation {
             }
             P2Violation::DockedOutside { sysid, cell } => {
                 write!(f, "vehicle {sysid} is listed as docked but is at {cell}")
+            }
+            P2Violation::Missing { sysid, cell } => {
+                write!(
+                    f,
+                    "fleet vehicle {sysid} at {cell} is missing from the plan"
+                )
+            }
+            P2Violation::Foreign { sysid, cell } => {
+                write!(f, "plan vehicle {sysid} at {cell} is not in the fleet")
             }
             P2Violation::Conflict { step, cell, sysids } => {
                 write!(f, "step {step}: vehicles {sysids:?} share cell {cell}")
@@ -120,6 +136,40 @@ impl P2Report {
                 .to_string()
         }
     }
+}
+
+/// Checks P2 on `plan` and that it covers exactly `fleet`: every vehicle
+/// appears once (path, docked or unplanned) with its own start cell.
+pub fn p2_for_fleet(plan: &DiscretePlan, fleet: &[Vehicle]) -> P2Report {
+    let mut r = p2(plan);
+    let want: HashSet<Vehicle> = fleet.iter().copied().collect();
+    let have: HashSet<Vehicle> = plan
+        .paths
+        .iter()
+        .map(|p| Vehicle {
+            sysid: p.sysid,
+            cell: p.start,
+        })
+        .chain(plan.docked.iter().copied())
+        .chain(plan.unplanned.iter().copied())
+        .collect();
+    let mut missing: Vec<&Vehicle> = want.difference(&have).collect();
+    missing.sort();
+    let mut foreign: Vec<&Vehicle> = have.difference(&want).collect();
+    foreign.sort();
+    for v in missing {
+        r.violations.push(P2Violation::Missing {
+            sysid: v.sysid,
+            cell: v.cell,
+        });
+    }
+    for v in foreign {
+        r.violations.push(P2Violation::Foreign {
+            sysid: v.sysid,
+            cell: v.cell,
+        });
+    }
+    r
 }
 
 /// Checks P2 on `plan`.
@@ -292,6 +342,37 @@ mod tests {
         });
         let r = p2(&p);
         assert_eq!(r.violations.len(), 2, "{r:?}");
+    }
+
+    #[test]
+    fn p2_for_fleet_checks_coverage() {
+        let a = VehiclePath::from_cells(1, &cells(&[(0, 1), (0, 0)]));
+        let plan = plan_of(vec![a]);
+        let fleet = [
+            Vehicle {
+                sysid: 1,
+                cell: Cell::new(0, 1),
+            },
+            Vehicle {
+                sysid: 2,
+                cell: Cell::new(1, 0),
+            },
+        ];
+        let r = p2_for_fleet(&plan, &fleet);
+        assert_eq!(
+            r.violations,
+            vec![P2Violation::Missing {
+                sysid: 2,
+                cell: Cell::new(1, 0)
+            }]
+        );
+        let r = p2_for_fleet(&plan, &fleet[..1]);
+        assert!(r.ok(), "{r:?}");
+        let moved = [Vehicle {
+            sysid: 1,
+            cell: Cell::new(0, 2),
+        }];
+        assert_eq!(p2_for_fleet(&plan, &moved).violations.len(), 2);
     }
 
     #[test]
