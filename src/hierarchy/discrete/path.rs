@@ -51,7 +51,7 @@ impl VehiclePath {
         }
     }
 
-    /// Compresses a string of cells (cells[0] is the start). Displacements
+    /// Compresses a string of cells (`cells[0]` is the start). Displacements
     /// that are not unit steps or holds are kept as they are, for P2 to flag.
     pub fn from_cells(sysid: u32, cells: &[Cell]) -> Self {
         let start = cells
