@@ -3,8 +3,10 @@
 //! (b) 10,000 vehicles in random distinct cells within radius 200 (most
 //!     levels blocked), refuse;
 //! (c) 1,000 vehicles within radius 60, hold.
-//! Baseline in the same run: `validate_fleet` alone (the input checks every
-//! plan starts with: one hash-set pass), so results can be read as ratios.
+//! Baselines in the same run: `validate_fleet` alone (the input checks every
+//! plan starts with: one hash-set pass), so results can be read as ratios;
+//! and (d) the constructive rule against the exact max-flow solver on one
+//! fleet of 500 vehicles up to level 250.
 //!
 //! Run: cargo bench -p mavdock --bench level2
 
@@ -12,7 +14,9 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use mavdock::hierarchy::discrete::{Policy, fleets, p2, plan, validate_fleet};
+use mavdock::hierarchy::discrete::{
+    PlanOptions, Policy, Solver, fleets, p2, plan, plan_with, validate_fleet,
+};
 
 fn level2(c: &mut Criterion) {
     let a = fleets::assumption_fleet(1, 10_000, 5_000);
@@ -47,8 +51,20 @@ fn level2(c: &mut Criterion) {
     g.bench_function("b_10k_random_radius_200_refuse", |bch| {
         bch.iter(|| plan(black_box(&b), Policy::Refuse).unwrap())
     });
+    let d = fleets::assumption_fleet(4, 500, 250);
+    let exact = PlanOptions {
+        solver: Solver::Exact,
+        ..PlanOptions::default()
+    };
+    assert_eq!(plan(&d, Policy::Refuse).unwrap().paths.len(), 500);
+    g.bench_function("d_500_levels_250_rule", |bch| {
+        bch.iter(|| plan(black_box(&d), Policy::Refuse).unwrap())
+    });
     g.sample_size(10);
     g.measurement_time(Duration::from_secs(8));
+    g.bench_function("d_500_levels_250_exact_maxflow", |bch| {
+        bch.iter(|| plan_with(black_box(&d), &exact).unwrap())
+    });
     g.bench_function("c_1k_random_radius_60_hold", |bch| {
         bch.iter(|| plan(black_box(&h), Policy::Hold).unwrap())
     });
