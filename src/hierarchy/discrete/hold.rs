@@ -625,7 +625,12 @@ mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 64,
+            // Deterministic: the same cases on every run and machine.
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x6d61_7664_6f63_6b32),
+            ..proptest::prelude::ProptestConfig::default()
+        })]
 
         /// Under `hold` every random fleet docks entirely with P2, holds only
         /// where Assumption 3.1 fails, and the holds never beat the

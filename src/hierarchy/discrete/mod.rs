@@ -461,7 +461,12 @@ mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 300,
+            // Deterministic: the same cases on every run and machine.
+            rng_seed: proptest::test_runner::RngSeed::Fixed(0x6d61_7664_6f63_6b32),
+            ..proptest::prelude::ProptestConfig::default()
+        })]
 
         /// Larger levels: random subsets of up to 7 cells of levels 5..=40.
         #[test]
