@@ -43,7 +43,16 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         };
     }
     // Add each module's error type here.
-    try_types!();
+    try_types!(
+        crate::link::settings::SettingsError,
+        crate::link::signing::SigningError,
+        crate::link::endpoint::EndpointError,
+        crate::link::tlog::TlogError,
+        crate::link::transfer::MissionError,
+        crate::link::command::CommandError,
+        crate::link::hub::HubError,
+        crate::mission::MissionFileError,
+    );
     let _ = cause;
     None
 }

@@ -11,3 +11,5 @@
 pub mod cli;
 pub mod exit;
 pub mod hierarchy;
+pub mod link;
+pub mod mission;

@@ -6,6 +6,11 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod download;
+pub mod link_common;
+pub mod telemetry;
+pub mod upload;
+
 #[derive(Debug, Parser)]
 #[command(
     name = "mavdock",
@@ -20,9 +25,19 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     // One variant per subcommand; each lives in its own file.
+    /// Upload a mission file (.plan or QGC WPL 110) to one vehicle.
+    Upload(upload::UploadArgs),
+    /// Download a vehicle's mission to a file.
+    Download(download::DownloadArgs),
+    /// Show the fleet live; optionally record a tlog.
+    Telemetry(telemetry::TelemetryArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
 pub fn run(cli: Cli) -> anyhow::Result<u8> {
-    match cli.command {}
+    match cli.command {
+        Command::Upload(a) => upload::run(a),
+        Command::Download(a) => download::run(a),
+        Command::Telemetry(a) => telemetry::run(a),
+    }
 }

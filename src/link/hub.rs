@@ -1,0 +1,652 @@
+//! The hub: owns every endpoint, turns received bytes into frames (checking
+//! CRCs and, with a key, signatures), keeps the fleet state and the route of
+//! each system id (endpoint and source address), records a tlog, sends our
+//! HEARTBEAT, and drives the protocol state machines with thin async loops.
+//!
+//! This is the only part of the link layer with tasks, sockets and a clock.
+//! Depends on tokio and the other `link` modules; knows nothing of planning.
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::ardupilotmega::{
+    HEARTBEAT_DATA, MavAutopilot, MavMissionType, MavModeFlag, MavState, MavType,
+};
+use mavlink::{MavHeader, Message};
+use tokio::sync::{broadcast, mpsc, watch};
+
+use super::command::{CommandError, CommandExchange, CommandOk, CommandSpec};
+use super::download::Download;
+use super::endpoint::{self, Chunk, EndpointError, EndpointSpec, Opened, Peer};
+use super::fleet::{Fleet, VehicleState, VehicleView};
+use super::frame::{Encoder, FrameSplitter, Msg, Pulled};
+use super::settings::{LinkSettings, SettingsError};
+use super::signing::{Signer, Verifier};
+use super::tlog::{TlogError, TlogWriter, now_us};
+use super::transfer::{Ids, MissionError, Progress, split_home, verify, with_home};
+use super::upload::{Upload, UploadReport};
+use crate::exit::{self, Coded};
+use crate::mission::Mission;
+
+/// Failures of the hub itself.
+#[derive(Debug, thiserror::Error)]
+pub enum HubError {
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    #[error(transparent)]
+    Endpoint(#[from] EndpointError),
+    #[error("link.endpoints is empty: give at least one connection string")]
+    NoEndpoints,
+    #[error("no HEARTBEAT from vehicle {system_id} within {waited_s} s")]
+    VehicleNotSeen { system_id: u8, waited_s: f64 },
+    #[error(transparent)]
+    Tlog(#[from] TlogError),
+}
+
+impl Coded for HubError {
+    fn exit_code(&self) -> u8 {
+        match self {
+            Self::Settings(e) => e.exit_code(),
+            Self::Endpoint(e) => e.exit_code(),
+            Self::NoEndpoints => exit::BAD_INPUT,
+            Self::VehicleNotSeen { .. } => exit::LINK,
+            Self::Tlog(e) => e.exit_code(),
+        }
+    }
+}
+
+/// A frame received from a vehicle (or anyone else).
+#[derive(Debug, Clone)]
+pub struct Inbound {
+    pub endpoint: usize,
+    pub header: MavHeader,
+    pub msg: Msg,
+    /// Hub time of arrival.
+    pub at: Duration,
+}
+
+/// Traffic counters.
+#[derive(Debug, Default)]
+pub struct HubStats {
+    pub frames_in: AtomicU64,
+    pub frames_out: AtomicU64,
+    /// Bytes between frames that were not a valid frame.
+    pub garbage_bytes: AtomicU64,
+    /// CRC-valid frames whose payload this dialect cannot decode.
+    pub undecodable: AtomicU64,
+}
+
+struct Inner {
+    own: Ids,
+    settings: LinkSettings,
+    start: Instant,
+    encoder: Mutex<Encoder>,
+    endpoints: Vec<Opened>,
+    /// system id → (endpoint, peer) of its latest frame.
+    routes: Mutex<HashMap<u8, (usize, Peer)>>,
+    /// UDP source addresses heard on each endpoint (for broadcasts).
+    udp_peers: Mutex<Vec<Vec<SocketAddr>>>,
+    fleet: Mutex<Fleet>,
+    tlog: Mutex<Option<TlogWriter<std::fs::File>>>,
+    verifier: Option<Verifier>,
+    events: broadcast::Sender<Inbound>,
+    stats: HubStats,
+}
+
+/// A handle on the running link; cheap to clone.
+#[derive(Clone)]
+pub struct Hub {
+    inner: Arc<Inner>,
+}
+
+/// Upload options.
+#[derive(Debug, Clone, Copy)]
+pub struct UploadOptions {
+    /// Read the mission back and compare item by item.
+    pub verify: bool,
+    pub mission_type: MavMissionType,
+    /// Seconds to wait for the vehicle's first HEARTBEAT (needed to know
+    /// its autopilot and address).
+    pub wait_vehicle_s: f64,
+}
+
+impl Default for UploadOptions {
+    fn default() -> Self {
+        Self {
+            verify: false,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            wait_vehicle_s: 10.0,
+        }
+    }
+}
+
+/// The common shape of the protocol state machines, for one driver loop.
+trait Machine {
+    fn on_message(&mut self, header: &MavHeader, msg: &Msg, now: Duration) -> Vec<Msg>;
+    fn on_tick(&mut self, now: Duration) -> Vec<Msg>;
+    fn deadline(&self) -> Option<Duration>;
+    fn finished(&self) -> bool;
+    fn progress(&self) -> Progress;
+}
+
+impl Machine for Upload {
+    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
+        Upload::on_message(self, h, m, now)
+    }
+    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
+        Upload::on_tick(self, now)
+    }
+    fn deadline(&self) -> Option<Duration> {
+        Upload::deadline(self)
+    }
+    fn finished(&self) -> bool {
+        self.outcome().is_some()
+    }
+    fn progress(&self) -> Progress {
+        Upload::progress(self)
+    }
+}
+
+impl Machine for Download {
+    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
+        Download::on_message(self, h, m, now)
+    }
+    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
+        Download::on_tick(self, now)
+    }
+    fn deadline(&self) -> Option<Duration> {
+        Download::deadline(self)
+    }
+    fn finished(&self) -> bool {
+        self.outcome().is_some()
+    }
+    fn progress(&self) -> Progress {
+        Download::progress(self)
+    }
+}
+
+impl Machine for CommandExchange {
+    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
+        CommandExchange::on_message(self, h, m, now)
+    }
+    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
+        CommandExchange::on_tick(self, now)
+    }
+    fn deadline(&self) -> Option<Duration> {
+        CommandExchange::deadline(self)
+    }
+    fn finished(&self) -> bool {
+        self.outcome().is_some()
+    }
+    fn progress(&self) -> Progress {
+        Progress::default()
+    }
+}
+
+impl Hub {
+    /// Validates the settings, opens every endpoint and starts the receive
+    /// and heartbeat tasks. Must run inside a tokio runtime.
+    pub async fn open(settings: LinkSettings) -> Result<Self, HubError> {
+        settings.validate()?;
+        if settings.endpoints.is_empty() {
+            return Err(HubError::NoEndpoints);
+        }
+        let key = settings.signing_key_bytes()?;
+        let (tx, rx) = mpsc::channel::<Chunk>(1024);
+        let mut endpoints = Vec::new();
+        for (i, text) in settings.endpoints.iter().enumerate() {
+            let spec = EndpointSpec::parse(text)?;
+            endpoints.push(endpoint::open(spec, i, tx.clone()).await?);
+        }
+        drop(tx);
+        let own = Ids::new(settings.system_id, settings.component_id);
+        let (events, _) = broadcast::channel(8192);
+        let inner = Arc::new(Inner {
+            own,
+            start: Instant::now(),
+            encoder: Mutex::new(Encoder::new(
+                own.system_id,
+                own.component_id,
+                key.map(|k| Signer::new(k, settings.signing_link_id)),
+            )),
+            udp_peers: Mutex::new(vec![Vec::new(); endpoints.len()]),
+            endpoints,
+            routes: Mutex::new(HashMap::new()),
+            fleet: Mutex::new(Fleet::new(own.system_id, settings.stale_after())),
+            tlog: Mutex::new(None),
+            verifier: key.map(Verifier::new),
+            events,
+            stats: HubStats::default(),
+            settings,
+        });
+        let hub = Self { inner };
+        tokio::spawn(receive_loop(Arc::downgrade(&hub.inner), rx));
+        tokio::spawn(heartbeat_loop(Arc::downgrade(&hub.inner)));
+        Ok(hub)
+    }
+
+    /// Hub time: since the hub was opened.
+    pub fn now(&self) -> Duration {
+        self.inner.start.elapsed()
+    }
+
+    pub fn own_ids(&self) -> Ids {
+        self.inner.own
+    }
+
+    pub fn settings(&self) -> &LinkSettings {
+        &self.inner.settings
+    }
+
+    /// The bound local address of endpoint `i` (UDP and tcpin).
+    pub fn local_addr(&self, i: usize) -> Option<SocketAddr> {
+        self.inner.endpoints.get(i).and_then(|e| e.local_addr)
+    }
+
+    pub fn stats(&self) -> &HubStats {
+        &self.inner.stats
+    }
+
+    /// Frames dropped by signing: (unsigned, wrongly signed).
+    pub fn signing_dropped(&self) -> (u64, u64) {
+        self.inner
+            .verifier
+            .as_ref()
+            .map(Verifier::dropped)
+            .unwrap_or((0, 0))
+    }
+
+    /// Every received frame from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<Inbound> {
+        self.inner.events.subscribe()
+    }
+
+    pub fn fleet_view(&self) -> Vec<VehicleView> {
+        let now = self.now();
+        self.inner.fleet.lock().expect("fleet lock").view(now)
+    }
+
+    pub fn vehicle(&self, system_id: u8) -> Option<VehicleState> {
+        self.inner
+            .fleet
+            .lock()
+            .expect("fleet lock")
+            .get(system_id)
+            .cloned()
+    }
+
+    /// Starts recording every frame received and sent into a tlog.
+    pub fn record_tlog(&self, path: &Path) -> Result<(), HubError> {
+        let w = TlogWriter::create(path)?;
+        *self.inner.tlog.lock().expect("tlog lock") = Some(w);
+        Ok(())
+    }
+
+    /// Flushes and closes the tlog, if recording.
+    pub fn stop_tlog(&self) -> Result<(), HubError> {
+        if let Some(mut w) = self.inner.tlog.lock().expect("tlog lock").take() {
+            w.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Sends a message to one vehicle, on its own endpoint and address.
+    /// False if the vehicle has not been heard yet.
+    pub async fn send_to(&self, system_id: u8, msg: &Msg) -> bool {
+        let route = self
+            .inner
+            .routes
+            .lock()
+            .expect("routes lock")
+            .get(&system_id)
+            .copied();
+        let Some((ep, peer)) = route else {
+            return false;
+        };
+        self.inner.send(Some((ep, peer)), msg).await;
+        true
+    }
+
+    /// Sends a message on every endpoint to every peer.
+    pub async fn broadcast(&self, msg: &Msg) {
+        self.inner.send(None, msg).await;
+    }
+
+    /// Waits until a HEARTBEAT of `system_id` has been seen.
+    pub async fn wait_for_vehicle(
+        &self,
+        system_id: u8,
+        timeout: Duration,
+    ) -> Result<VehicleState, HubError> {
+        let mut rx = self.subscribe();
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            if let Some(v) = self.vehicle(system_id)
+                && v.heartbeat.is_some()
+            {
+                return Ok(v);
+            }
+            match tokio::time::timeout_at(deadline, rx.recv()).await {
+                Err(_) => {
+                    return Err(HubError::VehicleNotSeen {
+                        system_id,
+                        waited_s: timeout.as_secs_f64(),
+                    });
+                }
+                Ok(Err(broadcast::error::RecvError::Closed)) => {
+                    return Err(HubError::VehicleNotSeen {
+                        system_id,
+                        waited_s: timeout.as_secs_f64(),
+                    });
+                }
+                Ok(_) => {}
+            }
+        }
+    }
+
+    /// Runs one state machine to completion against `system_id`.
+    async fn drive<M: Machine>(
+        &self,
+        system_id: u8,
+        machine: &mut M,
+        start: impl FnOnce(&mut M, Duration) -> Vec<Msg>,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<(), MissionError> {
+        // Subscribe before the first send so no reply can slip past.
+        let mut rx = self.subscribe();
+        let first = start(machine, self.now());
+        for m in &first {
+            if !self.send_to(system_id, m).await {
+                return Err(MissionError::UnknownVehicle { system_id });
+            }
+        }
+        let sysid = u32::from(system_id);
+        while !machine.finished() {
+            let out = match machine.deadline() {
+                Some(d) => {
+                    let wake = tokio::time::Instant::from_std(self.inner.start + d);
+                    match tokio::time::timeout_at(wake, rx.recv()).await {
+                        Err(_) => machine.on_tick(self.now()),
+                        Ok(Ok(ib)) if ib.header.system_id == sysid => {
+                            machine.on_message(&ib.header, &ib.msg, ib.at)
+                        }
+                        Ok(Ok(_)) | Ok(Err(broadcast::error::RecvError::Lagged(_))) => Vec::new(),
+                        Ok(Err(broadcast::error::RecvError::Closed)) => {
+                            return Err(MissionError::LinkClosed { system_id });
+                        }
+                    }
+                }
+                None => break,
+            };
+            for m in &out {
+                self.send_to(system_id, m).await;
+            }
+            if let Some(p) = progress {
+                p.send_replace(machine.progress());
+            }
+        }
+        Ok(())
+    }
+
+    /// Uploads a mission (items without home; for ArduPilot the home item is
+    /// added). Progress counts items of the mission as stored.
+    pub async fn upload(
+        &self,
+        system_id: u8,
+        mission: &Mission,
+        options: UploadOptions,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<UploadReport, MissionError> {
+        let vehicle = self
+            .wait_for_vehicle(system_id, Duration::from_secs_f64(options.wait_vehicle_s))
+            .await
+            .map_err(|_| MissionError::UnknownVehicle { system_id })?;
+        let autopilot = vehicle
+            .heartbeat
+            .map(|h| h.autopilot)
+            .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
+        let target = Ids::new(system_id, vehicle.component_id);
+        let stored = with_home(&mission.items, autopilot, mission.home);
+        let mut up = Upload::new(
+            self.inner.own,
+            target,
+            &stored,
+            options.mission_type,
+            self.inner.settings.mission.clone(),
+        )?;
+        self.drive(system_id, &mut up, |m, now| m.start(now), progress)
+            .await?;
+        let report = up
+            .take_outcome()
+            .unwrap_or(Err(MissionError::LinkClosed { system_id }))?;
+        if options.verify {
+            let got = self
+                .download_raw(system_id, target, options.mission_type, None)
+                .await?;
+            // ArduPilot stores its own home as item 0: compare the rest.
+            let skip = usize::from(super::transfer::home_is_item_zero(autopilot));
+            verify(
+                system_id,
+                &stored[skip.min(stored.len())..],
+                &got[skip.min(got.len())..],
+            )?;
+        }
+        Ok(report)
+    }
+
+    async fn download_raw(
+        &self,
+        system_id: u8,
+        target: Ids,
+        mission_type: MavMissionType,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<Vec<crate::mission::MissionItem>, MissionError> {
+        let mut d = Download::new(
+            self.inner.own,
+            target,
+            mission_type,
+            self.inner.settings.mission.clone(),
+        );
+        self.drive(system_id, &mut d, |m, now| m.start(now), progress)
+            .await?;
+        d.take_outcome()
+            .unwrap_or(Err(MissionError::LinkClosed { system_id }))
+    }
+
+    /// Downloads a vehicle's mission; for ArduPilot item 0 becomes the home.
+    pub async fn download(
+        &self,
+        system_id: u8,
+        wait_vehicle: Duration,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<Mission, MissionError> {
+        let vehicle = self
+            .wait_for_vehicle(system_id, wait_vehicle)
+            .await
+            .map_err(|_| MissionError::UnknownVehicle { system_id })?;
+        let autopilot = vehicle
+            .heartbeat
+            .map(|h| h.autopilot)
+            .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
+        let target = Ids::new(system_id, vehicle.component_id);
+        let items = self
+            .download_raw(
+                system_id,
+                target,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+                progress,
+            )
+            .await?;
+        let (home, items) = split_home(items, autopilot);
+        Ok(Mission { home, items })
+    }
+
+    /// Sends a command and waits for its acknowledgement.
+    pub async fn command(
+        &self,
+        system_id: u8,
+        spec: CommandSpec,
+    ) -> Result<CommandOk, CommandError> {
+        let command = spec.command();
+        let component = self.vehicle(system_id).map(|v| v.component_id).unwrap_or(1);
+        let mut c = CommandExchange::new(
+            self.inner.own,
+            Ids::new(system_id, component),
+            spec,
+            self.inner.settings.command.clone(),
+        );
+        match self
+            .drive(system_id, &mut c, |m, now| m.start(now), None)
+            .await
+        {
+            Ok(()) => {}
+            Err(_) => {
+                return Err(CommandError::Timeout {
+                    system_id,
+                    command,
+                    attempts: 0,
+                });
+            }
+        }
+        c.take_outcome()
+            .unwrap_or(Err(CommandError::Cancelled { system_id, command }))
+    }
+
+    /// Requests the configured message rates from one vehicle.
+    pub async fn request_rates(
+        &self,
+        system_id: u8,
+    ) -> Vec<(String, Result<CommandOk, CommandError>)> {
+        let mut out = Vec::new();
+        for (name, hz) in self.inner.settings.message_rates_hz.clone() {
+            if let Some(id) = Msg::message_id_from_name(&name) {
+                let r = self
+                    .command(system_id, super::command::message_interval(id, hz))
+                    .await;
+                out.push((name, r));
+            }
+        }
+        out
+    }
+}
+
+impl Inner {
+    async fn send(&self, to: Option<(usize, Peer)>, msg: &Msg) {
+        let raw = self.encoder.lock().expect("encoder lock").encode(msg);
+        let bytes = raw.raw_bytes();
+        if let Some(w) = self.tlog.lock().expect("tlog lock").as_mut() {
+            let _ = w.write_frame(now_us(), bytes);
+        }
+        match to {
+            Some((ep, peer)) => {
+                if let Some(e) = self.endpoints.get(ep) {
+                    e.sender.send(Some(peer), &[], bytes).await;
+                    self.stats.frames_out.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            None => {
+                for (i, e) in self.endpoints.iter().enumerate() {
+                    let peers = self.udp_peers.lock().expect("peers lock")[i].clone();
+                    e.sender.send(None, &peers, bytes).await;
+                    self.stats.frames_out.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    fn heartbeat(&self) -> Msg {
+        Msg::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+}
+
+async fn heartbeat_loop(inner: std::sync::Weak<Inner>) {
+    let period = match inner.upgrade() {
+        Some(i) => i.settings.heartbeat_period(),
+        None => return,
+    };
+    let mut tick = tokio::time::interval(period);
+    loop {
+        tick.tick().await;
+        let Some(i) = inner.upgrade() else { return };
+        let hb = i.heartbeat();
+        i.send(None, &hb).await;
+    }
+}
+
+async fn receive_loop(inner: std::sync::Weak<Inner>, mut rx: mpsc::Receiver<Chunk>) {
+    // One splitter per stream peer; datagrams share one and drop leftovers.
+    let mut streams: HashMap<(usize, Peer), FrameSplitter> = HashMap::new();
+    let mut dgram = FrameSplitter::new();
+    while let Some(chunk) = rx.recv().await {
+        let Some(inner) = inner.upgrade() else { return };
+        let splitter = if chunk.datagram {
+            &mut dgram
+        } else {
+            streams.entry((chunk.endpoint, chunk.peer)).or_default()
+        };
+        let before = splitter.skipped_bytes;
+        splitter.push(&chunk.bytes);
+        let at = inner.start.elapsed();
+        while let Pulled::Frame(slot) = splitter.pull() {
+            if let Some(v) = &inner.verifier
+                && v.check(slot.v2()).is_err()
+            {
+                continue;
+            }
+            if let Some(w) = inner.tlog.lock().expect("tlog lock").as_mut() {
+                let _ = w.write_frame(now_us(), slot.bytes());
+            }
+            let header = slot.header();
+            let Ok(msg) = slot.decode() else {
+                inner.stats.undecodable.fetch_add(1, Ordering::Relaxed);
+                continue;
+            };
+            inner.stats.frames_in.fetch_add(1, Ordering::Relaxed);
+            if let Ok(sys) = u8::try_from(header.system_id)
+                && sys != inner.own.system_id
+            {
+                inner
+                    .routes
+                    .lock()
+                    .expect("routes lock")
+                    .insert(sys, (chunk.endpoint, chunk.peer));
+            }
+            if let Peer::Udp(addr) = chunk.peer {
+                let mut peers = inner.udp_peers.lock().expect("peers lock");
+                let list = &mut peers[chunk.endpoint];
+                if !list.contains(&addr) {
+                    list.push(addr);
+                }
+            }
+            inner
+                .fleet
+                .lock()
+                .expect("fleet lock")
+                .update(&header, &msg, at);
+            let _ = inner.events.send(Inbound {
+                endpoint: chunk.endpoint,
+                header,
+                msg,
+                at,
+            });
+        }
+        if chunk.datagram {
+            splitter.discard_partial();
+        }
+        inner
+            .stats
+            .garbage_bytes
+            .fetch_add(splitter.skipped_bytes - before, Ordering::Relaxed);
+    }
+}

@@ -1,0 +1,26 @@
+//! The MAVLink layer: endpoints and routing, fleet state, mission transfer
+//! and command state machines, signing, tlog reader and writer.
+//!
+//! It knows nothing of planning (never imports `crate::hierarchy`). Protocol
+//! logic lives in I/O-free state machines ([`upload`], [`download`],
+//! [`command`]) that take a message or a tick with the current time and
+//! return messages to send; [`hub`] is the thin async part that owns the
+//! sockets and drives them. Frames are framed, checked and signed by the
+//! `mavlink` crate ([`frame`], [`signing`]).
+
+pub mod command;
+pub mod download;
+pub mod endpoint;
+pub mod fleet;
+pub mod frame;
+pub mod hub;
+pub mod settings;
+pub mod signing;
+pub mod tlog;
+pub mod transfer;
+pub mod upload;
+
+pub use frame::Msg;
+pub use hub::{Hub, HubError, Inbound, UploadOptions};
+pub use settings::LinkSettings;
+pub use transfer::{Ids, MissionError, Progress};

@@ -1,0 +1,776 @@
+//! Mission upload as an I/O-free state machine.
+//!
+//! Inputs: a received message, or a timer tick, each with the current time
+//! (a `Duration` on any monotonic clock). Outputs: messages to send, progress,
+//! and finally a result. The vehicle drives the transfer (it requests each
+//! item); we re-send MISSION_COUNT while no request comes, answer every
+//! request (duplicates and legacy MISSION_REQUEST included) with
+//! MISSION_ITEM_INT, re-send the last item while the final ACK does not come,
+//! ignore stale, foreign and other-mission-type messages, and give up after a
+//! bounded number of re-sends without progress.
+//!
+//! Depends on [`super::transfer`] and `mavlink` only.
+
+// The legacy MISSION_REQUEST / MISSION_ITEM are deprecated in MAVLink but
+// still sent by ArduPilot, so they are handled on purpose.
+#![allow(deprecated)]
+
+use std::time::Duration;
+
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::{
+    MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MavMissionResult, MavMissionType,
+};
+
+use super::frame::Msg;
+use super::settings::MissionTransferSettings;
+use super::transfer::{Ids, MissionError, MissionNack, Progress, ack, to_wire};
+use crate::mission::MissionItem;
+
+/// Where an upload stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UploadPhase {
+    /// COUNT sent, no request yet.
+    Count,
+    /// Items being requested.
+    Items,
+    /// Last item sent, waiting for MISSION_ACK.
+    Ack,
+    Finished,
+}
+
+/// The successful outcome.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UploadReport {
+    pub system_id: u8,
+    pub items: usize,
+    /// Item messages sent, re-sends included.
+    pub item_sends: usize,
+    /// Timeouts that caused a re-send.
+    pub resends: u32,
+}
+
+/// One mission upload to one vehicle.
+pub struct Upload {
+    own: Ids,
+    target: Ids,
+    mission_type: MavMissionType,
+    items: Vec<MISSION_ITEM_INT_DATA>,
+    settings: MissionTransferSettings,
+    phase: UploadPhase,
+    requested: Vec<bool>,
+    requested_count: usize,
+    last_sent: Option<Msg>,
+    deadline: Option<Duration>,
+    retries: u32,
+    item_sends: usize,
+    resends: u32,
+    outcome: Option<Result<UploadReport, MissionError>>,
+}
+
+impl Upload {
+    /// Prepares an upload of `items` (exactly as they should be stored: for
+    /// ArduPilot, home first — see [`super::transfer::with_home`]).
+    pub fn new(
+        own: Ids,
+        target: Ids,
+        items: &[MissionItem],
+        mission_type: MavMissionType,
+        settings: MissionTransferSettings,
+    ) -> Result<Self, MissionError> {
+        if items.len() >= usize::from(u16::MAX) {
+            return Err(MissionError::BadItem {
+                index: items.len(),
+                detail: "an index beyond MISSION_COUNT's 65534-item limit".into(),
+            });
+        }
+        let wire = items
+            .iter()
+            .enumerate()
+            .map(|(i, it)| to_wire(it, i as u16, target, mission_type))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            own,
+            target,
+            mission_type,
+            requested: vec![false; wire.len()],
+            items: wire,
+            settings,
+            phase: UploadPhase::Count,
+            requested_count: 0,
+            last_sent: None,
+            deadline: None,
+            retries: 0,
+            item_sends: 0,
+            resends: 0,
+            outcome: None,
+        })
+    }
+
+    /// Sends MISSION_COUNT.
+    pub fn start(&mut self, now: Duration) -> Vec<Msg> {
+        let count = Msg::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: self.items.len() as u16,
+            target_system: self.target.system_id,
+            target_component: self.target.component_id,
+            mission_type: self.mission_type,
+            opaque_id: 0,
+        });
+        self.phase = UploadPhase::Count;
+        self.send(count, now)
+    }
+
+    fn send(&mut self, msg: Msg, now: Duration) -> Vec<Msg> {
+        self.last_sent = Some(msg.clone());
+        self.deadline = Some(now + self.settings.ack_timeout());
+        vec![msg]
+    }
+
+    fn partial(&self) -> bool {
+        // Once the vehicle has asked for an item it has dropped its old
+        // mission and stores the new one as it arrives.
+        self.requested_count > 0
+    }
+
+    fn finish(&mut self, outcome: Result<UploadReport, MissionError>) {
+        self.phase = UploadPhase::Finished;
+        self.deadline = None;
+        self.outcome = Some(outcome);
+    }
+
+    /// Feeds one received message.
+    pub fn on_message(&mut self, header: &MavHeader, msg: &Msg, now: Duration) -> Vec<Msg> {
+        if self.phase == UploadPhase::Finished || !self.target.sent(header) {
+            return Vec::new();
+        }
+        let (seq, legacy) = match msg {
+            Msg::MISSION_REQUEST_INT(r)
+                if self.own.addressed_by(r.target_system, r.target_component)
+                    && r.mission_type == self.mission_type =>
+            {
+                (r.seq, false)
+            }
+            Msg::MISSION_REQUEST(r)
+                if self.own.addressed_by(r.target_system, r.target_component)
+                    && r.mission_type == self.mission_type =>
+            {
+                (r.seq, true)
+            }
+            Msg::MISSION_ACK(a)
+                if self.own.addressed_by(a.target_system, a.target_component)
+                    && a.mission_type == self.mission_type =>
+            {
+                return self.on_ack(a.mavtype);
+            }
+            _ => return Vec::new(),
+        };
+        // A legacy request is answered with MISSION_ITEM_INT all the same:
+        // ArduPilot accepts it (seen in the reference recording).
+        let _ = legacy;
+        let Some(item) = self.items.get(usize::from(seq)).cloned() else {
+            // A request beyond our count belongs to some other transfer.
+            return Vec::new();
+        };
+        let idx = usize::from(seq);
+        if !self.requested[idx] {
+            self.requested[idx] = true;
+            self.requested_count += 1;
+        }
+        self.retries = 0;
+        self.item_sends += 1;
+        self.phase = if idx + 1 == self.items.len() {
+            UploadPhase::Ack
+        } else {
+            UploadPhase::Items
+        };
+        self.send(Msg::MISSION_ITEM_INT(item), now)
+    }
+
+    fn on_ack(&mut self, result: MavMissionResult) -> Vec<Msg> {
+        match MissionNack::from_result(result) {
+            None => {
+                // An ACCEPTED before every item went out is left over from an
+                // earlier transfer.
+                let complete = self.requested_count == self.items.len();
+                if complete {
+                    self.finish(Ok(UploadReport {
+                        system_id: self.target.system_id,
+                        items: self.items.len(),
+                        item_sends: self.item_sends,
+                        resends: self.resends,
+                    }));
+                }
+            }
+            Some(nack) => {
+                let partial = self.partial();
+                self.finish(Err(MissionError::Rejected {
+                    system_id: self.target.system_id,
+                    nack,
+                    may_hold_partial: partial,
+                }));
+            }
+        }
+        Vec::new()
+    }
+
+    /// Advances time: re-sends on timeout, fails after too many.
+    pub fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
+        let Some(deadline) = self.deadline else {
+            return Vec::new();
+        };
+        if now < deadline || self.phase == UploadPhase::Finished {
+            return Vec::new();
+        }
+        if self.retries >= self.settings.retries {
+            let phase = match self.phase {
+                UploadPhase::Count => "the mission count (no item requested)",
+                UploadPhase::Items => "the item requests",
+                _ => "the final acknowledgement",
+            };
+            let partial = self.partial();
+            self.finish(Err(MissionError::Timeout {
+                system_id: self.target.system_id,
+                phase,
+                retries: self.retries,
+                timeout_s: self.settings.ack_timeout_s,
+                may_hold_partial: partial,
+            }));
+            return Vec::new();
+        }
+        self.retries += 1;
+        self.resends += 1;
+        match self.last_sent.clone() {
+            Some(m) => {
+                if matches!(m, Msg::MISSION_ITEM_INT(_)) {
+                    self.item_sends += 1;
+                }
+                self.send(m, now)
+            }
+            None => Vec::new(),
+        }
+    }
+
+    /// Abandons the transfer and tells the vehicle so.
+    pub fn cancel(&mut self) -> Vec<Msg> {
+        if self.phase == UploadPhase::Finished {
+            return Vec::new();
+        }
+        let partial = self.partial();
+        self.finish(Err(MissionError::Cancelled {
+            system_id: self.target.system_id,
+            may_hold_partial: partial,
+        }));
+        vec![ack(
+            self.target,
+            MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
+            self.mission_type,
+        )]
+    }
+
+    /// When [`Self::on_tick`] next needs calling.
+    pub fn deadline(&self) -> Option<Duration> {
+        self.deadline
+    }
+
+    pub fn phase(&self) -> UploadPhase {
+        self.phase
+    }
+
+    /// Distinct items requested so far (what a progress bar shows).
+    pub fn progress(&self) -> Progress {
+        Progress {
+            done: self.requested_count,
+            total: self.items.len(),
+        }
+    }
+
+    /// The result, once finished.
+    pub fn outcome(&self) -> Option<&Result<UploadReport, MissionError>> {
+        self.outcome.as_ref()
+    }
+
+    /// Takes the result, once finished.
+    pub fn take_outcome(&mut self) -> Option<Result<UploadReport, MissionError>> {
+        self.outcome.take()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Table-driven tests against a scripted vehicle with fake time, after
+    //! MAVSDK's mavlink_mission_transfer_client tests.
+    use super::*;
+    use mavlink::dialects::ardupilotmega::*;
+
+    const GCS: Ids = Ids::new(255, 190);
+    const VEH: Ids = Ids::new(1, 1);
+    const MT: MavMissionType = MavMissionType::MAV_MISSION_TYPE_MISSION;
+
+    fn ms(v: u64) -> Duration {
+        Duration::from_millis(v)
+    }
+
+    fn items(n: usize) -> Vec<MissionItem> {
+        (0..n)
+            .map(|i| MissionItem::waypoint(47.0 + i as f64 * 1e-4, 8.0, 20.0))
+            .collect()
+    }
+
+    fn settings() -> MissionTransferSettings {
+        MissionTransferSettings {
+            ack_timeout_s: 1.5,
+            item_timeout_s: 0.25,
+            retries: 5,
+        }
+    }
+
+    fn header(ids: Ids) -> MavHeader {
+        MavHeader {
+            system_id: u32::from(ids.system_id),
+            component_id: ids.component_id,
+            sequence: 0,
+        }
+    }
+
+    fn req_int(seq: u16) -> Msg {
+        Msg::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+            seq,
+            target_system: 255,
+            target_component: 190,
+            mission_type: MT,
+        })
+    }
+
+    fn req_legacy(seq: u16) -> Msg {
+        Msg::MISSION_REQUEST(MISSION_REQUEST_DATA {
+            seq,
+            target_system: 255,
+            target_component: 190,
+            mission_type: MT,
+        })
+    }
+
+    fn ack_msg(r: MavMissionResult) -> Msg {
+        ack(GCS, r, MT)
+    }
+
+    /// One step of a script: what the vehicle does at a time.
+    #[derive(Clone)]
+    enum Step {
+        /// Vehicle message from VEH.
+        Rx(u64, Msg),
+        /// Message from another sender.
+        RxFrom(u64, Ids, Msg),
+        Tick(u64),
+        Cancel,
+    }
+
+    fn count_of(out: &[Msg]) -> Vec<String> {
+        out.iter()
+            .map(|m| match m {
+                Msg::MISSION_COUNT(c) => format!("COUNT{}", c.count),
+                Msg::MISSION_ITEM_INT(i) => format!("ITEM{}", i.seq),
+                Msg::MISSION_ACK(a) => format!("ACK{}", a.mavtype as u32),
+                other => format!("{other:?}"),
+            })
+            .collect()
+    }
+
+    /// Runs a script, returning everything sent (as short names) and the
+    /// upload.
+    fn run(n: usize, script: &[Step]) -> (Vec<String>, Upload) {
+        let mut up = Upload::new(GCS, VEH, &items(n), MT, settings()).unwrap();
+        let mut sent = count_of(&up.start(ms(0)));
+        for step in script {
+            let out = match step {
+                Step::Rx(t, m) => up.on_message(&header(VEH), m, ms(*t)),
+                Step::RxFrom(t, ids, m) => up.on_message(&header(*ids), m, ms(*t)),
+                Step::Tick(t) => up.on_tick(ms(*t)),
+                Step::Cancel => up.cancel(),
+            };
+            sent.extend(count_of(&out));
+        }
+        (sent, up)
+    }
+
+    fn happy(n: u16) -> Vec<Step> {
+        let mut s: Vec<Step> = (0..n)
+            .map(|i| Step::Rx(10 * u64::from(i) + 10, req_int(i)))
+            .collect();
+        s.push(Step::Rx(
+            1000,
+            ack_msg(MavMissionResult::MAV_MISSION_ACCEPTED),
+        ));
+        s
+    }
+
+    #[test]
+    fn happy_path_sends_each_item_once() {
+        let (sent, up) = run(3, &happy(3));
+        assert_eq!(sent, ["COUNT3", "ITEM0", "ITEM1", "ITEM2"]);
+        let r = up.outcome().unwrap().as_ref().unwrap();
+        assert_eq!((r.items, r.item_sends, r.resends), (3, 3, 0));
+    }
+
+    /// Each case: name, item count, script, expected sends, expected outcome
+    /// (Ok or the error's Debug prefix).
+    #[test]
+    fn table_of_protocol_situations() {
+        use MavMissionResult::*;
+        use Step::*;
+        let accepted = || Rx(5000, ack_msg(MAV_MISSION_ACCEPTED));
+        type Case = (
+            &'static str,
+            usize,
+            Vec<Step>,
+            Vec<&'static str>,
+            &'static str,
+        );
+        let cases: Vec<Case> = vec![
+            (
+                "lost COUNT is re-sent after the ack timeout",
+                2,
+                vec![
+                    Tick(1499),
+                    Tick(1500),
+                    Rx(1600, req_int(0)),
+                    Rx(1700, req_int(1)),
+                    accepted(),
+                ],
+                vec!["COUNT2", "COUNT2", "ITEM0", "ITEM1"],
+                "Ok",
+            ),
+            (
+                "lost request: vehicle re-requests, we answer again",
+                2,
+                vec![
+                    Rx(10, req_int(0)),
+                    Rx(1010, req_int(0)),
+                    Rx(1020, req_int(1)),
+                    accepted(),
+                ],
+                vec!["COUNT2", "ITEM0", "ITEM0", "ITEM1"],
+                "Ok",
+            ),
+            (
+                "duplicate requests are answered each time",
+                2,
+                vec![
+                    Rx(10, req_int(0)),
+                    Rx(11, req_int(0)),
+                    Rx(12, req_int(1)),
+                    Rx(13, req_int(1)),
+                    accepted(),
+                ],
+                vec!["COUNT2", "ITEM0", "ITEM0", "ITEM1", "ITEM1"],
+                "Ok",
+            ),
+            (
+                "out-of-order requests are answered as asked",
+                3,
+                vec![
+                    Rx(10, req_int(1)),
+                    Rx(20, req_int(0)),
+                    Rx(30, req_int(2)),
+                    accepted(),
+                ],
+                vec!["COUNT3", "ITEM1", "ITEM0", "ITEM2"],
+                "Ok",
+            ),
+            (
+                "legacy MISSION_REQUEST is answered with MISSION_ITEM_INT",
+                2,
+                vec![Rx(10, req_legacy(0)), Rx(20, req_legacy(1)), accepted()],
+                vec!["COUNT2", "ITEM0", "ITEM1"],
+                "Ok",
+            ),
+            (
+                "request beyond count is ignored",
+                1,
+                vec![Rx(10, req_int(5)), Rx(20, req_int(0)), accepted()],
+                vec!["COUNT1", "ITEM0"],
+                "Ok",
+            ),
+            (
+                "stale ACCEPTED before the last item is ignored",
+                2,
+                vec![
+                    Rx(5, ack_msg(MAV_MISSION_ACCEPTED)),
+                    Rx(10, req_int(0)),
+                    Rx(11, ack_msg(MAV_MISSION_ACCEPTED)),
+                    Rx(20, req_int(1)),
+                    accepted(),
+                ],
+                vec!["COUNT2", "ITEM0", "ITEM1"],
+                "Ok",
+            ),
+            (
+                "foreign sysid and compid are ignored",
+                1,
+                vec![
+                    RxFrom(10, Ids::new(2, 1), req_int(0)),
+                    RxFrom(11, Ids::new(1, 190), req_int(0)),
+                    RxFrom(12, Ids::new(2, 1), ack_msg(MAV_MISSION_DENIED)),
+                    Rx(20, req_int(0)),
+                    accepted(),
+                ],
+                vec!["COUNT1", "ITEM0"],
+                "Ok",
+            ),
+            (
+                "request addressed to another GCS is ignored",
+                1,
+                vec![
+                    Rx(
+                        10,
+                        Msg::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                            seq: 0,
+                            target_system: 254,
+                            target_component: 190,
+                            mission_type: MT,
+                        }),
+                    ),
+                    Rx(20, req_int(0)),
+                    accepted(),
+                ],
+                vec!["COUNT1", "ITEM0"],
+                "Ok",
+            ),
+            (
+                "other mission type is ignored",
+                1,
+                vec![
+                    Rx(
+                        10,
+                        Msg::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
+                            seq: 0,
+                            target_system: 255,
+                            target_component: 190,
+                            mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
+                        }),
+                    ),
+                    Rx(
+                        11,
+                        ack(
+                            GCS,
+                            MAV_MISSION_DENIED,
+                            MavMissionType::MAV_MISSION_TYPE_FENCE,
+                        ),
+                    ),
+                    Rx(20, req_int(0)),
+                    accepted(),
+                ],
+                vec!["COUNT1", "ITEM0"],
+                "Ok",
+            ),
+            (
+                "lost final ACK: last item re-sent, vehicle acks again",
+                1,
+                vec![
+                    Rx(10, req_int(0)),
+                    Tick(1510),
+                    Rx(1520, ack_msg(MAV_MISSION_ACCEPTED)),
+                ],
+                vec!["COUNT1", "ITEM0", "ITEM0"],
+                "Ok",
+            ),
+            (
+                "empty mission completes on ACCEPTED",
+                0,
+                vec![Rx(10, ack_msg(MAV_MISSION_ACCEPTED))],
+                vec!["COUNT0"],
+                "Ok",
+            ),
+            (
+                "no answer at all: timeout after 5 re-sends, old mission kept",
+                1,
+                (1..=6).map(|k| Tick(1500 * k)).collect(),
+                vec!["COUNT1"; 6],
+                "Timeout { system_id: 1, phase: \"the mission count (no item requested)\", retries: 5, timeout_s: 1.5, may_hold_partial: false",
+            ),
+            (
+                "vehicle stops mid-upload: timeout, may hold partial",
+                3,
+                vec![
+                    Rx(10, req_int(0)),
+                    Tick(1510),
+                    Tick(3010),
+                    Tick(4510),
+                    Tick(6010),
+                    Tick(7510),
+                    Tick(9010),
+                ],
+                vec![
+                    "COUNT3", "ITEM0", "ITEM0", "ITEM0", "ITEM0", "ITEM0", "ITEM0",
+                ],
+                "Timeout { system_id: 1, phase: \"the item requests\", retries: 5, timeout_s: 1.5, may_hold_partial: true",
+            ),
+            (
+                "progress resets the retry budget",
+                3,
+                vec![
+                    Tick(1500),
+                    Tick(3000),
+                    Tick(4500),
+                    Tick(6000),
+                    Tick(7500),
+                    Rx(7600, req_int(0)),
+                    Tick(9100),
+                    Tick(10600),
+                    Tick(12100),
+                    Tick(13600),
+                    Rx(13700, req_int(1)),
+                    Rx(13710, req_int(2)),
+                    Rx(13720, ack_msg(MAV_MISSION_ACCEPTED)),
+                ],
+                vec![
+                    "COUNT3", "COUNT3", "COUNT3", "COUNT3", "COUNT3", "COUNT3", "ITEM0", "ITEM0",
+                    "ITEM0", "ITEM0", "ITEM0", "ITEM1", "ITEM2",
+                ],
+                "Ok",
+            ),
+            (
+                "cancellation tells the vehicle and fails",
+                2,
+                vec![Rx(10, req_int(0)), Cancel, Rx(20, req_int(1))],
+                vec!["COUNT2", "ITEM0", "ACK15"],
+                "Cancelled { system_id: 1, may_hold_partial: true",
+            ),
+            (
+                "NACK before any item: old mission kept",
+                2,
+                vec![Rx(10, ack_msg(MAV_MISSION_NO_SPACE))],
+                vec!["COUNT2"],
+                "Rejected { system_id: 1, nack: NoSpace, may_hold_partial: false",
+            ),
+        ];
+        for (name, n, script, want_sent, want) in cases {
+            let (sent, up) = run(n, &script);
+            assert_eq!(sent, want_sent, "{name}: sends");
+            let got = match up.outcome() {
+                Some(Ok(_)) => "Ok".to_string(),
+                Some(Err(e)) => format!("{e:?}"),
+                None => "unfinished".to_string(),
+            };
+            assert!(got.starts_with(want), "{name}: got {got}, want {want}");
+        }
+    }
+
+    #[test]
+    fn every_nack_in_the_final_ack_maps_to_a_typed_error() {
+        for v in 1..=15u32 {
+            let r: MavMissionResult = num_traits::FromPrimitive::from_u32(v).unwrap();
+            let (_, up) = run(
+                2,
+                &[
+                    Step::Rx(10, req_int(0)),
+                    Step::Rx(20, req_int(1)),
+                    Step::Rx(30, ack_msg(r)),
+                ],
+            );
+            match up.outcome() {
+                Some(Err(MissionError::Rejected {
+                    nack,
+                    may_hold_partial: true,
+                    system_id: 1,
+                })) => assert_eq!(Some(*nack), MissionNack::from_result(r)),
+                other => panic!("result {v}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn nothing_happens_after_finishing_and_ticks_before_deadline_are_quiet() {
+        let (_, mut up) = run(1, &happy(1));
+        assert!(
+            up.on_message(&header(VEH), &req_int(0), ms(2000))
+                .is_empty()
+        );
+        assert!(up.on_tick(ms(100_000)).is_empty());
+        assert!(up.cancel().is_empty());
+        assert!(up.outcome().unwrap().is_ok());
+        let mut fresh = Upload::new(GCS, VEH, &items(1), MT, settings()).unwrap();
+        fresh.start(ms(0));
+        assert!(fresh.on_tick(ms(1499)).is_empty());
+        assert_eq!(fresh.deadline(), Some(ms(1500)));
+    }
+
+    #[test]
+    fn progress_counts_distinct_items() {
+        let mut up = Upload::new(GCS, VEH, &items(4), MT, settings()).unwrap();
+        up.start(ms(0));
+        for seq in [0, 0, 1] {
+            up.on_message(&header(VEH), &req_int(seq), ms(1));
+        }
+        assert_eq!(up.progress(), Progress { done: 2, total: 4 });
+    }
+
+    /// A lossy-link system test: a scripted ArduPilot-like vehicle, both
+    /// directions dropping 30 % of messages (seeded), must still complete.
+    #[test]
+    fn lossy_link_completes_with_a_retrying_vehicle() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let n = 50usize;
+        let mut up = Upload::new(GCS, VEH, &items(n), MT, settings()).unwrap();
+        let mut to_vehicle = up.start(ms(0));
+        // The vehicle: next expected seq, time of last request, done.
+        let mut expect: Option<u16> = None;
+        let mut last_req = 0u64;
+        let mut got = vec![false; n];
+        for t in (0..600_000u64).step_by(10) {
+            let mut to_gcs = Vec::new();
+            for m in to_vehicle.drain(..) {
+                if rng.random_bool(0.3) {
+                    continue;
+                }
+                match m {
+                    Msg::MISSION_COUNT(_) => {
+                        expect = Some(0);
+                        last_req = t;
+                        to_gcs.push(req_int(0));
+                    }
+                    Msg::MISSION_ITEM_INT(i) => {
+                        if Some(i.seq) == expect {
+                            got[usize::from(i.seq)] = true;
+                            let next = i.seq + 1;
+                            last_req = t;
+                            if usize::from(next) == n {
+                                expect = None;
+                                to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_ACCEPTED));
+                            } else {
+                                expect = Some(next);
+                                to_gcs.push(req_int(next));
+                            }
+                        } else if expect.is_none() && usize::from(i.seq) + 1 == n {
+                            // Already complete: a repeated last item gets the ACK again.
+                            to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_ACCEPTED));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            // ArduPilot re-requests after 1 s of silence.
+            if let Some(e) = expect
+                && t - last_req >= 1000
+            {
+                last_req = t;
+                to_gcs.push(req_int(e));
+            }
+            for m in to_gcs {
+                if rng.random_bool(0.3) {
+                    continue;
+                }
+                to_vehicle.extend(up.on_message(&header(VEH), &m, ms(t)));
+            }
+            to_vehicle.extend(up.on_tick(ms(t)));
+            if up.outcome().is_some() {
+                break;
+            }
+        }
+        let r = up.outcome().expect("finished").as_ref().expect("success");
+        assert_eq!(r.items, n);
+        assert!(r.item_sends > n, "loss forced re-sends");
+        assert!(got.iter().all(|g| *g));
+    }
+}
