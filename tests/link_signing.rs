@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use mavdock::link::command::arm;
-use mavdock::link::frame::{Encoder, Pulled, FrameSplitter};
+use mavdock::link::frame::{Encoder, FrameSplitter, Pulled};
 use mavdock::link::signing::{Signer, Verifier, parse_key};
 use mavdock::link::{Hub, LinkSettings, Msg};
 use mavlink::dialects::ardupilotmega::*;
@@ -56,10 +56,15 @@ async fn signed_exchange_works_and_unsigned_frames_are_rejected() {
             .await
             .unwrap();
     }
-    hub.wait_for_vehicle(1, Duration::from_secs(5)).await.unwrap();
+    hub.wait_for_vehicle(1, Duration::from_secs(5))
+        .await
+        .unwrap();
     tokio::time::sleep(Duration::from_millis(100)).await;
     assert!(hub.vehicle(2).is_none(), "unsigned vehicle must be dropped");
-    assert!(hub.vehicle(3).is_none(), "wrongly signed vehicle must be dropped");
+    assert!(
+        hub.vehicle(3).is_none(),
+        "wrongly signed vehicle must be dropped"
+    );
     assert_eq!(hub.signing_dropped(), (3, 3));
 
     // The signed vehicle answers the hub's command with a signed ACK; every
@@ -88,16 +93,19 @@ async fn signed_exchange_works_and_unsigned_frames_are_rejected() {
                 }
             }
             split.discard_partial();
-            for r in replies {
+            if let Some(r) = replies.first() {
                 signed
-                    .send_to(enc_signed.encode(&r).raw_bytes(), from)
+                    .send_to(enc_signed.encode(r).raw_bytes(), from)
                     .await
                     .unwrap();
                 return verified;
             }
         }
     });
-    let ok = hub.command(1, arm(true)).await.expect("signed command round trip");
+    let ok = hub
+        .command(1, arm(true))
+        .await
+        .expect("signed command round trip");
     assert_eq!(ok.attempts, 1);
     let verified = vehicle.await.unwrap();
     assert!(verified >= 1);

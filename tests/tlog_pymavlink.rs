@@ -120,7 +120,12 @@ fn messages(n: u32) -> Vec<(u64, MavHeader, MavlinkVersion, Msg)> {
                     time_boot_ms: i,
                 }),
             };
-            (1_700_000_000_000_000 + u64::from(i) * 1_000 + 1, header, version, msg)
+            (
+                1_700_000_000_000_000 + u64::from(i) * 1_000 + 1,
+                header,
+                version,
+                msg,
+            )
         })
         .collect()
 }
@@ -164,11 +169,18 @@ fn pymavlink_reads_a_mavdock_tlog_with_the_same_count_and_contents() {
         .collect();
     assert_eq!(lines.len(), msgs.len(), "pymavlink saw a different count");
     for (i, (line, (t, h, v, m))) in lines.iter().zip(&msgs).enumerate() {
-        assert!(line.get("bad").is_none(), "record {i}: pymavlink says BAD_DATA");
+        assert!(
+            line.get("bad").is_none(),
+            "record {i}: pymavlink says BAD_DATA"
+        );
         let t_py = line["t_us"].as_u64().unwrap();
         // pymavlink keeps the timestamp as a float of seconds.
         assert!(t_py.abs_diff(*t) <= 2, "record {i}: time {t_py} vs {t}");
-        assert_eq!(line["id"].as_u64().unwrap(), u64::from(m_id(m)), "record {i}");
+        assert_eq!(
+            line["id"].as_u64().unwrap(),
+            u64::from(m_id(m)),
+            "record {i}"
+        );
         assert_eq!(line["sys"].as_u64().unwrap(), u64::from(h.system_id));
         assert_eq!(line["comp"].as_u64().unwrap(), u64::from(h.component_id));
         assert_eq!(line["seq"].as_u64().unwrap(), u64::from(h.sequence));
@@ -176,7 +188,11 @@ fn pymavlink_reads_a_mavdock_tlog_with_the_same_count_and_contents() {
             .iter()
             .map(|b| format!("{b:02x}"))
             .collect();
-        assert_eq!(line["hex"].as_str().unwrap(), hex, "record {i}: frame bytes");
+        assert_eq!(
+            line["hex"].as_str().unwrap(),
+            hex,
+            "record {i}: frame bytes"
+        );
     }
 
     // mavlogdump.py (the tool MAVProxy users read logs with) prints one line
@@ -188,7 +204,11 @@ fn pymavlink_reads_a_mavdock_tlog_with_the_same_count_and_contents() {
         .arg(&path)
         .output()
         .expect("run mavlogdump.py");
-    assert!(dump.status.success(), "{}", String::from_utf8_lossy(&dump.stderr));
+    assert!(
+        dump.status.success(),
+        "{}",
+        String::from_utf8_lossy(&dump.stderr)
+    );
     let text = String::from_utf8_lossy(&dump.stdout);
     let n = text.lines().filter(|l| !l.trim().is_empty()).count();
     assert_eq!(n, msgs.len(), "mavlogdump.py line count");

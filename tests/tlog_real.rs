@@ -7,24 +7,25 @@ use std::path::Path;
 
 use std::time::Duration;
 
+use mavdock::link::Msg;
 use mavdock::link::download::Download;
 use mavdock::link::settings::MissionTransferSettings;
 use mavdock::link::tlog::{TlogEvent, TlogReader};
 use mavdock::link::transfer::{Ids, from_wire};
 use mavdock::link::upload::Upload;
-use mavdock::link::Msg;
 use mavdock::mission::MissionItem;
 use mavlink::dialects::ardupilotmega::{MISSION_ITEM_INT_DATA, MavMissionType};
 use mavlink::{MavHeader, Message};
 
 fn recording() -> std::path::PathBuf {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/arducopter_single_flight.tlog");
+    let p =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/arducopter_single_flight.tlog");
     let p = if p.exists() {
         p
     } else {
         // Worktrees sit one level deeper than a clone (/work/wt/NAME).
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/arducopter_single_flight.tlog")
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/data/arducopter_single_flight.tlog")
     };
     assert!(
         p.exists(),
@@ -50,7 +51,11 @@ fn reads_every_frame_of_the_arducopter_recording() {
                     *by_name.entry(m.message_name()).or_default() += 1;
                 }
             }
-            TlogEvent::Skipped { offset, len, reason } => {
+            TlogEvent::Skipped {
+                offset,
+                len,
+                reason,
+            } => {
                 panic!("skipped {len} bytes at {offset} ({reason:?})")
             }
         }
@@ -59,8 +64,14 @@ fn reads_every_frame_of_the_arducopter_recording() {
     assert_eq!(records, 18_711);
     assert_eq!(s.skipped_bytes, 0);
     assert_eq!(s.undecodable, 0);
-    assert_eq!(by_name["MISSION_COUNT"], 2, "one upload, one download answer");
-    assert_eq!(by_name["MISSION_REQUEST"], 8, "ArduPilot asks with the legacy request");
+    assert_eq!(
+        by_name["MISSION_COUNT"], 2,
+        "one upload, one download answer"
+    );
+    assert_eq!(
+        by_name["MISSION_REQUEST"], 8,
+        "ArduPilot asks with the legacy request"
+    );
     assert_eq!(by_name["MISSION_ITEM_REACHED"], 7);
 }
 
@@ -119,7 +130,10 @@ fn recorded_upload_replays_through_the_upload_state_machine() {
                 panic!("unexpected {out:?}")
             };
             let theirs = &sent_items[usize::from(mine.seq)];
-            assert_eq!((mine.x, mine.y, mine.command, mine.frame), (theirs.x, theirs.y, theirs.command, theirs.frame));
+            assert_eq!(
+                (mine.x, mine.y, mine.command, mine.frame),
+                (theirs.x, theirs.y, theirs.command, theirs.frame)
+            );
             answered += 1;
         }
         if up.outcome().is_some() {
@@ -158,7 +172,10 @@ fn recorded_download_replays_through_the_download_state_machine() {
     let items = d.take_outcome().expect("finished").expect("downloaded");
     assert_eq!(items.len(), 8);
     let home = &items[0];
-    assert!(home.x != 0.0 && home.y != 0.0, "item 0 is the real home: {home:?}");
+    assert!(
+        home.x != 0.0 && home.y != 0.0,
+        "item 0 is the real home: {home:?}"
+    );
     assert_eq!(items[1].command, 178, "DO_CHANGE_SPEED");
     assert!(items[2..].iter().all(|i| i.command == 16 && i.frame == 3));
 }

@@ -34,6 +34,10 @@ pub enum CommandError {
         command: MavCmd,
         attempts: u32,
     },
+    #[error(
+        "cannot send {command:?}: vehicle {system_id} is not known on any endpoint, or the link closed"
+    )]
+    NotConnected { system_id: u8, command: MavCmd },
     #[error("{command:?} to vehicle {system_id} cancelled")]
     Cancelled { system_id: u8, command: MavCmd },
     #[error("unknown flight mode {name:?} for {autopilot}; known: {known}")]
@@ -48,7 +52,7 @@ impl Coded for CommandError {
     fn exit_code(&self) -> u8 {
         match self {
             Self::Refused { .. } => exit::REJECTED,
-            Self::Timeout { .. } => exit::LINK,
+            Self::Timeout { .. } | Self::NotConnected { .. } => exit::LINK,
             Self::Cancelled { .. } => exit::FAILURE,
             Self::UnknownMode { .. } => exit::BAD_INPUT,
         }

@@ -504,13 +504,7 @@ impl Hub {
             .await
         {
             Ok(()) => {}
-            Err(_) => {
-                return Err(CommandError::Timeout {
-                    system_id,
-                    command,
-                    attempts: 0,
-                });
-            }
+            Err(_) => return Err(CommandError::NotConnected { system_id, command }),
         }
         c.take_outcome()
             .unwrap_or(Err(CommandError::Cancelled { system_id, command }))
