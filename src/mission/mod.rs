@@ -88,10 +88,9 @@ pub enum MissionFileError {
 
 impl Coded for MissionFileError {
     fn exit_code(&self) -> u8 {
-        match self {
-            Self::Io { .. } => exit::FAILURE,
-            _ => exit::BAD_INPUT,
-        }
+        // A missing or unreadable mission file is bad input too.
+        let _ = self;
+        exit::BAD_INPUT
     }
 }
 
