@@ -124,6 +124,30 @@ impl Default for UploadOptions {
     }
 }
 
+/// Uploads running concurrently to many vehicles, each with its own
+/// progress channel (for one progress bar per vehicle).
+pub struct FleetUpload {
+    /// Per system id: items handed over so far.
+    pub progress: std::collections::BTreeMap<u8, watch::Receiver<Progress>>,
+    tasks: tokio::task::JoinSet<(u8, Result<UploadReport, MissionError>)>,
+}
+
+impl FleetUpload {
+    /// Waits for every upload; results sorted by system id.
+    pub async fn finish(mut self) -> Vec<(u8, Result<UploadReport, MissionError>)> {
+        let mut out = Vec::new();
+        while let Some(r) = self.tasks.join_next().await {
+            match r {
+                Ok(v) => out.push(v),
+                // A panicked upload task is a bug; surface it as such.
+                Err(e) => std::panic::resume_unwind(e.into_panic()),
+            }
+        }
+        out.sort_by_key(|(id, _)| *id);
+        out
+    }
+}
+
 /// The common shape of the protocol state machines, for one driver loop.
 trait Machine {
     fn on_message(&mut self, header: &MavHeader, msg: &Msg, now: Duration) -> Vec<Msg>;
@@ -436,6 +460,25 @@ impl Hub {
             )?;
         }
         Ok(report)
+    }
+
+    /// Starts uploads of one mission per vehicle, all at once.
+    pub fn upload_fleet(&self, jobs: Vec<(u8, Mission)>, options: UploadOptions) -> FleetUpload {
+        let mut progress = std::collections::BTreeMap::new();
+        let mut tasks = tokio::task::JoinSet::new();
+        for (system_id, mission) in jobs {
+            let (tx, rx) = watch::channel(Progress {
+                done: 0,
+                total: mission.items.len(),
+            });
+            progress.insert(system_id, rx);
+            let hub = self.clone();
+            tasks.spawn(async move {
+                let r = hub.upload(system_id, &mission, options, Some(&tx)).await;
+                (system_id, r)
+            });
+        }
+        FleetUpload { progress, tasks }
     }
 
     async fn download_raw(

@@ -21,6 +21,6 @@ pub mod transfer;
 pub mod upload;
 
 pub use frame::Msg;
-pub use hub::{Hub, HubError, Inbound, UploadOptions};
+pub use hub::{FleetUpload, Hub, HubError, Inbound, UploadOptions};
 pub use settings::LinkSettings;
 pub use transfer::{Ids, MissionError, Progress};
