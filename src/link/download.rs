@@ -303,6 +303,7 @@ mod tests {
             ack_timeout_s: 1.5,
             item_timeout_s: 0.25,
             retries: 3,
+            upload_attempts: 1,
         };
         let mut d = Download::new(GCS, VEH, MT, settings);
         let mut sent = names(&d.start(ms(0)));

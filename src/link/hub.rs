@@ -27,7 +27,7 @@ use super::frame::{Encoder, FrameSplitter, Msg, Pulled};
 use super::settings::{LinkSettings, SettingsError};
 use super::signing::{Signer, Verifier};
 use super::tlog::{TlogError, TlogWriter, now_us};
-use super::transfer::{Ids, MissionError, Progress, split_home, verify, with_home};
+use super::transfer::{Ids, MissionError, MissionNack, Progress, split_home, verify, with_home};
 use super::upload::{Upload, UploadReport};
 use crate::exit::{self, Coded};
 use crate::mission::Mission;
@@ -435,31 +435,71 @@ impl Hub {
             .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
         let target = Ids::new(system_id, vehicle.component_id);
         let stored = with_home(&mission.items, autopilot, mission.home);
-        let mut up = Upload::new(
-            self.inner.own,
-            target,
-            &stored,
-            options.mission_type,
-            self.inner.settings.mission.clone(),
-        )?;
-        self.drive(system_id, &mut up, |m, now| m.start(now), progress)
-            .await?;
-        let report = up
-            .take_outcome()
-            .unwrap_or(Err(MissionError::LinkClosed { system_id }))?;
-        if options.verify {
-            let got = self
-                .download_raw(system_id, target, options.mission_type, None)
-                .await?;
-            // ArduPilot stores its own home as item 0: compare the rest.
-            let skip = usize::from(super::transfer::home_is_item_zero(autopilot));
-            verify(
-                system_id,
-                &stored[skip.min(stored.len())..],
-                &got[skip.min(got.len())..],
+        // ArduPilot stores its own home as item 0: compare the rest.
+        let skip = usize::from(super::transfer::home_is_item_zero(autopilot)).min(stored.len());
+        let attempts = self.inner.settings.mission.upload_attempts.max(1);
+        let mut attempt = 0;
+        loop {
+            attempt += 1;
+            let mut up = Upload::new(
+                self.inner.own,
+                target,
+                &stored,
+                options.mission_type,
+                self.inner.settings.mission.clone(),
             )?;
+            self.drive(system_id, &mut up, |m, now| m.start(now), progress)
+                .await?;
+            let outcome = up
+                .take_outcome()
+                .unwrap_or(Err(MissionError::LinkClosed { system_id }));
+            let last = attempt >= attempts;
+            let mut report = match outcome {
+                Ok(r) => r,
+                Err(e @ MissionError::Timeout { .. }) if up.all_items_sent() => {
+                    // Every item went out but the final ACK never came: it
+                    // may just have been lost (ArduPilot does not repeat it).
+                    // The vehicle's own copy decides.
+                    let got = self
+                        .download_raw(system_id, target, options.mission_type, None)
+                        .await;
+                    match got {
+                        Ok(got)
+                            if verify(
+                                system_id,
+                                &stored[skip..],
+                                got.get(skip..).unwrap_or(&[]),
+                            )
+                            .is_ok() =>
+                        {
+                            UploadReport {
+                                system_id,
+                                items: stored.len(),
+                                item_sends: 0,
+                                resends: 0,
+                                confirmed_by_download: true,
+                                attempts: attempt,
+                            }
+                        }
+                        _ if !last => continue,
+                        _ => return Err(e),
+                    }
+                }
+                Err(MissionError::Rejected {
+                    nack: MissionNack::OperationCancelled | MissionNack::InvalidSequence,
+                    ..
+                }) if !last => continue,
+                Err(e) => return Err(e),
+            };
+            report.attempts = attempt;
+            if options.verify && !report.confirmed_by_download {
+                let got = self
+                    .download_raw(system_id, target, options.mission_type, None)
+                    .await?;
+                verify(system_id, &stored[skip..], got.get(skip..).unwrap_or(&[]))?;
+            }
+            return Ok(report);
         }
-        Ok(report)
     }
 
     /// Starts uploads of one mission per vehicle, all at once.

@@ -40,6 +40,10 @@ pub struct MissionTransferSettings {
     pub item_timeout_s: f64,
     /// Re-sends without progress before giving up (QGroundControl: 5).
     pub retries: u32,
+    /// Whole-upload attempts when the vehicle cancels the transfer (its own
+    /// timeout, e.g. ArduPilot's 8 s) or a lost final ACK cannot be
+    /// confirmed by downloading the mission. 1 = no second attempt.
+    pub upload_attempts: u32,
 }
 
 impl Default for MissionTransferSettings {
@@ -48,6 +52,7 @@ impl Default for MissionTransferSettings {
             ack_timeout_s: 1.5,
             item_timeout_s: 0.25,
             retries: 5,
+            upload_attempts: 3,
         }
     }
 }
@@ -164,6 +169,12 @@ impl LinkSettings {
         positive("mission.ack_timeout_s", self.mission.ack_timeout_s)?;
         positive("mission.item_timeout_s", self.mission.item_timeout_s)?;
         positive("command.ack_timeout_s", self.command.ack_timeout_s)?;
+        if self.mission.upload_attempts == 0 {
+            return Err(SettingsError {
+                field: "mission.upload_attempts".into(),
+                detail: "must be >= 1, got 0".into(),
+            });
+        }
         positive(
             "command.in_progress_timeout_s",
             self.command.in_progress_timeout_s,

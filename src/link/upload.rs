@@ -48,6 +48,11 @@ pub struct UploadReport {
     pub item_sends: usize,
     /// Timeouts that caused a re-send.
     pub resends: u32,
+    /// The final ACK never came but a download showed the vehicle holds
+    /// exactly this mission (set by the hub, never by the state machine).
+    pub confirmed_by_download: bool,
+    /// Whole-upload attempts used (set by the hub; 1 here).
+    pub attempts: u32,
 }
 
 /// One mission upload to one vehicle.
@@ -65,6 +70,10 @@ pub struct Upload {
     retries: u32,
     item_sends: usize,
     resends: u32,
+    /// An INVALID_SEQUENCE refusal seen since the last request: ArduPilot
+    /// sends it for a duplicate item and keeps the upload going, so it is
+    /// final only if the vehicle then stops asking.
+    pending_nack: Option<MissionNack>,
     outcome: Option<Result<UploadReport, MissionError>>,
 }
 
@@ -103,6 +112,7 @@ impl Upload {
             retries: 0,
             item_sends: 0,
             resends: 0,
+            pending_nack: None,
             outcome: None,
         })
     }
@@ -160,7 +170,7 @@ impl Upload {
                 if self.own.addressed_by(a.target_system, a.target_component)
                     && a.mission_type == self.mission_type =>
             {
-                return self.on_ack(a.mavtype);
+                return self.on_ack(a.mavtype, now);
             }
             _ => return Vec::new(),
         };
@@ -177,6 +187,7 @@ impl Upload {
             self.requested_count += 1;
         }
         self.retries = 0;
+        self.pending_nack = None;
         self.item_sends += 1;
         self.phase = if idx + 1 == self.items.len() {
             UploadPhase::Ack
@@ -186,7 +197,7 @@ impl Upload {
         self.send(Msg::MISSION_ITEM_INT(item), now)
     }
 
-    fn on_ack(&mut self, result: MavMissionResult) -> Vec<Msg> {
+    fn on_ack(&mut self, result: MavMissionResult, now: Duration) -> Vec<Msg> {
         match MissionNack::from_result(result) {
             None => {
                 // An ACCEPTED before every item went out is left over from an
@@ -198,8 +209,16 @@ impl Upload {
                         items: self.items.len(),
                         item_sends: self.item_sends,
                         resends: self.resends,
+                        confirmed_by_download: false,
+                        attempts: 1,
                     }));
                 }
+            }
+            Some(MissionNack::InvalidSequence) if self.requested_count > 0 => {
+                // Not final while the vehicle keeps requesting; give it the
+                // usual time to do so.
+                self.pending_nack = Some(MissionNack::InvalidSequence);
+                self.deadline = Some(now + self.settings.ack_timeout());
             }
             Some(nack) => {
                 let partial = self.partial();
@@ -222,12 +241,20 @@ impl Upload {
             return Vec::new();
         }
         if self.retries >= self.settings.retries {
+            let partial = self.partial();
+            if let Some(nack) = self.pending_nack.take() {
+                self.finish(Err(MissionError::Rejected {
+                    system_id: self.target.system_id,
+                    nack,
+                    may_hold_partial: partial,
+                }));
+                return Vec::new();
+            }
             let phase = match self.phase {
                 UploadPhase::Count => "the mission count (no item requested)",
                 UploadPhase::Items => "the item requests",
                 _ => "the final acknowledgement",
             };
-            let partial = self.partial();
             self.finish(Err(MissionError::Timeout {
                 system_id: self.target.system_id,
                 phase,
@@ -265,6 +292,12 @@ impl Upload {
             MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
             self.mission_type,
         )]
+    }
+
+    /// Whether every item has been requested at least once (so a missing
+    /// final ACK may just have been lost).
+    pub fn all_items_sent(&self) -> bool {
+        self.requested_count == self.items.len()
     }
 
     /// When [`Self::on_tick`] next needs calling.
@@ -321,6 +354,7 @@ mod tests {
             ack_timeout_s: 1.5,
             item_timeout_s: 0.25,
             retries: 5,
+            upload_attempts: 1,
         }
     }
 
@@ -637,6 +671,37 @@ mod tests {
                 "Cancelled { system_id: 1, may_hold_partial: true",
             ),
             (
+                "INVALID_SEQUENCE for a duplicate item is not final (ArduPilot)",
+                2,
+                vec![
+                    Rx(10, req_int(0)),
+                    Tick(1510),
+                    Rx(1520, ack_msg(MAV_MISSION_INVALID_SEQUENCE)),
+                    Rx(1530, req_int(1)),
+                    accepted(),
+                ],
+                vec!["COUNT2", "ITEM0", "ITEM0", "ITEM1"],
+                "Ok",
+            ),
+            (
+                "INVALID_SEQUENCE followed by silence is a typed refusal",
+                2,
+                vec![
+                    Rx(10, req_int(0)),
+                    Rx(20, ack_msg(MAV_MISSION_INVALID_SEQUENCE)),
+                    Tick(1520),
+                    Tick(3020),
+                    Tick(4520),
+                    Tick(6020),
+                    Tick(7520),
+                    Tick(9020),
+                ],
+                vec![
+                    "COUNT2", "ITEM0", "ITEM0", "ITEM0", "ITEM0", "ITEM0", "ITEM0",
+                ],
+                "Rejected { system_id: 1, nack: InvalidSequence, may_hold_partial: true",
+            ),
+            (
                 "NACK before any item: old mission kept",
                 2,
                 vec![Rx(10, ack_msg(MAV_MISSION_NO_SPACE))],
@@ -660,14 +725,14 @@ mod tests {
     fn every_nack_in_the_final_ack_maps_to_a_typed_error() {
         for v in 1..=15u32 {
             let r: MavMissionResult = num_traits::FromPrimitive::from_u32(v).unwrap();
-            let (_, up) = run(
-                2,
-                &[
-                    Step::Rx(10, req_int(0)),
-                    Step::Rx(20, req_int(1)),
-                    Step::Rx(30, ack_msg(r)),
-                ],
-            );
+            let mut script = vec![
+                Step::Rx(10, req_int(0)),
+                Step::Rx(20, req_int(1)),
+                Step::Rx(30, ack_msg(r)),
+            ];
+            // INVALID_SEQUENCE becomes final once the vehicle stops asking.
+            script.extend((1..=6).map(|k| Step::Tick(30 + 1500 * k)));
+            let (_, up) = run(2, &script);
             match up.outcome() {
                 Some(Err(MissionError::Rejected {
                     nack,
