@@ -19,7 +19,9 @@ use mavlink::dialects::ardupilotmega::{
 use mavlink::{MavHeader, Message};
 use tokio::sync::{broadcast, mpsc, watch};
 
-use super::command::{CommandError, CommandExchange, CommandOk, CommandSpec};
+use super::command::{
+    CommandError, CommandExchange, CommandOk, CommandSpec, ModeFamily, mode_number, set_mode,
+};
 use super::download::Download;
 use super::endpoint::{self, Chunk, EndpointError, EndpointSpec, Opened, Peer};
 use super::fleet::{Fleet, VehicleState, VehicleView};
@@ -591,6 +593,18 @@ impl Hub {
         }
         c.take_outcome()
             .unwrap_or(Err(CommandError::Cancelled { system_id, command }))
+    }
+
+    /// Sets a flight mode by name ("GUIDED", "AUTO", "AUTO.MISSION"...),
+    /// with the mode numbers of the vehicle's autopilot (PX4 if its
+    /// HEARTBEAT says so, else ArduCopter).
+    pub async fn set_mode(&self, system_id: u8, name: &str) -> Result<CommandOk, CommandError> {
+        let family = match self.vehicle(system_id).and_then(|v| v.heartbeat) {
+            Some(h) if h.autopilot == MavAutopilot::MAV_AUTOPILOT_PX4 => ModeFamily::Px4,
+            _ => ModeFamily::ArduCopter,
+        };
+        let number = mode_number(family, name)?;
+        self.command(system_id, set_mode(number)).await
     }
 
     /// Requests the configured message rates from one vehicle.
