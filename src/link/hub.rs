@@ -82,6 +82,9 @@ pub struct HubStats {
     pub undecodable: AtomicU64,
 }
 
+/// System id → (subscription id, sender) of its protocol drivers.
+type VehicleSubs = HashMap<u8, Vec<(u64, mpsc::UnboundedSender<Inbound>)>>;
+
 struct Inner {
     own: Ids,
     settings: LinkSettings,
@@ -96,7 +99,32 @@ struct Inner {
     tlog: Mutex<Option<TlogWriter<std::fs::File>>>,
     verifier: Option<Verifier>,
     events: broadcast::Sender<Inbound>,
+    /// Per system id: the protocol drivers waiting for its frames. Frames
+    /// go only to their own vehicle's drivers, so many parallel transfers
+    /// cost O(vehicles), not O(vehicles²) as with one broadcast.
+    by_vehicle: Mutex<VehicleSubs>,
+    next_sub: AtomicU64,
     stats: HubStats,
+}
+
+/// Frames of one vehicle, for one protocol driver; unregisters on drop.
+struct VehicleSubscription {
+    inner: Arc<Inner>,
+    system_id: u8,
+    id: u64,
+    rx: mpsc::UnboundedReceiver<Inbound>,
+}
+
+impl Drop for VehicleSubscription {
+    fn drop(&mut self) {
+        let mut subs = self.inner.by_vehicle.lock().expect("subs lock");
+        if let Some(list) = subs.get_mut(&self.system_id) {
+            list.retain(|(id, _)| *id != self.id);
+            if list.is_empty() {
+                subs.remove(&self.system_id);
+            }
+        }
+    }
 }
 
 /// A handle on the running link; cheap to clone.
@@ -246,6 +274,8 @@ impl Hub {
             tlog: Mutex::new(None),
             verifier: key.map(Verifier::new),
             events,
+            by_vehicle: Mutex::new(HashMap::new()),
+            next_sub: AtomicU64::new(0),
             stats: HubStats::default(),
             settings,
         });
@@ -289,6 +319,24 @@ impl Hub {
     /// Every received frame from now on.
     pub fn subscribe(&self) -> broadcast::Receiver<Inbound> {
         self.inner.events.subscribe()
+    }
+
+    fn subscribe_vehicle(&self, system_id: u8) -> VehicleSubscription {
+        let (tx, rx) = mpsc::unbounded_channel();
+        let id = self.inner.next_sub.fetch_add(1, Ordering::Relaxed);
+        self.inner
+            .by_vehicle
+            .lock()
+            .expect("subs lock")
+            .entry(system_id)
+            .or_default()
+            .push((id, tx));
+        VehicleSubscription {
+            inner: self.inner.clone(),
+            system_id,
+            id,
+            rx,
+        }
     }
 
     pub fn fleet_view(&self) -> Vec<VehicleView> {
@@ -383,27 +431,21 @@ impl Hub {
         progress: Option<&watch::Sender<Progress>>,
     ) -> Result<(), MissionError> {
         // Subscribe before the first send so no reply can slip past.
-        let mut rx = self.subscribe();
+        let mut sub = self.subscribe_vehicle(system_id);
         let first = start(machine, self.now());
         for m in &first {
             if !self.send_to(system_id, m).await {
                 return Err(MissionError::UnknownVehicle { system_id });
             }
         }
-        let sysid = u32::from(system_id);
         while !machine.finished() {
             let out = match machine.deadline() {
                 Some(d) => {
                     let wake = tokio::time::Instant::from_std(self.inner.start + d);
-                    match tokio::time::timeout_at(wake, rx.recv()).await {
+                    match tokio::time::timeout_at(wake, sub.rx.recv()).await {
                         Err(_) => machine.on_tick(self.now()),
-                        Ok(Ok(ib)) if ib.header.system_id == sysid => {
-                            machine.on_message(&ib.header, &ib.msg, ib.at)
-                        }
-                        Ok(Ok(_)) | Ok(Err(broadcast::error::RecvError::Lagged(_))) => Vec::new(),
-                        Ok(Err(broadcast::error::RecvError::Closed)) => {
-                            return Err(MissionError::LinkClosed { system_id });
-                        }
+                        Ok(Some(ib)) => machine.on_message(&ib.header, &ib.msg, ib.at),
+                        Ok(None) => return Err(MissionError::LinkClosed { system_id }),
                     }
                 }
                 None => break,
@@ -725,12 +767,22 @@ async fn receive_loop(inner: std::sync::Weak<Inner>, mut rx: mpsc::Receiver<Chun
                 .lock()
                 .expect("fleet lock")
                 .update(&header, &msg, at);
-            let _ = inner.events.send(Inbound {
+            let ib = Inbound {
                 endpoint: chunk.endpoint,
                 header,
                 msg,
                 at,
-            });
+            };
+            if let Ok(sys) = u8::try_from(header.system_id)
+                && let Some(list) = inner.by_vehicle.lock().expect("subs lock").get(&sys)
+            {
+                for (_, tx) in list {
+                    let _ = tx.send(ib.clone());
+                }
+            }
+            if inner.events.receiver_count() > 0 {
+                let _ = inner.events.send(ib);
+            }
         }
         if chunk.datagram {
             splitter.discard_partial();
