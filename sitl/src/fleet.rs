@@ -1,0 +1,526 @@
+//! The running fleet: one UDP socket per vehicle on 127.0.0.1, one shared
+//! simulation clock, link faults, ground truth. The only module with tokio,
+//! sockets and the wall clock.
+//!
+//! One simulation task owns the [`World`] (behind a mutex so the [`Fleet`]
+//! handle can read truth and inject faults) and steps every vehicle on the
+//! same fixed physics step; simulation time follows the wall clock times the
+//! speed-up. One receive task per socket forwards datagrams to it.
+
+use std::net::{Ipv4Addr, SocketAddr};
+use std::path::Path;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::error::MessageReadError;
+use mavlink::{MavHeader, MavlinkReader};
+use tokio::net::UdpSocket;
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+
+use crate::config::{ConfigError, FleetConfig};
+use crate::faults::{FaultyLink, LinkFaults};
+use crate::geo::LocalFrame;
+use crate::mission::Peer;
+use crate::truth;
+use crate::vehicle::{Vehicle, VehicleParams, VehicleTruth};
+
+/// Errors of the running fleet.
+#[derive(Debug, thiserror::Error)]
+pub enum FleetError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("cannot bind UDP {addr} for sysid {sysid}: {source}")]
+    Bind {
+        sysid: u8,
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("no vehicle with sysid {0} in the fleet")]
+    UnknownSysid(u8),
+    #[error("cannot write ground truth to {path}: {source}")]
+    Truth {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("simulation task failed: {0}")]
+    Task(String),
+}
+
+/// Where a vehicle listens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VehicleInfo {
+    pub sysid: u8,
+    pub addr: SocketAddr,
+}
+
+/// Largest number of learned peer addresses kept per vehicle.
+const MAX_PEERS: usize = 8;
+/// Most physics steps run between two looks at the inbox (keeps replies prompt
+/// when the machine cannot keep up with the speed-up).
+const MAX_STEPS_PER_BATCH: u32 = 100;
+
+type Datagram = (SocketAddr, Vec<u8>);
+
+struct SimVehicle {
+    v: Vehicle,
+    socket: Arc<UdpSocket>,
+    gcs: Option<SocketAddr>,
+    /// Addresses that sent to this vehicle, with the system id last seen from each.
+    peers: Vec<(SocketAddr, Option<u8>)>,
+    uplink: FaultyLink<Datagram>,
+    downlink: FaultyLink<(Option<u8>, Vec<u8>)>,
+    silent: bool,
+    silent_at_us: Option<u64>,
+    seq: u8,
+}
+
+/// The whole simulated state: vehicles, clock, truth history.
+pub struct World {
+    time_us: u64,
+    step_us: u64,
+    epoch_unix_us: u64,
+    vehicles: Vec<SimVehicle>,
+    truth_every: u64,
+    steps: u64,
+    history: Vec<VehicleTruth>,
+}
+
+/// Derives independent seeds from the fleet seed (SplitMix64 finaliser).
+pub fn derive_seed(seed: u64, sysid: u8, stream: u64) -> u64 {
+    let mut z = seed ^ (u64::from(sysid) << 32) ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Builds the vehicles of a configuration (shared by the fleet and the benches).
+pub fn build_vehicles(cfg: &FleetConfig) -> Vec<Vehicle> {
+    let frame = LocalFrame::new(cfg.origin);
+    let tele_us = (1e6 / cfg.telemetry_hz).round() as u64;
+    cfg.vehicles
+        .iter()
+        .map(|vc| {
+            let p = VehicleParams {
+                sysid: vc.sysid,
+                limits: vc.limits.unwrap_or(cfg.limits),
+                wind: cfg.wind,
+                gps_noise: cfg.gps_noise,
+                gps_fix_s: cfg.gps_fix_s,
+                disarm_delay_s: cfg.disarm_delay_s,
+                legacy_mission_request: cfg.legacy_mission_request,
+                telemetry_interval_us: tele_us,
+                seed: derive_seed(cfg.seed, vc.sysid, 1),
+            };
+            let mut v = Vehicle::new(
+                p,
+                frame,
+                [vc.start_enu_m[0], vc.start_enu_m[1], vc.start_alt_m],
+            );
+            if !vc.mission.is_empty() {
+                v.preload_mission(vc.mission.clone(), vc.start_mission);
+            }
+            v
+        })
+        .collect()
+}
+
+/// Encodes one message as a MAVLink 2 frame from (`sysid`, component 1).
+pub fn encode(sysid: u8, seq: &mut u8, msg: &MavMessage, buf: &mut Vec<u8>) {
+    let header = MavHeader {
+        system_id: u32::from(sysid),
+        component_id: 1,
+        sequence: *seq,
+    };
+    *seq = seq.wrapping_add(1);
+    // Writing into a Vec cannot fail.
+    let _ = mavlink::write_v2_msg(buf, header, msg);
+}
+
+impl SimVehicle {
+    /// Encodes the outbox into the downlink and sends whatever is due.
+    fn flush(&mut self, now_us: u64, epoch_unix_us: u64) {
+        let sysid = self.v.sysid();
+        let mut msgs: Vec<MavMessage> = self.v.drain_outbox().collect();
+        for m in &mut msgs {
+            if let MavMessage::SYSTEM_TIME(t) = m {
+                t.time_unix_usec = epoch_unix_us + now_us;
+            }
+        }
+        if !self.silent {
+            for m in &msgs {
+                let mut buf = Vec::with_capacity(64);
+                encode(sysid, &mut self.seq, m, &mut buf);
+                // Replies addressed to one ground station go only where that
+                // system id was heard from, as ArduPilot answers on the link
+                // a request came in on; everything else goes to every peer.
+                let target = crate::vehicle::target_of(m)
+                    .filter(|t| *t != 0 && self.peers.iter().any(|(_, s)| *s == Some(*t)));
+                self.downlink.send(now_us, (target, buf));
+            }
+        }
+        while let Some((target, pkt)) = self.downlink.pop_due(now_us) {
+            if target.is_none()
+                && let Some(g) = self.gcs
+                && !self.peers.iter().any(|(a, _)| *a == g)
+            {
+                let _ = self.socket.try_send_to(&pkt, g);
+            }
+            for (addr, s) in &self.peers {
+                if target.is_none() || target == *s {
+                    // UDP: a full buffer or an unreachable peer is a lost packet.
+                    let _ = self.socket.try_send_to(&pkt, *addr);
+                }
+            }
+        }
+    }
+
+    /// Delivers the inbound datagrams due by `now_us` to the vehicle.
+    fn deliver(&mut self, now_us: u64) {
+        while let Some((src, bytes)) = self.uplink.pop_due(now_us) {
+            if self.silent {
+                continue;
+            }
+            let peer = match self.peers.iter().position(|(a, _)| *a == src) {
+                Some(i) => i,
+                None => {
+                    if self.peers.len() >= MAX_PEERS {
+                        self.peers.remove(0);
+                    }
+                    self.peers.push((src, None));
+                    self.peers.len() - 1
+                }
+            };
+            let mut reader = MavlinkReader::new(&bytes[..]);
+            // Bounded: a datagram holds at most a few frames.
+            for _ in 0..64 {
+                match reader.read_any_message::<MavMessage>() {
+                    Ok((h, msg)) => {
+                        let from = Peer {
+                            sysid: h.system_id as u8,
+                            compid: h.component_id,
+                        };
+                        self.peers[peer].1 = Some(from.sysid);
+                        self.v.handle(from, &msg, now_us);
+                    }
+                    Err(MessageReadError::Parse(_)) => continue,
+                    Err(_) => break,
+                }
+            }
+        }
+    }
+}
+
+impl World {
+    pub fn time_us(&self) -> u64 {
+        self.time_us
+    }
+
+    fn index(&self, sysid: u8) -> Option<usize> {
+        self.vehicles.iter().position(|s| s.v.sysid() == sysid)
+    }
+
+    fn receive(&mut self, idx: usize, dgram: Datagram) {
+        let now = self.time_us;
+        let sv = &mut self.vehicles[idx];
+        sv.uplink.send(now, dgram);
+        sv.deliver(now);
+        sv.flush(now, self.epoch_unix_us);
+    }
+
+    fn step(&mut self) {
+        self.time_us += self.step_us;
+        self.steps += 1;
+        let now = self.time_us;
+        let dt = self.step_us as f64 * 1e-6;
+        let record = self.truth_every > 0 && self.steps.is_multiple_of(self.truth_every);
+        for sv in &mut self.vehicles {
+            if let Some(t) = sv.silent_at_us
+                && now >= t
+            {
+                sv.silent = true;
+                sv.silent_at_us = None;
+            }
+            sv.deliver(now);
+            sv.v.step(now, dt);
+            sv.flush(now, self.epoch_unix_us);
+            if record {
+                self.history.push(sv.v.truth(now));
+            }
+        }
+    }
+
+    pub fn truth(&self) -> Vec<VehicleTruth> {
+        self.vehicles
+            .iter()
+            .map(|s| s.v.truth(self.time_us))
+            .collect()
+    }
+}
+
+struct Shared {
+    world: Mutex<World>,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, World> {
+        // A panic in the simulation task poisons the lock; the state is still
+        // readable for diagnosis, so do not propagate the poison.
+        self.world.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// A running fleet.
+pub struct Fleet {
+    shared: Arc<Shared>,
+    info: Vec<VehicleInfo>,
+    stop: watch::Sender<bool>,
+    clock: watch::Receiver<u64>,
+    tasks: Vec<JoinHandle<()>>,
+    truth_path: Option<std::path::PathBuf>,
+    speedup: f64,
+}
+
+impl Fleet {
+    /// Binds every vehicle's socket, then starts the clock. All vehicles are
+    /// listening when this returns.
+    pub async fn start(cfg: FleetConfig) -> Result<Fleet, FleetError> {
+        cfg.validate()?;
+        let mut sockets = Vec::new();
+        for (i, vc) in cfg.vehicles.iter().enumerate() {
+            let port = if cfg.base_port == 0 {
+                0
+            } else {
+                cfg.base_port + i as u16
+            };
+            let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
+            let s = UdpSocket::bind(addr)
+                .await
+                .map_err(|source| FleetError::Bind {
+                    sysid: vc.sysid,
+                    addr,
+                    source,
+                })?;
+            sockets.push(Arc::new(s));
+        }
+        let mut info = Vec::new();
+        for (s, vc) in sockets.iter().zip(&cfg.vehicles) {
+            let addr = s.local_addr().map_err(|source| FleetError::Bind {
+                sysid: vc.sysid,
+                addr: SocketAddr::from((Ipv4Addr::LOCALHOST, 0)),
+                source,
+            })?;
+            info.push(VehicleInfo {
+                sysid: vc.sysid,
+                addr,
+            });
+        }
+        let step_us = (1e6 / cfg.physics_hz).round() as u64;
+        let truth_every = if cfg.truth_hz > 0.0 {
+            (cfg.physics_hz / cfg.truth_hz).round().max(1.0) as u64
+        } else if cfg.truth_path.is_some() {
+            (cfg.physics_hz / 10.0).round().max(1.0) as u64
+        } else {
+            0
+        };
+        let vehicles = build_vehicles(&cfg)
+            .into_iter()
+            .zip(cfg.vehicles.iter())
+            .zip(sockets.iter())
+            .map(|((v, vc), s)| SimVehicle {
+                v,
+                socket: s.clone(),
+                gcs: cfg.gcs,
+                peers: Vec::new(),
+                uplink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 2)),
+                downlink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 3)),
+                silent: false,
+                silent_at_us: vc.silent_at_s.map(|t| (t * 1e6) as u64),
+                seq: 0,
+            })
+            .collect();
+        let epoch_unix_us = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        let shared = Arc::new(Shared {
+            world: Mutex::new(World {
+                time_us: 0,
+                step_us,
+                epoch_unix_us,
+                vehicles,
+                truth_every,
+                steps: 0,
+                history: Vec::new(),
+            }),
+        });
+        let (stop, stop_rx) = watch::channel(false);
+        let (clock_tx, clock) = watch::channel(0u64);
+        let (tx, rx) = mpsc::unbounded_channel();
+        let mut tasks = Vec::new();
+        for (i, s) in sockets.into_iter().enumerate() {
+            tasks.push(tokio::spawn(recv_task(i, s, tx.clone(), stop_rx.clone())));
+        }
+        drop(tx);
+        tasks.push(tokio::spawn(sim_task(
+            shared.clone(),
+            cfg.speedup,
+            rx,
+            stop_rx,
+            clock_tx,
+        )));
+        Ok(Fleet {
+            shared,
+            info,
+            stop,
+            clock,
+            tasks,
+            truth_path: cfg.truth_path.clone(),
+            speedup: cfg.speedup,
+        })
+    }
+
+    /// Every vehicle's system id and UDP address, in configuration order.
+    pub fn vehicles(&self) -> &[VehicleInfo] {
+        &self.info
+    }
+
+    pub fn speedup(&self) -> f64 {
+        self.speedup
+    }
+
+    /// Current simulation time (seconds since start).
+    pub fn sim_time_s(&self) -> f64 {
+        self.shared.lock().time_us as f64 * 1e-6
+    }
+
+    /// The true state of every vehicle now.
+    pub fn truth(&self) -> Vec<VehicleTruth> {
+        self.shared.lock().truth()
+    }
+
+    /// The recorded truth history so far (empty unless `truth_hz` > 0 or a truth path is set).
+    pub fn truth_history(&self) -> Vec<VehicleTruth> {
+        self.shared.lock().history.clone()
+    }
+
+    /// Waits until the simulation clock reaches `t_s`.
+    pub async fn wait_until(&self, t_s: f64) {
+        let target = (t_s * 1e6) as u64;
+        let mut c = self.clock.clone();
+        let _ = c.wait_for(|t| *t >= target).await;
+    }
+
+    /// Replaces the faults of one vehicle's link (both directions).
+    pub fn set_faults(&self, sysid: u8, faults: LinkFaults) -> Result<(), FleetError> {
+        faults
+            .validate("faults")
+            .map_err(|e| FleetError::Config(ConfigError::Invalid(e)))?;
+        let mut w = self.shared.lock();
+        let i = w.index(sysid).ok_or(FleetError::UnknownSysid(sysid))?;
+        w.vehicles[i].uplink.faults = faults;
+        w.vehicles[i].downlink.faults = faults;
+        Ok(())
+    }
+
+    /// Silences (or revives) a vehicle: it neither sends nor hears, but flies on.
+    pub fn set_silent(&self, sysid: u8, silent: bool) -> Result<(), FleetError> {
+        let mut w = self.shared.lock();
+        let i = w.index(sysid).ok_or(FleetError::UnknownSysid(sysid))?;
+        let sv = &mut w.vehicles[i];
+        sv.silent = silent;
+        sv.silent_at_us = None;
+        if silent {
+            sv.uplink.clear();
+            sv.downlink.clear();
+        }
+        Ok(())
+    }
+
+    /// Stops every task and writes the truth file if one was configured.
+    pub async fn shutdown(mut self) -> Result<(), FleetError> {
+        let _ = self.stop.send(true);
+        let mut failure = None;
+        for t in self.tasks.drain(..) {
+            if let Err(e) = t.await {
+                failure = Some(FleetError::Task(e.to_string()));
+            }
+        }
+        if let Some(path) = self.truth_path.take() {
+            let history = std::mem::take(&mut self.shared.lock().history);
+            truth::write(Path::new(&path), &history).map_err(|source| FleetError::Truth {
+                path: path.display().to_string(),
+                source,
+            })?;
+        }
+        failure.map_or(Ok(()), Err)
+    }
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        // Dropped without shutdown(): still stop the tasks.
+        let _ = self.stop.send(true);
+    }
+}
+
+async fn recv_task(
+    idx: usize,
+    socket: Arc<UdpSocket>,
+    tx: mpsc::UnboundedSender<(usize, Datagram)>,
+    mut stop: watch::Receiver<bool>,
+) {
+    let mut buf = vec![0u8; 2048];
+    loop {
+        tokio::select! {
+            r = socket.recv_from(&mut buf) => match r {
+                Ok((n, src)) => {
+                    if tx.send((idx, (src, buf[..n].to_vec()))).is_err() {
+                        return;
+                    }
+                }
+                // ICMP port-unreachable from a departed peer surfaces here on
+                // Linux; it is not fatal for a UDP listener.
+                Err(_) => tokio::task::yield_now().await,
+            },
+            _ = stop.changed() => return,
+        }
+    }
+}
+
+async fn sim_task(
+    shared: Arc<Shared>,
+    speedup: f64,
+    mut rx: mpsc::UnboundedReceiver<(usize, Datagram)>,
+    mut stop: watch::Receiver<bool>,
+    clock: watch::Sender<u64>,
+) {
+    let start = Instant::now();
+    let step_us = shared.lock().step_us;
+    loop {
+        let now_us = {
+            let mut w = shared.lock();
+            while let Ok((i, d)) = rx.try_recv() {
+                w.receive(i, d);
+            }
+            let target_us = (start.elapsed().as_secs_f64() * speedup * 1e6) as u64;
+            let mut n = 0;
+            while w.time_us + w.step_us <= target_us && n < MAX_STEPS_PER_BATCH {
+                w.step();
+                n += 1;
+            }
+            w.time_us
+        };
+        clock.send_replace(now_us);
+        let next_wall = Duration::from_secs_f64((now_us + step_us) as f64 * 1e-6 / speedup);
+        let wake = tokio::time::Instant::from_std(start + next_wall);
+        tokio::select! {
+            _ = tokio::time::sleep_until(wake) => {}
+            m = rx.recv() => match m {
+                Some((i, d)) => shared.lock().receive(i, d),
+                None => return,
+            },
+            _ = stop.changed() => return,
+        }
+    }
+}

@@ -1,0 +1,528 @@
+//! Protocol behaviour of the simulated vehicles against a test ground station
+//! over loopback UDP: streams, arming rules, command acks, message intervals,
+//! mission upload / download / clear, retries, timeouts, DENIED, INVALID_SEQUENCE.
+#![allow(deprecated)]
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use mavdock_sitl::{Fleet, FleetConfig};
+use mavlink::dialects::ardupilotmega::*;
+
+const WAIT: Duration = Duration::from_secs(3);
+
+fn fleet_cfg(n: usize, speedup: f64) -> FleetConfig {
+    let mut c = FleetConfig::grid(n, 10.0);
+    c.speedup = speedup;
+    c.gps_fix_s = 1.0;
+    c
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vehicles_listen_on_distinct_loopback_ports_and_stream() {
+    let fleet = Fleet::start(fleet_cfg(3, 20.0)).await.unwrap();
+    let vs = fleet.vehicles().to_vec();
+    assert_eq!(vs.len(), 3);
+    assert!(
+        vs.iter()
+            .all(|v| v.addr.ip().is_loopback() && v.addr.port() != 0)
+    );
+    assert!(vs[0].addr != vs[1].addr);
+    for v in &vs {
+        let mut g = Gcs::new(v.addr).await;
+        g.heartbeat().await;
+        let (h, hb) = g
+            .expect(WAIT, |m| match m {
+                MavMessage::HEARTBEAT(hb) => Some(hb.clone()),
+                _ => None,
+            })
+            .await
+            .map(|hb| (v.sysid, hb))
+            .expect("heartbeat");
+        assert_eq!(hb.mavtype, MavType::MAV_TYPE_QUADROTOR);
+        assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA);
+        assert_eq!(hb.custom_mode, 0, "boots in STABILIZE");
+        let _ = h;
+        // The sender's system id is the vehicle's.
+        let (hdr, _) = g.recv(WAIT).await.unwrap();
+        assert_eq!(hdr.system_id, u32::from(v.sysid));
+        assert_eq!(hdr.component_id, 1);
+    }
+    // After the fix (1 s sim) positions are real; at 10 Hz by default, in simulation time.
+    let mut g = Gcs::new(vs[0].addr).await;
+    g.heartbeat().await;
+    let mut times = Vec::new();
+    while times.len() < 12 {
+        let p = g
+            .expect(WAIT, |m| match m {
+                MavMessage::GLOBAL_POSITION_INT(p) if p.lat != 0 => Some(p.clone()),
+                _ => None,
+            })
+            .await
+            .expect("GLOBAL_POSITION_INT");
+        assert!((f64::from(p.lat) * 1e-7 - -35.363262).abs() < 1e-3);
+        times.push(p.time_boot_ms);
+    }
+    let gaps: Vec<u32> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    assert!(
+        gaps.iter().all(|&d| d == 100),
+        "10 Hz in sim time: {gaps:?}"
+    );
+    fleet.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn position_is_zero_before_the_gps_fix_and_arming_is_refused() {
+    let mut cfg = fleet_cfg(1, 10.0);
+    cfg.gps_fix_s = 1.5;
+    let fleet = Fleet::start(cfg).await.unwrap();
+    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    g.heartbeat().await;
+    let p = g
+        .expect(WAIT, |m| match m {
+            MavMessage::GLOBAL_POSITION_INT(p) => Some(p.clone()),
+            _ => None,
+        })
+        .await
+        .unwrap();
+    assert!(p.time_boot_ms < 1500);
+    assert_eq!((p.lat, p.lon), (0, 0));
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_FAILED));
+    fleet.wait_until(1.6).await;
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert!(fleet.truth()[0].armed);
+    let r = g
+        .command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7])
+        .await;
+    assert_eq!(
+        r,
+        Some(MavResult::MAV_RESULT_ACCEPTED),
+        "disarm on the ground"
+    );
+    fleet.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn commands_are_acked_with_the_right_result() {
+    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
+    fleet.wait_until(1.1).await;
+    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    use MavCmd::*;
+    // Takeoff outside GUIDED, or disarmed, fails.
+    assert_eq!(
+        g.command(MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 10.])
+            .await,
+        Some(MavResult::MAV_RESULT_FAILED)
+    );
+    // Unknown mode number fails; GUIDED is accepted and shows in the heartbeat.
+    assert_eq!(
+        g.command(MAV_CMD_DO_SET_MODE, [1., 99., 0., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_FAILED)
+    );
+    assert_eq!(
+        g.command(MAV_CMD_DO_SET_MODE, [1., 4., 0., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    let mode = g
+        .expect(WAIT, |m| match m {
+            MavMessage::HEARTBEAT(h) => Some(h.custom_mode),
+            _ => None,
+        })
+        .await;
+    assert_eq!(mode, Some(4));
+    // AUTO and MISSION_START without a mission fail.
+    assert_eq!(
+        g.command(MAV_CMD_MISSION_START, [0.0; 7]).await,
+        Some(MavResult::MAV_RESULT_FAILED)
+    );
+    assert_eq!(
+        g.command(MAV_CMD_DO_SET_MODE, [1., 3., 0., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_FAILED)
+    );
+    // Unsupported command.
+    assert_eq!(
+        g.command(MAV_CMD_DO_SET_SERVO, [1., 1500., 0., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_UNSUPPORTED)
+    );
+    // DO_CHANGE_SPEED, REQUEST_MESSAGE (AUTOPILOT_VERSION, then the message).
+    assert_eq!(
+        g.command(MAV_CMD_DO_CHANGE_SPEED, [1., 7., -1., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(
+        g.command(MAV_CMD_REQUEST_MESSAGE, [148., 0., 0., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    let v = g
+        .expect(WAIT, |m| match m {
+            MavMessage::AUTOPILOT_VERSION(v) => Some(v.capabilities),
+            _ => None,
+        })
+        .await
+        .unwrap();
+    assert!(v.contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT));
+    assert_eq!(
+        g.command(MAV_CMD_REQUEST_MESSAGE, [9999., 0., 0., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_DENIED)
+    );
+    // SET_MODE message is acked as DO_SET_MODE; MAVLink 1 frames are accepted too.
+    g.send_v1(&MavMessage::SET_MODE(SET_MODE_DATA {
+        custom_mode: 5,
+        target_system: 1,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    }))
+    .await;
+    let r = g
+        .expect(WAIT, |m| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == MAV_CMD_DO_SET_MODE => Some(a.result),
+            _ => None,
+        })
+        .await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(fleet.truth()[0].mode, mavdock_sitl::Mode::Loiter);
+    // Messages for another system are ignored.
+    g.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MAV_CMD_DO_SET_MODE,
+        param1: 1.0,
+        param2: 4.0,
+        target_system: 42,
+        target_component: 1,
+        ..Default::default()
+    }))
+    .await;
+    let stray = g
+        .expect(Duration::from_millis(300), |m| match m {
+            MavMessage::COMMAND_ACK(a) => Some(a.command),
+            _ => None,
+        })
+        .await;
+    assert_eq!(stray, None);
+    fleet.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn message_interval_is_honoured_in_simulation_time() {
+    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
+    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [33., 500_000., 0., 0., 0., 0., 0.],
+        )
+        .await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    // The first sample comes at once; the cadence holds from then on.
+    let mut t = Vec::new();
+    while t.len() < 5 {
+        let ms = g
+            .expect(WAIT, |m| match m {
+                MavMessage::GLOBAL_POSITION_INT(p) => Some(p.time_boot_ms),
+                _ => None,
+            })
+            .await
+            .unwrap();
+        t.push(ms);
+    }
+    assert!(t[1..].windows(2).all(|w| w[1] - w[0] == 500), "{t:?}");
+    // Disable (-1): no more GLOBAL_POSITION_INT.
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [33., -1., 0., 0., 0., 0., 0.],
+        )
+        .await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    let none = g
+        .expect(Duration::from_millis(400), |m| match m {
+            MavMessage::GLOBAL_POSITION_INT(p) => Some(p.time_boot_ms),
+            _ => None,
+        })
+        .await;
+    assert_eq!(none, None);
+    // REQUEST_DATA_STREAM POSITION at 2 Hz brings it back at 500 ms.
+    g.send(&MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA {
+        req_message_rate: 2,
+        target_system: 1,
+        target_component: 1,
+        req_stream_id: MavDataStream::MAV_DATA_STREAM_POSITION,
+        start_stop: 1,
+    }))
+    .await;
+    let mut t = Vec::new();
+    while t.len() < 4 {
+        let ms = g
+            .expect(WAIT, |m| match m {
+                MavMessage::GLOBAL_POSITION_INT(p) => Some(p.time_boot_ms),
+                _ => None,
+            })
+            .await
+            .unwrap();
+        t.push(ms);
+    }
+    assert!(t[1..].windows(2).all(|w| w[1] - w[0] == 500), "{t:?}");
+    // Unknown message id is denied.
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [4321., 100_000., 0., 0., 0., 0., 0.],
+        )
+        .await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_DENIED));
+    fleet.shutdown().await.unwrap();
+}
+
+/// Uploads `items` answering the vehicle's requests; returns the final ack.
+async fn upload(g: &mut Gcs, items: &[MavMessage]) -> Option<MavMissionResult> {
+    g.send(&count(items.len() as u16)).await;
+    loop {
+        let ev = g
+            .expect(WAIT, |m| {
+                mission_request(m)
+                    .map(Ok)
+                    .or_else(|| mission_ack(m).map(Err))
+            })
+            .await?;
+        match ev {
+            Ok(seq) => g.send(&items[usize::from(seq)]).await,
+            Err(ack) => return Some(ack),
+        }
+    }
+}
+
+fn wp(seq: u16, lat: f64, lon: f64, alt: f32) -> MavMessage {
+    item_int(
+        seq,
+        MavCmd::MAV_CMD_NAV_WAYPOINT,
+        MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        [0.0; 4],
+        (lat * 1e7) as i32,
+        (lon * 1e7) as i32,
+        alt,
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mission_upload_download_and_clear() {
+    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
+    fleet.wait_until(1.1).await;
+    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    let items = vec![
+        wp(0, 0.0, 0.0, 0.0),
+        item_int(
+            1,
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+            MavFrame::MAV_FRAME_MISSION,
+            [1., 6., -1., 0.],
+            0,
+            0,
+            0.,
+        ),
+        wp(2, -35.3632, 149.1653, 20.0),
+        item_int(
+            3,
+            MavCmd::MAV_CMD_NAV_LAND,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            [0.0; 4],
+            0,
+            0,
+            0.,
+        ),
+    ];
+    assert_eq!(
+        upload(&mut g, &items).await,
+        Some(MavMissionResult::MAV_MISSION_ACCEPTED)
+    );
+    let text = g
+        .expect(WAIT, |m| match m {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
+            _ => None,
+        })
+        .await;
+    assert_eq!(text.as_deref(), Some("Flight plan received"));
+    // Download.
+    g.send(&MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        },
+    ))
+    .await;
+    let n = g
+        .expect(WAIT, |m| match m {
+            MavMessage::MISSION_COUNT(c) => Some(c.count),
+            _ => None,
+        })
+        .await;
+    assert_eq!(n, Some(4));
+    let mut back = Vec::new();
+    for seq in 0..4 {
+        g.send(&request_int(seq)).await;
+        let it = g
+            .expect(WAIT, |m| match m {
+                MavMessage::MISSION_ITEM_INT(i) if i.seq == seq => Some(i.clone()),
+                _ => None,
+            })
+            .await
+            .unwrap();
+        back.push(it);
+    }
+    // Item 0 is the real home (where the vehicle booted), not the uploaded zeros.
+    assert!(
+        (f64::from(back[0].x) * 1e-7 - -35.363262).abs() < 1e-6,
+        "{:?}",
+        back[0]
+    );
+    for (k, b) in back.iter().enumerate().skip(1) {
+        let MavMessage::MISSION_ITEM_INT(sent) = &items[k] else {
+            unreachable!()
+        };
+        assert_eq!(
+            (b.command, b.x, b.y, b.z, b.param2),
+            (sent.command, sent.x, sent.y, sent.z, sent.param2)
+        );
+    }
+    // Frame 6 comes back as 3, as on a real ArduCopter.
+    assert_eq!(back[2].frame, MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT);
+    // Legacy float download of the same item.
+    g.send(&MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
+        seq: 2,
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+    }))
+    .await;
+    let f = g
+        .expect(WAIT, |m| match m {
+            MavMessage::MISSION_ITEM(i) => Some(i.clone()),
+            _ => None,
+        })
+        .await
+        .unwrap();
+    assert!((f64::from(f.x) - -35.3632).abs() < 1e-5);
+    // Clear.
+    g.send(&MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+        target_system: 1,
+        target_component: 1,
+        mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+    }))
+    .await;
+    assert_eq!(
+        g.expect(WAIT, mission_ack).await,
+        Some(MavMissionResult::MAV_MISSION_ACCEPTED)
+    );
+    g.send(&MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        },
+    ))
+    .await;
+    let n = g
+        .expect(WAIT, |m| match m {
+            MavMessage::MISSION_COUNT(c) => Some(c.count),
+            _ => None,
+        })
+        .await;
+    assert_eq!(n, Some(1), "only home is left");
+    fleet.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn upload_retries_denies_and_flags_sequence_errors() {
+    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
+    let addr = fleet.vehicles()[0].addr;
+    let mut g = Gcs::new(addr).await;
+    let mut other = Gcs::with_id(addr, 254).await;
+    g.send(&count(2)).await;
+    let first = g.expect(WAIT, mission_request).await;
+    assert_eq!(first, Some(0));
+    // Silence: the vehicle asks again for the same item (after 1 s sim).
+    let (_, again) = {
+        let t0 = fleet.sim_time_s();
+        let again = g.expect(WAIT, mission_request).await;
+        (t0, again)
+    };
+    assert_eq!(again, Some(0));
+    // A second ground station is denied while the upload runs.
+    other.send(&count(3)).await;
+    assert_eq!(
+        other.expect(WAIT, mission_ack).await,
+        Some(MavMissionResult::MAV_MISSION_DENIED)
+    );
+    // Out-of-order item: INVALID_SEQUENCE, upload continues.
+    g.send(&wp(1, -35.3, 149.1, 10.0)).await;
+    assert_eq!(
+        g.expect(WAIT, mission_ack).await,
+        Some(MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)
+    );
+    g.send(&wp(0, 0.0, 0.0, 0.0)).await;
+    assert_eq!(g.expect(WAIT, mission_request).await, Some(1));
+    // Then nothing: after 8 s sim without progress the vehicle cancels.
+    let t0 = fleet.sim_time_s();
+    let ack = g.expect(Duration::from_secs(5), mission_ack).await;
+    assert_eq!(ack, Some(MavMissionResult::MAV_MISSION_OPERATION_CANCELLED));
+    let dt = fleet.sim_time_s() - t0;
+    assert!((6.5..9.5).contains(&dt), "cancelled after {dt} s sim");
+    // An unsupported item aborts with UNSUPPORTED.
+    let bad = item_int(
+        1,
+        MavCmd::MAV_CMD_DO_SET_SERVO,
+        MavFrame::MAV_FRAME_MISSION,
+        [1., 1500., 0., 0.],
+        0,
+        0,
+        0.,
+    );
+    assert_eq!(
+        upload(&mut g, &[wp(0, 0.0, 0.0, 0.0), bad]).await,
+        Some(MavMissionResult::MAV_MISSION_UNSUPPORTED)
+    );
+    fleet.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn legacy_firmware_requests_with_mission_request() {
+    let mut cfg = fleet_cfg(1, 20.0);
+    cfg.legacy_mission_request = true;
+    let fleet = Fleet::start(cfg).await.unwrap();
+    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    g.send(&count(1)).await;
+    let r = g
+        .expect(WAIT, |m| match m {
+            MavMessage::MISSION_REQUEST(r) => Some(Ok(r.seq)),
+            MavMessage::MISSION_REQUEST_INT(r) => Some(Err(r.seq)),
+            _ => None,
+        })
+        .await;
+    assert_eq!(r, Some(Ok(0)));
+    // Answered with MISSION_ITEM_INT, as ArduPilot accepts.
+    g.send(&wp(0, 0.0, 0.0, 0.0)).await;
+    assert_eq!(
+        g.expect(WAIT, mission_ack).await,
+        Some(MavMissionResult::MAV_MISSION_ACCEPTED)
+    );
+    fleet.shutdown().await.unwrap();
+}
