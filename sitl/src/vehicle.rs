@@ -564,14 +564,18 @@ impl Vehicle {
     }
 
     fn ack(&mut self, to: Peer, command: MavCmd, result: MavResult) {
-        self.out.push(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        self.out.push(Self::ack_msg(to, command, result));
+    }
+
+    fn ack_msg(to: Peer, command: MavCmd, result: MavResult) -> MavMessage {
+        MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
             command,
             result,
             progress: 0,
             result_param2: 0,
             target_system: to.sysid,
             target_component: to.compid,
-        }));
+        })
     }
 
     fn command(
@@ -583,6 +587,9 @@ impl Vehicle {
         now_us: u64,
     ) {
         use MavCmd::*;
+        // The ack goes out before anything the command causes (mode reports,
+        // MISSION_ITEM_REACHED of do-items, ...), as a client waits for it first.
+        let mark = self.out.len();
         let mut after = Vec::new();
         let result = match cmd {
             MAV_CMD_COMPONENT_ARM_DISARM => {
@@ -710,7 +717,8 @@ impl Vehicle {
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         };
         let _ = int;
-        self.ack(from, cmd, result);
+        let ack = Self::ack_msg(from, cmd, result);
+        self.out.insert(mark, ack);
         self.out.append(&mut after);
     }
 
