@@ -533,6 +533,13 @@ impl Hub {
                     nack: MissionNack::OperationCancelled | MissionNack::InvalidSequence,
                     ..
                 }) if !last => continue,
+                // Silent on the mission but still sending telemetry: the
+                // vehicle most likely abandoned the upload and its
+                // cancelling ACK was lost. A vehicle that is silent
+                // altogether is reported at once.
+                Err(MissionError::Timeout { .. }) if !last && self.heard_recently(system_id) => {
+                    continue;
+                }
                 Err(e) => return Err(e),
             };
             report.attempts = attempt;
@@ -544,6 +551,14 @@ impl Hub {
             }
             return Ok(report);
         }
+    }
+
+    /// Whether any frame of `system_id` arrived within the last
+    /// `ack_timeout_s` of the mission settings.
+    fn heard_recently(&self, system_id: u8) -> bool {
+        let window = self.inner.settings.mission.ack_timeout();
+        self.vehicle(system_id)
+            .is_some_and(|v| self.now().saturating_sub(v.last_seen) <= window)
     }
 
     /// Starts uploads of one mission per vehicle, all at once.

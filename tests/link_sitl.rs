@@ -1,0 +1,220 @@
+//! The link layer against the SITL (an independent vehicle implementation)
+//! over loopback UDP: 100-item missions to 1 and to 20 vehicles through one
+//! `udpin` socket at 0 %, 10 % and 30 % packet loss each way, each verified
+//! by download; and a vehicle that stops answering mid-upload gives a clear
+//! timeout error.
+
+use std::time::Duration;
+
+use mavdock::link::settings::MissionTransferSettings;
+use mavdock::link::{Hub, LinkSettings, MissionError, Progress, UploadOptions};
+use mavdock::mission::{Mission, MissionItem};
+use mavdock_sitl::{Fleet, FleetConfig, LinkFaults};
+use tokio::sync::watch;
+
+const ITEMS: usize = 100;
+
+fn settings(mission: MissionTransferSettings) -> LinkSettings {
+    LinkSettings {
+        endpoints: vec!["udpin:127.0.0.1:0".into()],
+        heartbeat_period_s: 0.2,
+        message_rates_hz: Default::default(),
+        mission,
+        ..LinkSettings::default()
+    }
+}
+
+/// Timeouts scaled for the SITL's speed-up; generous retries for 30 % loss.
+fn lossy_transfer() -> MissionTransferSettings {
+    // At speed-up 20 the vehicle re-requests every 50 ms of wall time and
+    // aborts after 400 ms without progress.
+    MissionTransferSettings {
+        ack_timeout_s: 0.1,
+        item_timeout_s: 0.05,
+        retries: 40,
+        upload_attempts: 3,
+    }
+}
+
+fn mission(origin_lat: f64, origin_lon: f64) -> Mission {
+    Mission {
+        home: None,
+        items: (0..ITEMS)
+            .map(|i| {
+                MissionItem::waypoint(
+                    origin_lat + (i as f64) * 2e-6,
+                    origin_lon - (i as f64) * 1e-6,
+                    10.0 + (i % 7) as f32,
+                )
+            })
+            .collect(),
+    }
+}
+
+async fn start(
+    n: usize,
+    loss: f64,
+    seed: u64,
+    transfer: MissionTransferSettings,
+) -> (Hub, Fleet, Mission) {
+    let hub = Hub::open(settings(transfer)).await.expect("hub");
+    let mut cfg = FleetConfig::grid(n, 5.0);
+    cfg.gcs = hub.local_addr(0);
+    cfg.speedup = 20.0;
+    cfg.seed = seed;
+    cfg.telemetry_hz = 1.0;
+    cfg.faults = LinkFaults {
+        loss,
+        ..LinkFaults::default()
+    };
+    let origin = cfg.origin;
+    let fleet = Fleet::start(cfg).await.expect("sitl");
+    for v in 1..=n as u8 {
+        hub.wait_for_vehicle(v, Duration::from_secs(10))
+            .await
+            .unwrap_or_else(|e| panic!("vehicle {v}: {e}"));
+    }
+    (hub, fleet, mission(origin.lat_deg, origin.lon_deg))
+}
+
+async fn upload_to_all(n: usize, loss: f64, seed: u64) {
+    let (hub, fleet, mission) = start(n, loss, seed, lossy_transfer()).await;
+    let opts = UploadOptions {
+        verify: true,
+        ..UploadOptions::default()
+    };
+    let jobs = (1..=n as u8).map(|v| (v, mission.clone())).collect();
+    let run = hub.upload_fleet(jobs, opts);
+    let progress = run.progress.clone();
+    let results = run.finish().await;
+    assert_eq!(results.len(), n);
+    for (v, r) in results {
+        let report = r.unwrap_or_else(|e| panic!("vehicle {v} at {loss} loss: {e}"));
+        // ArduPilot-like: home is item 0 of what is stored.
+        assert_eq!(report.items, ITEMS + 1, "vehicle {v}");
+        let p = *progress[&v].borrow();
+        assert_eq!(
+            (p.done, p.total),
+            (ITEMS + 1, ITEMS + 1),
+            "vehicle {v} progress"
+        );
+    }
+    // And an explicit download of one vehicle gives the mission back.
+    let back = hub
+        .download(1, Duration::from_secs(5), None)
+        .await
+        .expect("download");
+    assert_eq!(back.items.len(), ITEMS);
+    for (a, b) in mission.items.iter().zip(&back.items) {
+        assert!(a.same_on_vehicle(b), "{a:?} vs {b:?}");
+    }
+    fleet.shutdown().await.expect("sitl shutdown");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_vehicle_100_items_no_loss() {
+    upload_to_all(1, 0.0, 1).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_vehicle_100_items_10_percent_loss() {
+    upload_to_all(1, 0.10, 2).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_vehicle_100_items_30_percent_loss() {
+    upload_to_all(1, 0.30, 3).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_vehicles_100_items_no_loss() {
+    upload_to_all(20, 0.0, 4).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_vehicles_100_items_10_percent_loss() {
+    upload_to_all(20, 0.10, 5).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twenty_vehicles_100_items_30_percent_loss() {
+    upload_to_all(20, 0.30, 6).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vehicle_silent_mid_upload_gives_a_clear_timeout() {
+    let transfer = MissionTransferSettings {
+        ack_timeout_s: 0.2,
+        item_timeout_s: 0.08,
+        retries: 3,
+        upload_attempts: 1,
+    };
+    let (hub, fleet, mission) = start(1, 0.0, 7, transfer).await;
+    let (tx, mut rx) = watch::channel(Progress::default());
+    let silence = async {
+        while rx.changed().await.is_ok() {
+            if rx.borrow().done >= 30 {
+                fleet.set_silent(1, true).expect("silence");
+                break;
+            }
+        }
+    };
+    let (result, ()) = tokio::join!(
+        hub.upload(1, &mission, UploadOptions::default(), Some(&tx)),
+        silence
+    );
+    let err = result.expect_err("a silent vehicle cannot complete an upload");
+    match &err {
+        MissionError::Timeout {
+            system_id: 1,
+            phase,
+            may_hold_partial: true,
+            ..
+        } => assert_eq!(phase.to_string(), "the item requests"),
+        other => panic!("expected a timeout, got {other:?}"),
+    }
+    let text = err.to_string();
+    assert!(
+        text.contains("vehicle 1 stopped answering") && text.contains("partial mission"),
+        "{text}"
+    );
+    assert_eq!(mavdock::exit::code_of(&err.into()), mavdock::exit::LINK);
+    fleet.shutdown().await.expect("sitl shutdown");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn commands_fly_the_uploaded_mission() {
+    use mavdock::link::command::{arm, mission_start, takeoff};
+    let (hub, fleet, mission) = start(1, 0.0, 8, lossy_transfer()).await;
+    // Arm only with a position fix (the SITL, like ArduPilot, needs one).
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while hub.vehicle(1).and_then(|v| v.global).is_none() {
+        assert!(tokio::time::Instant::now() < deadline, "no GPS fix");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    hub.upload(1, &mission, UploadOptions::default(), None)
+        .await
+        .expect("upload");
+    hub.set_mode(1, "GUIDED").await.expect("GUIDED");
+    hub.command(1, arm(true)).await.expect("arm");
+    hub.command(1, takeoff(10.0)).await.expect("takeoff");
+    hub.command(1, mission_start())
+        .await
+        .expect("mission start");
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let hb = hub.vehicle(1).and_then(|v| v.heartbeat).expect("heartbeat");
+        if hb.mode() == "AUTO" && hb.armed {
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "still in {} after MISSION_START",
+            hb.mode()
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let e = hub.set_mode(1, "WARP").await.unwrap_err();
+    assert!(e.to_string().contains("unknown flight mode"), "{e}");
+    fleet.shutdown().await.expect("sitl shutdown");
+}
