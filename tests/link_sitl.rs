@@ -29,9 +29,9 @@ fn lossy_transfer() -> MissionTransferSettings {
     // At speed-up 20 the vehicle re-requests every 50 ms of wall time and
     // aborts after 400 ms without progress.
     MissionTransferSettings {
-        ack_timeout_s: 0.1,
-        item_timeout_s: 0.05,
-        retries: 40,
+        ack_timeout_s: 0.05,
+        item_timeout_s: 0.02,
+        retries: 60,
         upload_attempts: 3,
     }
 }
@@ -63,6 +63,9 @@ async fn start(
     cfg.speedup = 20.0;
     cfg.seed = seed;
     cfg.telemetry_hz = 1.0;
+    // Nothing here flies: a coarse physics step keeps 20 vehicles at 20x
+    // cheap on a shared 2-core machine.
+    cfg.physics_hz = 10.0;
     cfg.faults = LinkFaults {
         loss,
         ..LinkFaults::default()
@@ -99,7 +102,8 @@ async fn upload_to_all(n: usize, loss: f64, seed: u64) {
             "vehicle {v} progress"
         );
     }
-    // And an explicit download of one vehicle gives the mission back.
+    // And an explicit download of one vehicle gives the mission back
+    // without its home item.
     let back = hub
         .download(1, Duration::from_secs(5), None)
         .await
