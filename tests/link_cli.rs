@@ -99,3 +99,67 @@ fn telemetry_runs_for_its_duration_and_records_a_tlog() {
     let n = TlogReader::open(&log).unwrap().records().count();
     assert!(n >= 1, "tlog has {n} records");
 }
+
+/// `mavdock upload --verify` then `mavdock download` against a SITL vehicle
+/// over `udpout` (the SITL answers every address that writes to it).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn upload_and_download_a_plan_file_against_the_sitl() {
+    use mavdock::mission::{FileFormat, Mission, MissionItem};
+    let mut cfg = mavdock_sitl::FleetConfig::grid(1, 5.0);
+    cfg.speedup = 20.0;
+    cfg.telemetry_hz = 1.0;
+    let origin = cfg.origin;
+    let fleet = mavdock_sitl::Fleet::start(cfg).await.unwrap();
+    let url = format!("udpout:{}", fleet.vehicles()[0].addr);
+
+    let mission = Mission {
+        home: None,
+        items: (0..12)
+            .map(|i| {
+                MissionItem::waypoint(origin.lat_deg + f64::from(i) * 1e-5, origin.lon_deg, 15.0)
+            })
+            .collect(),
+    };
+    let plan = tmp("cli.plan");
+    std::fs::write(&plan, mission.to_text(FileFormat::Plan)).unwrap();
+    let out_path = tmp("cli-back.waypoints");
+    let (plan2, out2, url2) = (plan.clone(), out_path.clone(), url.clone());
+    let (up, down) = tokio::task::spawn_blocking(move || {
+        let up = mavdock()
+            .args(["upload", "--url", &url2, "--sysid", "1", "--verify"])
+            .arg(&plan2)
+            .output()
+            .unwrap();
+        let down = mavdock()
+            .args(["download", "--url", &url2, "--sysid", "1"])
+            .arg(&out2)
+            .output()
+            .unwrap();
+        (up, down)
+    })
+    .await
+    .unwrap();
+    assert_eq!(
+        up.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&up.stderr)
+    );
+    assert!(String::from_utf8_lossy(&up.stdout).contains("uploaded 12 items to vehicle 1"));
+    assert_eq!(
+        down.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&down.stderr)
+    );
+    let back = Mission::read(&out_path).unwrap();
+    assert_eq!(back.items.len(), 12);
+    assert!(
+        back.home.is_some(),
+        "ArduPilot's item 0 comes back as the home"
+    );
+    for (a, b) in mission.items.iter().zip(&back.items) {
+        assert!(a.same_on_vehicle(b), "{a:?} vs {b:?}");
+    }
+    fleet.shutdown().await.unwrap();
+}
