@@ -18,7 +18,10 @@ fn settings(mission: MissionTransferSettings) -> LinkSettings {
     LinkSettings {
         endpoints: vec!["udpin:127.0.0.1:0".into()],
         heartbeat_period_s: 0.2,
-        message_rates_hz: Default::default(),
+        stale_after_s: 0.5,
+        message_rates_hz: [("GLOBAL_POSITION_INT".to_string(), 4.0)]
+            .into_iter()
+            .collect(),
         mission,
         ..LinkSettings::default()
     }
@@ -183,6 +186,19 @@ async fn vehicle_silent_mid_upload_gives_a_clear_timeout() {
         "{text}"
     );
     assert_eq!(mavdock::exit::code_of(&err.into()), mavdock::exit::LINK);
+    // And the fleet view reports it lost once stale.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    while !hub
+        .fleet_view()
+        .iter()
+        .any(|v| v.state.system_id == 1 && v.lost)
+    {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "silent vehicle never reported lost"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     fleet.shutdown().await.expect("sitl shutdown");
 }
 
@@ -190,6 +206,12 @@ async fn vehicle_silent_mid_upload_gives_a_clear_timeout() {
 async fn commands_fly_the_uploaded_mission() {
     use mavdock::link::command::{arm, mission_start, takeoff};
     let (hub, fleet, mission) = start(1, 0.0, 8, lossy_transfer()).await;
+    let log = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("{}-fly.tlog", std::process::id()));
+    hub.record_tlog(&log).expect("tlog");
+    for (name, r) in hub.request_rates(1).await {
+        r.unwrap_or_else(|e| panic!("SET_MESSAGE_INTERVAL {name}: {e}"));
+    }
     // Arm only with a position fix (the SITL, like ArduPilot, needs one).
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
     while hub.vehicle(1).and_then(|v| v.global).is_none() {
@@ -220,5 +242,22 @@ async fn commands_fly_the_uploaded_mission() {
     }
     let e = hub.set_mode(1, "WARP").await.unwrap_err();
     assert!(e.to_string().contains("unknown flight mode"), "{e}");
+    // The tlog holds both directions: the vehicle's frames and ours.
+    hub.stop_tlog().expect("tlog flush");
+    let mut senders = std::collections::BTreeSet::new();
+    let mut n = 0;
+    for r in mavdock::link::tlog::TlogReader::open(&log)
+        .unwrap()
+        .records()
+    {
+        senders.insert(r.unwrap().header.system_id);
+        n += 1;
+    }
+    assert!(n > 200, "only {n} frames recorded");
+    assert!(
+        senders.contains(&1) && senders.contains(&255),
+        "{senders:?}"
+    );
+    let _ = std::fs::remove_file(&log);
     fleet.shutdown().await.expect("sitl shutdown");
 }
