@@ -770,6 +770,115 @@ mod tests {
         assert_eq!(up.progress(), Progress { done: 2, total: 4 });
     }
 
+    /// Runs an upload of `n` items against a scripted ArduPilot-like
+    /// vehicle (re-requests after 1 s, aborts after 8 s without progress,
+    /// INVALID_SEQUENCE for duplicates, ignores items once complete) over a
+    /// link that drops and duplicates messages both ways. Returns the
+    /// outcome and whether the vehicle stored every item in order.
+    fn simulate(
+        n: usize,
+        loss: f64,
+        dup: f64,
+        seed: u64,
+    ) -> (Result<UploadReport, MissionError>, bool) {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut up = Upload::new(GCS, VEH, &items(n), MT, settings()).unwrap();
+        let mut to_vehicle = up.start(ms(0));
+        let mut receiving: Option<usize> = None; // next expected seq
+        let (mut last_req, mut last_progress) = (0u64, 0u64);
+        let mut stored = 0usize;
+        for t in (0..600_000u64).step_by(10) {
+            let mut to_gcs = Vec::new();
+            let mut inbox = Vec::new();
+            for m in to_vehicle.drain(..) {
+                if rng.random_bool(loss) {
+                    continue;
+                }
+                if rng.random_bool(dup) {
+                    inbox.push(m.clone());
+                }
+                inbox.push(m);
+            }
+            for m in inbox {
+                match m {
+                    Msg::MISSION_COUNT(c) => {
+                        receiving = Some(0);
+                        stored = 0;
+                        (last_req, last_progress) = (t, t);
+                        if c.count == 0 {
+                            receiving = None;
+                            to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_ACCEPTED));
+                        } else {
+                            to_gcs.push(req_int(0));
+                        }
+                    }
+                    Msg::MISSION_ITEM_INT(i) => {
+                        assert!(usize::from(i.seq) < n, "item beyond the count");
+                        let Some(next) = receiving else { continue };
+                        if usize::from(i.seq) != next {
+                            to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_INVALID_SEQUENCE));
+                            continue;
+                        }
+                        stored = next + 1;
+                        (last_req, last_progress) = (t, t);
+                        if stored == n {
+                            receiving = None;
+                            to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_ACCEPTED));
+                        } else {
+                            receiving = Some(stored);
+                            to_gcs.push(req_int(stored as u16));
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            if let Some(next) = receiving {
+                if t - last_progress >= 8000 {
+                    receiving = None;
+                    to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_OPERATION_CANCELLED));
+                } else if t - last_req >= 1000 {
+                    last_req = t;
+                    to_gcs.push(req_int(next as u16));
+                }
+            }
+            for m in to_gcs {
+                if rng.random_bool(loss) {
+                    continue;
+                }
+                to_vehicle.extend(up.on_message(&header(VEH), &m, ms(t)));
+            }
+            to_vehicle.extend(up.on_tick(ms(t)));
+            if up.outcome().is_some() {
+                break;
+            }
+        }
+        let outcome = up.take_outcome().expect("an upload always finishes");
+        (outcome, stored == n && receiving.is_none())
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 64, ..Default::default() })]
+        /// Whatever the loss and duplication, an upload ends; success means
+        /// the vehicle really stored every item; failure is a typed error.
+        #[test]
+        fn any_lossy_duplicating_link_ends_truthfully(
+            n in 0usize..40, loss in 0.0f64..0.6, dup in 0.0f64..0.3, seed in 0u64..1_000_000
+        ) {
+            let (outcome, complete) = simulate(n, loss, dup, seed);
+            match outcome {
+                Ok(r) => {
+                    proptest::prop_assert!(complete, "success claimed but the vehicle holds {:?}", r);
+                    proptest::prop_assert_eq!(r.items, n);
+                }
+                Err(e) => proptest::prop_assert!(matches!(
+                    e,
+                    MissionError::Timeout { .. } | MissionError::Rejected { .. }
+                ), "{:?}", e),
+            }
+        }
+    }
+
     /// A lossy-link system test: a scripted ArduPilot-like vehicle, both
     /// directions dropping 30 % of messages (seeded), must still complete.
     #[test]
