@@ -46,6 +46,14 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
     try_types!(
         crate::config::ConfigError,
         crate::hierarchy::discrete::PlanError,
+        crate::link::settings::SettingsError,
+        crate::link::signing::SigningError,
+        crate::link::endpoint::EndpointError,
+        crate::link::tlog::TlogError,
+        crate::link::transfer::MissionError,
+        crate::link::command::CommandError,
+        crate::link::hub::HubError,
+        crate::mission::MissionFileError,
     );
     None
 }

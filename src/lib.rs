@@ -13,4 +13,6 @@ pub mod config;
 pub mod exit;
 pub mod geo;
 pub mod hierarchy;
+pub mod link;
+pub mod mission;
 pub mod report;

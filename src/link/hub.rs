@@ -1,0 +1,810 @@
+//! The hub: owns every endpoint, turns received bytes into frames (checking
+//! CRCs and, with a key, signatures), keeps the fleet state and the route of
+//! each system id (endpoint and source address), records a tlog, sends our
+//! HEARTBEAT, and drives the protocol state machines with thin async loops.
+//!
+//! This is the only part of the link layer with tasks, sockets and a clock.
+//! Depends on tokio and the other `link` modules; knows nothing of planning.
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::ardupilotmega::{
+    HEARTBEAT_DATA, MavAutopilot, MavMissionType, MavModeFlag, MavState, MavType,
+};
+use mavlink::{MavHeader, Message};
+use tokio::sync::{broadcast, mpsc, watch};
+
+use super::command::{
+    CommandError, CommandExchange, CommandOk, CommandSpec, ModeFamily, mode_number, set_mode,
+};
+use super::download::Download;
+use super::endpoint::{self, Chunk, EndpointError, EndpointSpec, Opened, Peer};
+use super::fleet::{Fleet, VehicleState, VehicleView};
+use super::frame::{Encoder, FrameSplitter, Msg, Pulled};
+use super::settings::{LinkSettings, SettingsError};
+use super::signing::{Signer, Verifier};
+use super::tlog::{TlogError, TlogWriter, now_us};
+use super::transfer::{Ids, MissionError, MissionNack, Progress, split_home, verify, with_home};
+use super::upload::{Upload, UploadReport};
+use crate::exit::{self, Coded};
+use crate::mission::Mission;
+
+/// Failures of the hub itself.
+#[derive(Debug, thiserror::Error)]
+pub enum HubError {
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    #[error(transparent)]
+    Endpoint(#[from] EndpointError),
+    #[error("link.endpoints is empty: give at least one connection string")]
+    NoEndpoints,
+    #[error("no HEARTBEAT from vehicle {system_id} within {waited_s} s")]
+    VehicleNotSeen { system_id: u8, waited_s: f64 },
+    #[error(transparent)]
+    Tlog(#[from] TlogError),
+}
+
+impl Coded for HubError {
+    fn exit_code(&self) -> u8 {
+        match self {
+            Self::Settings(e) => e.exit_code(),
+            Self::Endpoint(e) => e.exit_code(),
+            Self::NoEndpoints => exit::BAD_INPUT,
+            Self::VehicleNotSeen { .. } => exit::LINK,
+            Self::Tlog(e) => e.exit_code(),
+        }
+    }
+}
+
+/// A frame received from a vehicle (or anyone else).
+#[derive(Debug, Clone)]
+pub struct Inbound {
+    pub endpoint: usize,
+    pub header: MavHeader,
+    pub msg: Msg,
+    /// Hub time of arrival.
+    pub at: Duration,
+}
+
+/// Traffic counters.
+#[derive(Debug, Default)]
+pub struct HubStats {
+    pub frames_in: AtomicU64,
+    pub frames_out: AtomicU64,
+    /// Bytes between frames that were not a valid frame.
+    pub garbage_bytes: AtomicU64,
+    /// CRC-valid frames whose payload this dialect cannot decode.
+    pub undecodable: AtomicU64,
+}
+
+/// System id → (subscription id, sender) of its protocol drivers.
+type VehicleSubs = HashMap<u8, Vec<(u64, mpsc::UnboundedSender<Inbound>)>>;
+
+struct Inner {
+    own: Ids,
+    settings: LinkSettings,
+    start: Instant,
+    encoder: Mutex<Encoder>,
+    endpoints: Vec<Opened>,
+    /// system id → (endpoint, peer) of its latest frame.
+    routes: Mutex<HashMap<u8, (usize, Peer)>>,
+    /// UDP source addresses heard on each endpoint (for broadcasts).
+    udp_peers: Mutex<Vec<Vec<SocketAddr>>>,
+    fleet: Mutex<Fleet>,
+    tlog: Mutex<Option<TlogWriter<std::fs::File>>>,
+    verifier: Option<Verifier>,
+    events: broadcast::Sender<Inbound>,
+    /// Per system id: the protocol drivers waiting for its frames. Frames
+    /// go only to their own vehicle's drivers, so many parallel transfers
+    /// cost O(vehicles), not O(vehicles²) as with one broadcast.
+    by_vehicle: Mutex<VehicleSubs>,
+    next_sub: AtomicU64,
+    stats: HubStats,
+}
+
+/// Frames of one vehicle, for one protocol driver; unregisters on drop.
+struct VehicleSubscription {
+    inner: Arc<Inner>,
+    system_id: u8,
+    id: u64,
+    rx: mpsc::UnboundedReceiver<Inbound>,
+}
+
+impl Drop for VehicleSubscription {
+    fn drop(&mut self) {
+        let mut subs = self.inner.by_vehicle.lock().expect("subs lock");
+        if let Some(list) = subs.get_mut(&self.system_id) {
+            list.retain(|(id, _)| *id != self.id);
+            if list.is_empty() {
+                subs.remove(&self.system_id);
+            }
+        }
+    }
+}
+
+/// A handle on the running link; cheap to clone.
+#[derive(Clone)]
+pub struct Hub {
+    inner: Arc<Inner>,
+}
+
+/// Upload options.
+#[derive(Debug, Clone, Copy)]
+pub struct UploadOptions {
+    /// Read the mission back and compare item by item.
+    pub verify: bool,
+    pub mission_type: MavMissionType,
+    /// Seconds to wait for the vehicle's first HEARTBEAT (needed to know
+    /// its autopilot and address).
+    pub wait_vehicle_s: f64,
+}
+
+impl Default for UploadOptions {
+    fn default() -> Self {
+        Self {
+            verify: false,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+            wait_vehicle_s: 10.0,
+        }
+    }
+}
+
+/// Uploads running concurrently to many vehicles, each with its own
+/// progress channel (for one progress bar per vehicle).
+pub struct FleetUpload {
+    /// Per system id: items handed over so far.
+    pub progress: std::collections::BTreeMap<u8, watch::Receiver<Progress>>,
+    tasks: tokio::task::JoinSet<(u8, Result<UploadReport, MissionError>)>,
+}
+
+impl FleetUpload {
+    /// Waits for every upload; results sorted by system id.
+    pub async fn finish(mut self) -> Vec<(u8, Result<UploadReport, MissionError>)> {
+        let mut out = Vec::new();
+        while let Some(r) = self.tasks.join_next().await {
+            match r {
+                Ok(v) => out.push(v),
+                // A panicked upload task is a bug; surface it as such.
+                Err(e) => std::panic::resume_unwind(e.into_panic()),
+            }
+        }
+        out.sort_by_key(|(id, _)| *id);
+        out
+    }
+}
+
+/// The common shape of the protocol state machines, for one driver loop.
+trait Machine {
+    fn on_message(&mut self, header: &MavHeader, msg: &Msg, now: Duration) -> Vec<Msg>;
+    fn on_tick(&mut self, now: Duration) -> Vec<Msg>;
+    fn deadline(&self) -> Option<Duration>;
+    fn finished(&self) -> bool;
+    fn progress(&self) -> Progress;
+}
+
+impl Machine for Upload {
+    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
+        Upload::on_message(self, h, m, now)
+    }
+    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
+        Upload::on_tick(self, now)
+    }
+    fn deadline(&self) -> Option<Duration> {
+        Upload::deadline(self)
+    }
+    fn finished(&self) -> bool {
+        self.outcome().is_some()
+    }
+    fn progress(&self) -> Progress {
+        Upload::progress(self)
+    }
+}
+
+impl Machine for Download {
+    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
+        Download::on_message(self, h, m, now)
+    }
+    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
+        Download::on_tick(self, now)
+    }
+    fn deadline(&self) -> Option<Duration> {
+        Download::deadline(self)
+    }
+    fn finished(&self) -> bool {
+        self.outcome().is_some()
+    }
+    fn progress(&self) -> Progress {
+        Download::progress(self)
+    }
+}
+
+impl Machine for CommandExchange {
+    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
+        CommandExchange::on_message(self, h, m, now)
+    }
+    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
+        CommandExchange::on_tick(self, now)
+    }
+    fn deadline(&self) -> Option<Duration> {
+        CommandExchange::deadline(self)
+    }
+    fn finished(&self) -> bool {
+        self.outcome().is_some()
+    }
+    fn progress(&self) -> Progress {
+        Progress::default()
+    }
+}
+
+impl Hub {
+    /// Validates the settings, opens every endpoint and starts the receive
+    /// and heartbeat tasks. Must run inside a tokio runtime.
+    pub async fn open(settings: LinkSettings) -> Result<Self, HubError> {
+        settings.validate()?;
+        if settings.endpoints.is_empty() {
+            return Err(HubError::NoEndpoints);
+        }
+        let key = settings.signing_key_bytes()?;
+        let (tx, rx) = mpsc::channel::<Chunk>(1024);
+        let mut endpoints = Vec::new();
+        for (i, text) in settings.endpoints.iter().enumerate() {
+            let spec = EndpointSpec::parse(text)?;
+            endpoints.push(endpoint::open(spec, i, tx.clone()).await?);
+        }
+        drop(tx);
+        let own = Ids::new(settings.system_id, settings.component_id);
+        let (events, _) = broadcast::channel(8192);
+        let inner = Arc::new(Inner {
+            own,
+            start: Instant::now(),
+            encoder: Mutex::new(Encoder::new(
+                own.system_id,
+                own.component_id,
+                key.map(|k| Signer::new(k, settings.signing_link_id)),
+            )),
+            udp_peers: Mutex::new(vec![Vec::new(); endpoints.len()]),
+            endpoints,
+            routes: Mutex::new(HashMap::new()),
+            fleet: Mutex::new(Fleet::new(own.system_id, settings.stale_after())),
+            tlog: Mutex::new(None),
+            verifier: key.map(Verifier::new),
+            events,
+            by_vehicle: Mutex::new(HashMap::new()),
+            next_sub: AtomicU64::new(0),
+            stats: HubStats::default(),
+            settings,
+        });
+        let hub = Self { inner };
+        tokio::spawn(receive_loop(Arc::downgrade(&hub.inner), rx));
+        tokio::spawn(heartbeat_loop(Arc::downgrade(&hub.inner)));
+        Ok(hub)
+    }
+
+    /// Hub time: since the hub was opened.
+    pub fn now(&self) -> Duration {
+        self.inner.start.elapsed()
+    }
+
+    pub fn own_ids(&self) -> Ids {
+        self.inner.own
+    }
+
+    pub fn settings(&self) -> &LinkSettings {
+        &self.inner.settings
+    }
+
+    /// The bound local address of endpoint `i` (UDP and tcpin).
+    pub fn local_addr(&self, i: usize) -> Option<SocketAddr> {
+        self.inner.endpoints.get(i).and_then(|e| e.local_addr)
+    }
+
+    pub fn stats(&self) -> &HubStats {
+        &self.inner.stats
+    }
+
+    /// Frames dropped by signing: (unsigned, wrongly signed).
+    pub fn signing_dropped(&self) -> (u64, u64) {
+        self.inner
+            .verifier
+            .as_ref()
+            .map(Verifier::dropped)
+            .unwrap_or((0, 0))
+    }
+
+    /// Every received frame from now on.
+    pub fn subscribe(&self) -> broadcast::Receiver<Inbound> {
+        self.inner.events.subscribe()
+    }
+
+    fn subscribe_vehicle(&self, system_id: u8) -> VehicleSubscription {
+        let (tx, rx) = mpsc::unbounded_channel();
+        let id = self.inner.next_sub.fetch_add(1, Ordering::Relaxed);
+        self.inner
+            .by_vehicle
+            .lock()
+            .expect("subs lock")
+            .entry(system_id)
+            .or_default()
+            .push((id, tx));
+        VehicleSubscription {
+            inner: self.inner.clone(),
+            system_id,
+            id,
+            rx,
+        }
+    }
+
+    pub fn fleet_view(&self) -> Vec<VehicleView> {
+        let now = self.now();
+        self.inner.fleet.lock().expect("fleet lock").view(now)
+    }
+
+    pub fn vehicle(&self, system_id: u8) -> Option<VehicleState> {
+        self.inner
+            .fleet
+            .lock()
+            .expect("fleet lock")
+            .get(system_id)
+            .cloned()
+    }
+
+    /// Starts recording every frame received and sent into a tlog.
+    pub fn record_tlog(&self, path: &Path) -> Result<(), HubError> {
+        let w = TlogWriter::create(path)?;
+        *self.inner.tlog.lock().expect("tlog lock") = Some(w);
+        Ok(())
+    }
+
+    /// Flushes and closes the tlog, if recording.
+    pub fn stop_tlog(&self) -> Result<(), HubError> {
+        if let Some(mut w) = self.inner.tlog.lock().expect("tlog lock").take() {
+            w.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Sends a message to one vehicle, on its own endpoint and address.
+    /// False if the vehicle has not been heard yet.
+    pub async fn send_to(&self, system_id: u8, msg: &Msg) -> bool {
+        let route = self
+            .inner
+            .routes
+            .lock()
+            .expect("routes lock")
+            .get(&system_id)
+            .copied();
+        let Some((ep, peer)) = route else {
+            return false;
+        };
+        self.inner.send(Some((ep, peer)), msg).await;
+        true
+    }
+
+    /// Sends a message on every endpoint to every peer.
+    pub async fn broadcast(&self, msg: &Msg) {
+        self.inner.send(None, msg).await;
+    }
+
+    /// Waits until a HEARTBEAT of `system_id` has been seen.
+    pub async fn wait_for_vehicle(
+        &self,
+        system_id: u8,
+        timeout: Duration,
+    ) -> Result<VehicleState, HubError> {
+        let mut rx = self.subscribe();
+        let deadline = tokio::time::Instant::now() + timeout;
+        loop {
+            if let Some(v) = self.vehicle(system_id)
+                && v.heartbeat.is_some()
+            {
+                return Ok(v);
+            }
+            match tokio::time::timeout_at(deadline, rx.recv()).await {
+                Err(_) => {
+                    return Err(HubError::VehicleNotSeen {
+                        system_id,
+                        waited_s: timeout.as_secs_f64(),
+                    });
+                }
+                Ok(Err(broadcast::error::RecvError::Closed)) => {
+                    return Err(HubError::VehicleNotSeen {
+                        system_id,
+                        waited_s: timeout.as_secs_f64(),
+                    });
+                }
+                Ok(_) => {}
+            }
+        }
+    }
+
+    /// Runs one state machine to completion against `system_id`.
+    async fn drive<M: Machine>(
+        &self,
+        system_id: u8,
+        machine: &mut M,
+        start: impl FnOnce(&mut M, Duration) -> Vec<Msg>,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<(), MissionError> {
+        // Subscribe before the first send so no reply can slip past.
+        let mut sub = self.subscribe_vehicle(system_id);
+        let first = start(machine, self.now());
+        for m in &first {
+            if !self.send_to(system_id, m).await {
+                return Err(MissionError::UnknownVehicle { system_id });
+            }
+        }
+        while !machine.finished() {
+            let out = match machine.deadline() {
+                Some(d) => {
+                    let wake = tokio::time::Instant::from_std(self.inner.start + d);
+                    match tokio::time::timeout_at(wake, sub.rx.recv()).await {
+                        Err(_) => machine.on_tick(self.now()),
+                        Ok(Some(ib)) => machine.on_message(&ib.header, &ib.msg, ib.at),
+                        Ok(None) => return Err(MissionError::LinkClosed { system_id }),
+                    }
+                }
+                None => break,
+            };
+            for m in &out {
+                self.send_to(system_id, m).await;
+            }
+            if let Some(p) = progress {
+                p.send_replace(machine.progress());
+            }
+        }
+        Ok(())
+    }
+
+    /// Uploads a mission (items without home; for ArduPilot the home item is
+    /// added). Progress counts items of the mission as stored.
+    pub async fn upload(
+        &self,
+        system_id: u8,
+        mission: &Mission,
+        options: UploadOptions,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<UploadReport, MissionError> {
+        let vehicle = self
+            .wait_for_vehicle(system_id, Duration::from_secs_f64(options.wait_vehicle_s))
+            .await
+            .map_err(|_| MissionError::UnknownVehicle { system_id })?;
+        let autopilot = vehicle
+            .heartbeat
+            .map(|h| h.autopilot)
+            .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
+        let target = Ids::new(system_id, vehicle.component_id);
+        let stored = with_home(&mission.items, autopilot, mission.home);
+        // ArduPilot stores its own home as item 0: compare the rest.
+        let skip = usize::from(super::transfer::home_is_item_zero(autopilot)).min(stored.len());
+        let attempts = self.inner.settings.mission.upload_attempts.max(1);
+        let mut attempt = 0;
+        loop {
+            attempt += 1;
+            let mut up = Upload::new(
+                self.inner.own,
+                target,
+                &stored,
+                options.mission_type,
+                self.inner.settings.mission.clone(),
+            )?;
+            self.drive(system_id, &mut up, |m, now| m.start(now), progress)
+                .await?;
+            let outcome = up
+                .take_outcome()
+                .unwrap_or(Err(MissionError::LinkClosed { system_id }));
+            let last = attempt >= attempts;
+            let mut report = match outcome {
+                Ok(r) => r,
+                Err(e @ MissionError::Timeout { .. }) if up.all_items_sent() => {
+                    // Every item went out but the final ACK never came: it
+                    // may just have been lost (ArduPilot does not repeat it).
+                    // The vehicle's own copy decides.
+                    let got = self
+                        .download_raw(system_id, target, options.mission_type, None)
+                        .await;
+                    match got {
+                        Ok(got)
+                            if verify(
+                                system_id,
+                                &stored[skip..],
+                                got.get(skip..).unwrap_or(&[]),
+                            )
+                            .is_ok() =>
+                        {
+                            UploadReport {
+                                system_id,
+                                items: stored.len(),
+                                item_sends: 0,
+                                resends: 0,
+                                confirmed_by_download: true,
+                                attempts: attempt,
+                            }
+                        }
+                        _ if !last => continue,
+                        _ => return Err(e),
+                    }
+                }
+                Err(MissionError::Rejected {
+                    nack: MissionNack::OperationCancelled | MissionNack::InvalidSequence,
+                    ..
+                }) if !last => continue,
+                // Silent on the mission but still sending telemetry: the
+                // vehicle most likely abandoned the upload and its
+                // cancelling ACK was lost. A vehicle that is silent
+                // altogether is reported at once.
+                Err(MissionError::Timeout { .. }) if !last && self.heard_recently(system_id) => {
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            report.attempts = attempt;
+            if options.verify && !report.confirmed_by_download {
+                let got = self
+                    .download_raw(system_id, target, options.mission_type, None)
+                    .await?;
+                verify(system_id, &stored[skip..], got.get(skip..).unwrap_or(&[]))?;
+            }
+            return Ok(report);
+        }
+    }
+
+    /// Whether any frame of `system_id` arrived within the last
+    /// `ack_timeout_s` of the mission settings.
+    fn heard_recently(&self, system_id: u8) -> bool {
+        let window = self.inner.settings.mission.ack_timeout();
+        self.vehicle(system_id)
+            .is_some_and(|v| self.now().saturating_sub(v.last_seen) <= window)
+    }
+
+    /// Starts uploads of one mission per vehicle, all at once.
+    pub fn upload_fleet(&self, jobs: Vec<(u8, Mission)>, options: UploadOptions) -> FleetUpload {
+        let mut progress = std::collections::BTreeMap::new();
+        let mut tasks = tokio::task::JoinSet::new();
+        for (system_id, mission) in jobs {
+            let (tx, rx) = watch::channel(Progress {
+                done: 0,
+                total: mission.items.len(),
+            });
+            progress.insert(system_id, rx);
+            let hub = self.clone();
+            tasks.spawn(async move {
+                let r = hub.upload(system_id, &mission, options, Some(&tx)).await;
+                (system_id, r)
+            });
+        }
+        FleetUpload { progress, tasks }
+    }
+
+    async fn download_raw(
+        &self,
+        system_id: u8,
+        target: Ids,
+        mission_type: MavMissionType,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<Vec<crate::mission::MissionItem>, MissionError> {
+        let mut d = Download::new(
+            self.inner.own,
+            target,
+            mission_type,
+            self.inner.settings.mission.clone(),
+        );
+        self.drive(system_id, &mut d, |m, now| m.start(now), progress)
+            .await?;
+        d.take_outcome()
+            .unwrap_or(Err(MissionError::LinkClosed { system_id }))
+    }
+
+    /// Downloads a vehicle's mission; for ArduPilot item 0 becomes the home.
+    pub async fn download(
+        &self,
+        system_id: u8,
+        wait_vehicle: Duration,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<Mission, MissionError> {
+        let vehicle = self
+            .wait_for_vehicle(system_id, wait_vehicle)
+            .await
+            .map_err(|_| MissionError::UnknownVehicle { system_id })?;
+        let autopilot = vehicle
+            .heartbeat
+            .map(|h| h.autopilot)
+            .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
+        let target = Ids::new(system_id, vehicle.component_id);
+        let items = self
+            .download_raw(
+                system_id,
+                target,
+                MavMissionType::MAV_MISSION_TYPE_MISSION,
+                progress,
+            )
+            .await?;
+        let (home, items) = split_home(items, autopilot);
+        Ok(Mission { home, items })
+    }
+
+    /// Sends a command and waits for its acknowledgement.
+    pub async fn command(
+        &self,
+        system_id: u8,
+        spec: CommandSpec,
+    ) -> Result<CommandOk, CommandError> {
+        let command = spec.command();
+        let component = self.vehicle(system_id).map(|v| v.component_id).unwrap_or(1);
+        let mut c = CommandExchange::new(
+            self.inner.own,
+            Ids::new(system_id, component),
+            spec,
+            self.inner.settings.command.clone(),
+        );
+        match self
+            .drive(system_id, &mut c, |m, now| m.start(now), None)
+            .await
+        {
+            Ok(()) => {}
+            Err(_) => return Err(CommandError::NotConnected { system_id, command }),
+        }
+        c.take_outcome()
+            .unwrap_or(Err(CommandError::Cancelled { system_id, command }))
+    }
+
+    /// Sets a flight mode by name ("GUIDED", "AUTO", "AUTO.MISSION"...),
+    /// with the mode numbers of the vehicle's autopilot (PX4 if its
+    /// HEARTBEAT says so, else ArduCopter).
+    pub async fn set_mode(&self, system_id: u8, name: &str) -> Result<CommandOk, CommandError> {
+        let family = match self.vehicle(system_id).and_then(|v| v.heartbeat) {
+            Some(h) if h.autopilot == MavAutopilot::MAV_AUTOPILOT_PX4 => ModeFamily::Px4,
+            _ => ModeFamily::ArduCopter,
+        };
+        let number = mode_number(family, name)?;
+        self.command(system_id, set_mode(number)).await
+    }
+
+    /// Requests the configured message rates from one vehicle.
+    pub async fn request_rates(
+        &self,
+        system_id: u8,
+    ) -> Vec<(String, Result<CommandOk, CommandError>)> {
+        let mut out = Vec::new();
+        for (name, hz) in self.inner.settings.message_rates_hz.clone() {
+            if let Some(id) = Msg::message_id_from_name(&name) {
+                let r = self
+                    .command(system_id, super::command::message_interval(id, hz))
+                    .await;
+                out.push((name, r));
+            }
+        }
+        out
+    }
+}
+
+impl Inner {
+    async fn send(&self, to: Option<(usize, Peer)>, msg: &Msg) {
+        let raw = self.encoder.lock().expect("encoder lock").encode(msg);
+        let bytes = raw.raw_bytes();
+        if let Some(w) = self.tlog.lock().expect("tlog lock").as_mut() {
+            let _ = w.write_frame(now_us(), bytes);
+        }
+        match to {
+            Some((ep, peer)) => {
+                if let Some(e) = self.endpoints.get(ep) {
+                    e.sender.send(Some(peer), &[], bytes).await;
+                    self.stats.frames_out.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            None => {
+                for (i, e) in self.endpoints.iter().enumerate() {
+                    let peers = self.udp_peers.lock().expect("peers lock")[i].clone();
+                    e.sender.send(None, &peers, bytes).await;
+                    self.stats.frames_out.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+
+    fn heartbeat(&self) -> Msg {
+        Msg::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+}
+
+async fn heartbeat_loop(inner: std::sync::Weak<Inner>) {
+    let period = match inner.upgrade() {
+        Some(i) => i.settings.heartbeat_period(),
+        None => return,
+    };
+    let mut tick = tokio::time::interval(period);
+    loop {
+        tick.tick().await;
+        let Some(i) = inner.upgrade() else { return };
+        let hb = i.heartbeat();
+        i.send(None, &hb).await;
+    }
+}
+
+async fn receive_loop(inner: std::sync::Weak<Inner>, mut rx: mpsc::Receiver<Chunk>) {
+    // One splitter per stream peer; datagrams share one and drop leftovers.
+    let mut streams: HashMap<(usize, Peer), FrameSplitter> = HashMap::new();
+    let mut dgram = FrameSplitter::new();
+    while let Some(chunk) = rx.recv().await {
+        let Some(inner) = inner.upgrade() else { return };
+        let splitter = if chunk.datagram {
+            &mut dgram
+        } else {
+            streams.entry((chunk.endpoint, chunk.peer)).or_default()
+        };
+        let before = splitter.skipped_bytes;
+        splitter.push(&chunk.bytes);
+        let at = inner.start.elapsed();
+        while let Pulled::Frame(slot) = splitter.pull() {
+            if let Some(v) = &inner.verifier
+                && v.check(slot.v2()).is_err()
+            {
+                continue;
+            }
+            if let Some(w) = inner.tlog.lock().expect("tlog lock").as_mut() {
+                let _ = w.write_frame(now_us(), slot.bytes());
+            }
+            let header = slot.header();
+            let Ok(msg) = slot.decode() else {
+                inner.stats.undecodable.fetch_add(1, Ordering::Relaxed);
+                continue;
+            };
+            inner.stats.frames_in.fetch_add(1, Ordering::Relaxed);
+            if let Ok(sys) = u8::try_from(header.system_id)
+                && sys != inner.own.system_id
+            {
+                inner
+                    .routes
+                    .lock()
+                    .expect("routes lock")
+                    .insert(sys, (chunk.endpoint, chunk.peer));
+            }
+            if let Peer::Udp(addr) = chunk.peer {
+                let mut peers = inner.udp_peers.lock().expect("peers lock");
+                let list = &mut peers[chunk.endpoint];
+                if !list.contains(&addr) {
+                    list.push(addr);
+                }
+            }
+            inner
+                .fleet
+                .lock()
+                .expect("fleet lock")
+                .update(&header, &msg, at);
+            let ib = Inbound {
+                endpoint: chunk.endpoint,
+                header,
+                msg,
+                at,
+            };
+            if let Ok(sys) = u8::try_from(header.system_id)
+                && let Some(list) = inner.by_vehicle.lock().expect("subs lock").get(&sys)
+            {
+                for (_, tx) in list {
+                    let _ = tx.send(ib.clone());
+                }
+            }
+            if inner.events.receiver_count() > 0 {
+                let _ = inner.events.send(ib);
+            }
+        }
+        if chunk.datagram {
+            splitter.discard_partial();
+        }
+        inner
+            .stats
+            .garbage_bytes
+            .fetch_add(splitter.skipped_bytes - before, Ordering::Relaxed);
+    }
+}
