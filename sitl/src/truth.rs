@@ -45,3 +45,46 @@ pub fn write_csv<W: Write>(w: &mut W, rows: &[VehicleTruth]) -> std::io::Result<
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vehicle::Mode;
+
+    fn row() -> VehicleTruth {
+        VehicleTruth {
+            sysid: 3,
+            time_s: 1.5,
+            pos_enu_m: [1.0, 2.0, 3.0],
+            vel_enu_mps: [0.5, 0.0, -0.25],
+            lat_deg: -35.0,
+            lon_deg: 149.0,
+            alt_m: 587.0,
+            mode: Mode::Guided,
+            armed: true,
+            landed: false,
+            mission_seq: 2,
+        }
+    }
+
+    #[test]
+    fn csv_and_json_carry_every_field() {
+        let dir = std::env::temp_dir();
+        let csv = dir.join(format!("sitl-truth-{}.csv", std::process::id()));
+        let json = dir.join(format!("sitl-truth-{}.json", std::process::id()));
+        write(&csv, &[row()]).unwrap();
+        write(&json, &[row()]).unwrap();
+        let c = std::fs::read_to_string(&csv).unwrap();
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let _ = (std::fs::remove_file(&csv), std::fs::remove_file(&json));
+        assert_eq!(
+            c.lines().nth(1).unwrap(),
+            "1.500,3,1.0000,2.0000,3.0000,0.5000,0.0000,-0.2500,-35.000000000,149.000000000,587.000,GUIDED,1,0,2"
+        );
+        assert_eq!(j[0]["sysid"], 3);
+        assert_eq!(j[0]["mode"], "Guided");
+        assert_eq!(j[0]["pos_enu_m"][2], 3.0);
+        assert_eq!(j[0]["armed"], true);
+    }
+}

@@ -377,7 +377,7 @@ impl Vehicle {
 
     /// Handles one received message from `from` at simulation time `now_us`.
     pub fn handle(&mut self, from: Peer, msg: &MavMessage, now_us: u64) {
-        if u32::from(from.sysid) == u32::from(self.p.sysid) {
+        if from.sysid == self.p.sysid {
             return; // our own traffic echoed back
         }
         if let Some(t) = target_of(msg)
@@ -391,13 +391,15 @@ impl Vehicle {
                 let params = [
                     c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
                 ];
-                self.command(from, c.command, params, None, now_us);
+                self.command(from, c.command, params, now_us);
             }
             MavMessage::COMMAND_INT(c) => {
+                // None of the supported commands takes a position, so x and y
+                // (degE7 or raw integers) are passed through as plain numbers.
                 let params = [
                     c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                 ];
-                self.command(from, c.command, params, Some((c.frame, c.x, c.y)), now_us);
+                self.command(from, c.command, params, now_us);
             }
             MavMessage::SET_MODE(m) => {
                 let result = if m
@@ -578,14 +580,7 @@ impl Vehicle {
         })
     }
 
-    fn command(
-        &mut self,
-        from: Peer,
-        cmd: MavCmd,
-        p: [f32; 7],
-        int: Option<(MavFrame, i32, i32)>,
-        now_us: u64,
-    ) {
+    fn command(&mut self, from: Peer, cmd: MavCmd, p: [f32; 7], now_us: u64) {
         use MavCmd::*;
         // The ack goes out before anything the command causes (mode reports,
         // MISSION_ITEM_REACHED of do-items, ...), as a client waits for it first.
@@ -716,7 +711,6 @@ impl Vehicle {
             MAV_CMD_NAV_RETURN_TO_LAUNCH => self.try_set_mode(Mode::Rtl.custom(), now_us),
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         };
-        let _ = int;
         let ack = Self::ack_msg(from, cmd, result);
         self.out.insert(mark, ack);
         self.out.append(&mut after);
@@ -1027,8 +1021,11 @@ impl Vehicle {
 
     fn finish_mission(&mut self) {
         self.mission_complete = true;
-        if !matches!(self.nav, Nav::Land { .. } | Nav::Idle) {
-            self.hold_here();
+        match self.nav {
+            // Stop at the last item itself, not where it was declared reached.
+            Nav::Leg { to, .. } => self.nav = Nav::Hold(to),
+            Nav::Land { .. } | Nav::Idle | Nav::Hold(_) => {}
+            _ => self.hold_here(),
         }
     }
 
@@ -1051,7 +1048,7 @@ impl Vehicle {
                             self.start_item(now_us);
                         }
                     } else {
-                        self.current_advance_after_hold(now_us);
+                        self.next_after_reached(now_us);
                     }
                 }
             }
@@ -1098,10 +1095,6 @@ impl Vehicle {
                 _ => {}
             },
         }
-    }
-
-    fn current_advance_after_hold(&mut self, now_us: u64) {
-        self.next_after_reached(now_us);
     }
 
     /// The current item was reported reached already; move to the next one.

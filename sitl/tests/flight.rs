@@ -237,7 +237,7 @@ async fn faults_are_injected_at_run_time() {
         .await;
     let dt = fleet.sim_time_s() - t0;
     assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
-    assert!(dt >= 1.0, "round trip {dt} s sim");
+    assert!(dt >= 1.0 - 1e-9, "round trip {dt} s sim");
     fleet.set_faults(1, LinkFaults::default()).unwrap();
 
     // Vehicle 2 goes silent at 1 s by configuration; vehicle 1 on command.
@@ -293,5 +293,157 @@ async fn system_time_is_simulation_time_from_the_wall_clock_at_start() {
         unix_from_start.abs_diff(boot_us) < 200_000,
         "unix {unix_from_start} us vs boot {boot_us} us"
     );
+    fleet.shutdown().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn straight_legs_keep_cross_track_and_timing_bounds_at_several_speeds() {
+    // Three vehicles, 200 m diagonal legs at 3, 6 and 10 m/s, stopping at the end.
+    let speeds = [3.0f32, 6.0, 10.0];
+    let mut cfg = FleetConfig {
+        speedup: 60.0,
+        truth_hz: 50.0,
+        ..FleetConfig::default()
+    };
+    let f = LocalFrame::new(cfg.origin);
+    for (k, s) in speeds.iter().enumerate() {
+        let start = [0.0, k as f64 * 50.0];
+        let mut v = VehicleConfig::at_enu(k as u8 + 1, start[0], start[1]);
+        v.start_alt_m = 15.0;
+        let end = f.to_geo([start[0] + 160.0, start[1] + 120.0, 0.0]);
+        v.mission = vec![
+            MissionItem::waypoint(0.0, 0.0, 0.0),
+            MissionItem::change_speed(*s),
+            MissionItem::waypoint(end.lat_deg, end.lon_deg, 15.0),
+        ];
+        v.start_mission = true;
+        cfg.vehicles.push(v);
+    }
+    let fleet = Fleet::start(cfg).await.unwrap();
+    fleet.wait_until(200.0 / 3.0 + 10.0).await;
+    let h = fleet.truth_history();
+    fleet.shutdown().await.unwrap();
+    for (k, s) in speeds.iter().enumerate() {
+        let s = f64::from(*s);
+        let tr = track(&h, k as u8 + 1);
+        let o = [0.0, k as f64 * 50.0];
+        let u = [0.8, 0.6]; // unit vector of the leg
+        let along =
+            |t: &VehicleTruth| (t.pos_enu_m[0] - o[0]) * u[0] + (t.pos_enu_m[1] - o[1]) * u[1];
+        let cross = |t: &VehicleTruth| {
+            ((t.pos_enu_m[0] - o[0]) * u[1] - (t.pos_enu_m[1] - o[1]) * u[0]).abs()
+        };
+        let xt = tr.iter().map(cross).fold(0.0, f64::max);
+        assert!(xt < 0.05, "{s} m/s: cross-track {xt} m");
+        // Timing against the ideal constant-speed flight: the lag is the
+        // acceleration time s/(2a) plus the velocity time constant (0.3 s).
+        let t150 = tr.iter().find(|t| along(t) >= 150.0).unwrap().time_s;
+        let lag = t150 - 150.0 / s;
+        let bound = s / (2.0 * 4.0) + 0.3 + 0.1;
+        assert!(
+            lag > 0.0 && lag < bound,
+            "{s} m/s: {lag:.3} s behind, bound {bound:.3}"
+        );
+        // It stops at the end within 0.3 m and does not overshoot by more than 0.3 m.
+        let last = tr.last().unwrap();
+        assert!(
+            (along(last) - 200.0).abs() < 0.3,
+            "{s} m/s: stopped at {}",
+            along(last)
+        );
+        let max_along = tr.iter().map(along).fold(0.0, f64::max);
+        assert!(max_along < 200.3, "{s} m/s: overshoot to {max_along}");
+        eprintln!(
+            "{s} m/s: cross-track {xt:.4} m, lag {lag:.3} s (bound {bound:.3}), overshoot {:.3} m",
+            max_along - 200.0
+        );
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn guided_follows_position_and_velocity_setpoints_then_rtl_lands_home() {
+    let mut cfg = FleetConfig::grid(1, 10.0);
+    cfg.speedup = 40.0;
+    cfg.gps_fix_s = 0.5;
+    let fleet = Fleet::start(cfg).await.unwrap();
+    fleet.wait_until(0.6).await;
+    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    use MavCmd::*;
+    assert_eq!(
+        g.command(MAV_CMD_DO_SET_MODE, [1., 4., 0., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(
+        g.command(MAV_CMD_COMPONENT_ARM_DISARM, [1., 0., 0., 0., 0., 0., 0.])
+            .await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(
+        g.command(MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 12.])
+            .await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    let t0 = fleet.sim_time_s();
+    fleet.wait_until(t0 + 8.0).await;
+    let up = fleet.truth()[0].pos_enu_m[2];
+    assert!((up - 12.0).abs() < 0.5, "took off to {up}");
+    // Position setpoint, local NED: 20 m north, 10 m east, 15 m up of home.
+    let ignore_vel_acc_yaw = PositionTargetTypemask::from_bits_truncate(0b1111_1111_1000);
+    g.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            x: 20.0,
+            y: 10.0,
+            z: -15.0,
+            type_mask: ignore_vel_acc_yaw,
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        },
+    ))
+    .await;
+    let t1 = fleet.sim_time_s();
+    fleet.wait_until(t1 + 15.0).await;
+    let p = fleet.truth()[0].pos_enu_m;
+    assert!(
+        (p[0] - 10.0).abs() < 0.3 && (p[1] - 20.0).abs() < 0.3 && (p[2] - 15.0).abs() < 0.3,
+        "{p:?}"
+    );
+    // Velocity setpoint: 2 m/s east for its 3 s lifetime, then it holds.
+    let ignore_pos_acc_yaw = PositionTargetTypemask::from_bits_truncate(0b1111_1100_0111);
+    g.send(&MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            vy: 2.0,
+            type_mask: ignore_pos_acc_yaw,
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        },
+    ))
+    .await;
+    let t2 = fleet.sim_time_s();
+    fleet.wait_until(t2 + 6.0).await;
+    let q = fleet.truth()[0].pos_enu_m;
+    let moved = q[0] - p[0];
+    assert!(moved > 4.0 && moved < 7.0, "moved {moved} m east");
+    // RTL: back home and down, disarmed.
+    assert_eq!(
+        g.command(MAV_CMD_NAV_RETURN_TO_LAUNCH, [0.0; 7]).await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    let mut done = false;
+    for _ in 0..30 {
+        let t = fleet.sim_time_s();
+        fleet.wait_until(t + 5.0).await;
+        let now = &fleet.truth()[0];
+        if now.landed && !now.armed {
+            assert!(now.pos_enu_m[0].hypot(now.pos_enu_m[1]) < 0.5, "{now:?}");
+            done = true;
+            break;
+        }
+    }
+    assert!(done, "RTL landed and disarmed");
     fleet.shutdown().await.unwrap();
 }
