@@ -172,6 +172,12 @@ impl FleetConfig {
                 return bad(format!("sitl.{name} must be > 0, got {v}"));
             }
         }
+        if !(0.01..=10_000.0).contains(&self.speedup) {
+            return bad(format!(
+                "sitl.speedup must be in [0.01, 10000], got {}",
+                self.speedup
+            ));
+        }
         if self.physics_hz > 1000.0 {
             return bad(format!(
                 "sitl.physics_hz must be <= 1000, got {}",

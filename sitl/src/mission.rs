@@ -121,7 +121,7 @@ impl MissionItem {
             MAV_CMD_NAV_DELAY | MAV_CMD_DO_CHANGE_SPEED => {}
             _ => return Err(MavMissionResult::MAV_MISSION_UNSUPPORTED),
         }
-        if !self.params[0].is_finite() && self.command != MAV_CMD_NAV_LOITER_TIME {
+        if !self.params[0].is_finite() {
             return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM1);
         }
         Ok(())

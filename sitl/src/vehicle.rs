@@ -861,7 +861,7 @@ impl Vehicle {
         } else if vel_used && vel.iter().all(|v| v.is_finite()) {
             self.nav = Nav::Velocity {
                 vel,
-                until_us: now_us + VELOCITY_TIMEOUT_US,
+                until_us: now_us.saturating_add(VELOCITY_TIMEOUT_US),
             };
         }
     }
@@ -958,7 +958,8 @@ impl Vehicle {
                         Nav::Hold(here)
                     };
                     self.phase = ItemPhase::Holding {
-                        until_us: now_us + (f64::from(it.params[0]).max(0.0) * 1e6) as u64,
+                        until_us: now_us
+                            .saturating_add((f64::from(it.params[0]).max(0.0) * 1e6) as u64),
                     };
                     return;
                 }
@@ -1085,7 +1086,7 @@ impl Vehicle {
                         if hold_s > 0.0 {
                             self.nav = Nav::Hold(to);
                             self.phase = ItemPhase::Holding {
-                                until_us: now_us + (hold_s * 1e6) as u64,
+                                until_us: now_us.saturating_add((hold_s * 1e6) as u64),
                             };
                         } else {
                             self.next_after_reached(now_us);
@@ -1317,9 +1318,9 @@ impl Vehicle {
                 continue;
             }
             // Keep the cadence; skip missed slots instead of bursting.
-            let mut next = s.next_us + s.interval_us;
+            let mut next = s.next_us.saturating_add(s.interval_us);
             if next <= now_us {
-                next = now_us + s.interval_us;
+                next = now_us.saturating_add(s.interval_us);
             }
             self.streams[i].next_us = next;
             if s.id == 242 && !self.home_set {

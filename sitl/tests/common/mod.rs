@@ -31,7 +31,17 @@ impl Gcs {
         }
     }
 
+    /// Drops everything already received. A test that paused reading (while
+    /// the vehicles stream at a high speed-up) has a full socket buffer, in
+    /// which the reply to its next request would be lost.
+    pub fn drain(&self) {
+        let mut buf = [0u8; 2048];
+        while self.sock.try_recv_from(&mut buf).is_ok() {}
+    }
+
+    /// Sends `msg` after draining stale input, so replies find room.
     pub async fn send(&mut self, msg: &MavMessage) {
+        self.drain();
         let mut buf = Vec::new();
         let h = MavHeader {
             system_id: u32::from(self.sysid),
