@@ -93,9 +93,10 @@ pub struct FleetConfig {
     pub gps_noise: GpsNoise,
     /// Faults of every link, from time 0 (change at run time with `Fleet::set_faults`).
     pub faults: LinkFaults,
-    /// Rate of the in-memory ground-truth history (0 = keep none).
+    /// Rate of the in-memory ground-truth history (0 = keep none; the truth
+    /// file, if any, then samples at 10 Hz).
     pub truth_hz: f64,
-    /// Write the ground-truth history here at shutdown (`.csv` or JSON).
+    /// Stream ground truth to this file while running (`.csv`, else a JSON array).
     pub truth_path: Option<PathBuf>,
 }
 

@@ -8,7 +8,6 @@
 //! speed-up. One receive task per socket forwards datagrams to it.
 
 use std::net::{Ipv4Addr, SocketAddr};
-use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -84,7 +83,12 @@ pub struct World {
     vehicles: Vec<SimVehicle>,
     truth_every: u64,
     steps: u64,
+    /// Kept in memory only when `truth_hz` > 0 (the library's history).
+    keep_history: bool,
     history: Vec<VehicleTruth>,
+    /// Streamed to the truth file, if one was asked for.
+    sink: Option<truth::Sink>,
+    sink_error: Option<std::io::Error>,
 }
 
 /// Derives independent seeds from the fleet seed (SplitMix64 finaliser).
@@ -246,7 +250,17 @@ impl World {
             sv.v.step(now, dt);
             sv.flush(now, self.epoch_unix_us);
             if record {
-                self.history.push(sv.v.truth(now));
+                let t = sv.v.truth(now);
+                if let Some(sink) = &mut self.sink
+                    && let Err(e) = sink.push(&t)
+                {
+                    // Keep flying; report the first write error at shutdown.
+                    self.sink_error.get_or_insert(e);
+                    self.sink = None;
+                }
+                if self.keep_history {
+                    self.history.push(t);
+                }
             }
         }
     }
@@ -340,6 +354,13 @@ impl Fleet {
                 seq: 0,
             })
             .collect();
+        let sink = match &cfg.truth_path {
+            Some(p) => Some(truth::Sink::create(p).map_err(|source| FleetError::Truth {
+                path: p.display().to_string(),
+                source,
+            })?),
+            None => None,
+        };
         let epoch_unix_us = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_micros() as u64);
@@ -351,7 +372,10 @@ impl Fleet {
                 vehicles,
                 truth_every,
                 steps: 0,
+                keep_history: cfg.truth_hz > 0.0,
                 history: Vec::new(),
+                sink,
+                sink_error: None,
             }),
         });
         let (stop, stop_rx) = watch::channel(false);
@@ -399,7 +423,7 @@ impl Fleet {
         self.shared.lock().truth()
     }
 
-    /// The recorded truth history so far (empty unless `truth_hz` > 0 or a truth path is set).
+    /// The recorded truth history so far (empty unless `truth_hz` > 0).
     pub fn truth_history(&self) -> Vec<VehicleTruth> {
         self.shared.lock().history.clone()
     }
@@ -447,8 +471,16 @@ impl Fleet {
             }
         }
         if let Some(path) = self.truth_path.take() {
-            let history = std::mem::take(&mut self.shared.lock().history);
-            truth::write(Path::new(&path), &history).map_err(|source| FleetError::Truth {
+            let (sink, err) = {
+                let mut w = self.shared.lock();
+                (w.sink.take(), w.sink_error.take())
+            };
+            let result = match (sink, err) {
+                (_, Some(e)) => Err(e),
+                (Some(s), None) => s.finish(),
+                (None, None) => Ok(()),
+            };
+            result.map_err(|source| FleetError::Truth {
                 path: path.display().to_string(),
                 source,
             })?;

@@ -27,6 +27,13 @@ pub fn write(path: &Path, rows: &[VehicleTruth]) -> std::io::Result<()> {
 pub fn write_csv<W: Write>(w: &mut W, rows: &[VehicleTruth]) -> std::io::Result<()> {
     writeln!(w, "{CSV_HEADER}")?;
     for r in rows {
+        csv_row(w, r)?;
+    }
+    Ok(())
+}
+
+fn csv_row<W: Write>(w: &mut W, r: &VehicleTruth) -> std::io::Result<()> {
+    {
         let [e, n, u] = r.pos_enu_m;
         let [ve, vn, vu] = r.vel_enu_mps;
         writeln!(
@@ -44,6 +51,50 @@ pub fn write_csv<W: Write>(w: &mut W, rows: &[VehicleTruth]) -> std::io::Result<
         )?;
     }
     Ok(())
+}
+
+/// A truth file written while the fleet runs (memory stays flat on long runs).
+pub struct Sink {
+    w: std::io::BufWriter<std::fs::File>,
+    csv: bool,
+    rows: u64,
+}
+
+impl Sink {
+    /// Creates the file: CSV if `path` ends in `.csv`, else a JSON array.
+    pub fn create(path: &Path) -> std::io::Result<Sink> {
+        let mut w = std::io::BufWriter::new(std::fs::File::create(path)?);
+        let csv = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+        if csv {
+            writeln!(w, "{CSV_HEADER}")?;
+        } else {
+            write!(w, "[")?;
+        }
+        Ok(Sink { w, csv, rows: 0 })
+    }
+
+    pub fn push(&mut self, r: &VehicleTruth) -> std::io::Result<()> {
+        if self.csv {
+            csv_row(&mut self.w, r)?;
+        } else {
+            if self.rows > 0 {
+                write!(self.w, ",")?;
+            }
+            serde_json::to_writer(&mut self.w, r).map_err(std::io::Error::other)?;
+        }
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Closes the JSON array and flushes.
+    pub fn finish(mut self) -> std::io::Result<()> {
+        if !self.csv {
+            writeln!(self.w, "]")?;
+        }
+        self.w.flush()
+    }
 }
 
 #[cfg(test)]
@@ -64,6 +115,26 @@ mod tests {
             armed: true,
             landed: false,
             mission_seq: 2,
+        }
+    }
+
+    #[test]
+    fn streaming_sink_writes_the_same_as_write() {
+        let dir = std::env::temp_dir();
+        for ext in ["csv", "json"] {
+            let a = dir.join(format!("sitl-sink-a-{}.{ext}", std::process::id()));
+            let b = dir.join(format!("sitl-sink-b-{}.{ext}", std::process::id()));
+            let rows = [row(), row()];
+            write(&a, &rows).unwrap();
+            let mut s = Sink::create(&b).unwrap();
+            rows.iter().for_each(|r| s.push(r).unwrap());
+            s.finish().unwrap();
+            let (ta, tb) = (
+                std::fs::read_to_string(&a).unwrap(),
+                std::fs::read_to_string(&b).unwrap(),
+            );
+            let _ = (std::fs::remove_file(&a), std::fs::remove_file(&b));
+            assert_eq!(ta, tb, "{ext}");
         }
     }
 
