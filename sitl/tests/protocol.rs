@@ -526,3 +526,97 @@ async fn legacy_firmware_requests_with_mission_request() {
     );
     fleet.shutdown().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mission_execution_reports_current_reached_and_complete() {
+    let mut cfg = FleetConfig {
+        speedup: 40.0,
+        ..FleetConfig::default()
+    };
+    let mut v = mavdock_sitl::VehicleConfig::at_enu(1, 0.0, 0.0);
+    v.start_alt_m = 10.0; // hovering, armed, LOITER
+    cfg.vehicles.push(v);
+    let f = mavdock_sitl::LocalFrame::new(cfg.origin);
+    let fleet = Fleet::start(cfg).await.unwrap();
+    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    let at = |e: f64, n: f64| f.to_geo([e, n, 0.0]);
+    let (a, b, c) = (at(20.0, 0.0), at(20.0, 20.0), at(0.0, 20.0));
+    let items = vec![
+        wp(0, 0.0, 0.0, 0.0),
+        wp(1, a.lat_deg, a.lon_deg, 10.0),
+        wp(2, b.lat_deg, b.lon_deg, 10.0),
+        wp(3, c.lat_deg, c.lon_deg, 10.0),
+    ];
+    assert_eq!(
+        upload(&mut g, &items).await,
+        Some(MavMissionResult::MAV_MISSION_ACCEPTED)
+    );
+    let cur = g
+        .expect(WAIT, |m| match m {
+            MavMessage::MISSION_CURRENT(c) => Some(c.clone()),
+            _ => None,
+        })
+        .await
+        .unwrap();
+    assert_eq!(
+        (cur.total, cur.mission_state),
+        (3, MissionState::MISSION_STATE_NOT_STARTED)
+    );
+    assert_eq!(
+        g.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]).await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    let hb = g
+        .expect(WAIT, |m| match m {
+            MavMessage::HEARTBEAT(h) => Some(h.custom_mode),
+            _ => None,
+        })
+        .await;
+    assert_eq!(hb, Some(3), "MISSION_START switches to AUTO");
+    let reached = g
+        .expect(Duration::from_secs(5), |m| match m {
+            MavMessage::MISSION_ITEM_REACHED(r) => Some(r.seq),
+            _ => None,
+        })
+        .await;
+    assert_eq!(reached, Some(1));
+    // Skip item 2.
+    g.send(&MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA {
+        seq: 3,
+        target_system: 1,
+        target_component: 1,
+    }))
+    .await;
+    let cur = g
+        .expect(WAIT, |m| match m {
+            MavMessage::MISSION_CURRENT(c) if c.seq == 3 => Some(c.mission_state),
+            _ => None,
+        })
+        .await;
+    assert_eq!(cur, Some(MissionState::MISSION_STATE_ACTIVE));
+    let mut seen = Vec::new();
+    let state = g
+        .expect(Duration::from_secs(5), |m| match m {
+            MavMessage::MISSION_ITEM_REACHED(r) => {
+                seen.push(r.seq);
+                None
+            }
+            MavMessage::MISSION_CURRENT(c)
+                if c.mission_state == MissionState::MISSION_STATE_COMPLETE =>
+            {
+                Some(c.seq)
+            }
+            _ => None,
+        })
+        .await;
+    assert_eq!(state, Some(3));
+    assert_eq!(seen, vec![3], "item 2 skipped");
+    // It stays in AUTO, holding at the last item.
+    let t = fleet.truth()[0].clone();
+    assert_eq!(t.mode, mavdock_sitl::Mode::Auto);
+    assert!(
+        t.pos_enu_m[0].abs() < 0.5 && (t.pos_enu_m[1] - 20.0).abs() < 2.0,
+        "{t:?}"
+    );
+    fleet.shutdown().await.unwrap();
+}
