@@ -13,7 +13,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::error::MessageReadError;
-use mavlink::{MavHeader, MavlinkReader};
+use mavlink::{MavHeader, MavlinkReader, Message};
 use tokio::net::UdpSocket;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
@@ -142,6 +142,43 @@ pub fn encode(sysid: u8, seq: &mut u8, msg: &MavMessage, buf: &mut Vec<u8>) {
     let _ = mavlink::write_v2_msg(buf, header, msg);
 }
 
+/// A COMMAND_LONG (76) or COMMAND_INT (75) whose command number the dialect
+/// does not name (so it cannot be parsed): its command number and target system.
+pub fn unknown_command(msg_id: u32, payload: &[u8]) -> Option<(u16, u8)> {
+    if msg_id != 75 && msg_id != 76 {
+        return None;
+    }
+    // Both put the u16 command after 28 bytes of params, then the target
+    // system; MAVLink 2 trims trailing zero bytes, so pad.
+    let mut p = [0u8; 31];
+    let n = payload.len().min(31);
+    p[..n].copy_from_slice(&payload[..n]);
+    Some((u16::from_le_bytes([p[28], p[29]]), p[30]))
+}
+
+/// Encodes COMMAND_ACK(command, UNSUPPORTED) by hand: the typed message cannot
+/// carry a command number outside the dialect. MAVLink 2, trailing zeros trimmed.
+pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, buf: &mut Vec<u8>) {
+    use mavlink::MessageData;
+    let [c0, c1] = command.to_le_bytes();
+    // command, result, progress, result_param2 (i32), target_system, target_component
+    let mut payload = vec![c0, c1, 3, 0, 0, 0, 0, 0, to.sysid, to.compid];
+    while payload.len() > 1 && payload.last() == Some(&0) {
+        payload.pop();
+    }
+    let id = mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA::ID;
+    buf.clear();
+    buf.extend_from_slice(&[0xFD, payload.len() as u8, 0, 0, *seq, sysid, 1]);
+    buf.extend_from_slice(&id.to_le_bytes()[..3]);
+    buf.extend_from_slice(&payload);
+    let crc = mavlink::calculate_crc(
+        &buf[1..],
+        mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA::EXTRA_CRC,
+    );
+    buf.extend_from_slice(&crc.to_le_bytes());
+    *seq = seq.wrapping_add(1);
+}
+
 impl SimVehicle {
     /// Encodes the outbox into the downlink and sends whatever is due.
     fn flush(&mut self, now_us: u64, epoch_unix_us: u64) {
@@ -199,14 +236,33 @@ impl SimVehicle {
             let mut reader = MavlinkReader::new(&bytes[..]);
             // Bounded: a datagram holds at most a few frames.
             for _ in 0..64 {
-                match reader.read_any_message::<MavMessage>() {
-                    Ok((h, msg)) => {
+                match reader.read_any_raw_message::<MavMessage>() {
+                    Ok(raw) => {
                         let from = Peer {
-                            sysid: h.system_id as u8,
-                            compid: h.component_id,
+                            sysid: raw.system_id() as u8,
+                            compid: raw.component_id(),
                         };
                         self.peers[peer].1 = Some(from.sysid);
-                        self.v.handle(from, &msg, now_us);
+                        match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
+                            Ok(msg) => self.v.handle(from, &msg, now_us),
+                            Err(_) => {
+                                if let Some((command, target)) =
+                                    unknown_command(raw.message_id(), raw.payload())
+                                    && (target == 0 || target == self.v.sysid())
+                                    && from.sysid != self.v.sysid()
+                                {
+                                    let mut buf = Vec::with_capacity(24);
+                                    encode_unsupported_ack(
+                                        self.v.sysid(),
+                                        &mut self.seq,
+                                        command,
+                                        from,
+                                        &mut buf,
+                                    );
+                                    self.downlink.send(now_us, (Some(from.sysid), buf));
+                                }
+                            }
+                        }
                     }
                     Err(MessageReadError::Parse(_)) => continue,
                     Err(_) => break,
@@ -554,5 +610,58 @@ async fn sim_task(
             },
             _ = stop.changed() => return,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega::{MavCmd, MavResult};
+
+    #[test]
+    fn hand_encoded_unsupported_ack_parses_like_a_real_one() {
+        // With a known command the result must equal the typed encoder's frame.
+        let to = Peer {
+            sysid: 255,
+            compid: 190,
+        };
+        let (mut seq_a, mut seq_b) = (7u8, 7u8);
+        let mut a = Vec::new();
+        encode_unsupported_ack(
+            3,
+            &mut seq_a,
+            MavCmd::MAV_CMD_DO_SET_SERVO as u16,
+            to,
+            &mut a,
+        );
+        let typed = MavMessage::COMMAND_ACK(mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_SERVO,
+            result: MavResult::MAV_RESULT_UNSUPPORTED,
+            progress: 0,
+            result_param2: 0,
+            target_system: 255,
+            target_component: 190,
+        });
+        let mut b = Vec::new();
+        encode(3, &mut seq_b, &typed, &mut b);
+        assert_eq!(a, b);
+        // An unnamed command number still yields a CRC-valid frame.
+        let mut c = Vec::new();
+        encode_unsupported_ack(3, &mut seq_a, 31_337, to, &mut c);
+        let raw = MavlinkReader::new(&c[..])
+            .read_any_raw_message::<MavMessage>()
+            .unwrap();
+        assert_eq!(raw.message_id(), 77);
+        assert_eq!(&raw.payload()[..3], &[0x69, 0x7A, 3]);
+    }
+
+    #[test]
+    fn unknown_command_reads_command_and_target_from_trimmed_payloads() {
+        let mut p = vec![0u8; 28];
+        p.extend_from_slice(&31_337u16.to_le_bytes());
+        assert_eq!(unknown_command(76, &p), Some((31_337, 0)));
+        p.push(4);
+        assert_eq!(unknown_command(75, &p), Some((31_337, 4)));
+        assert_eq!(unknown_command(0, &p), None);
     }
 }

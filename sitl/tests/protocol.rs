@@ -620,3 +620,37 @@ async fn mission_execution_reports_current_reached_and_complete() {
     );
     fleet.shutdown().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_command_number_outside_the_dialect_is_acked_unsupported() {
+    use mavlink::MessageData;
+    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
+    let g = Gcs::new(fleet.vehicles()[0].addr).await;
+    // COMMAND_LONG with command 31337, encoded by hand (the typed API cannot).
+    let mut payload = vec![0u8; 28];
+    payload.extend_from_slice(&31_337u16.to_le_bytes());
+    payload.extend_from_slice(&[1, 1]); // target system, component
+    let mut frame = vec![0xFD, payload.len() as u8, 0, 0, 0, 255, 190, 76, 0, 0];
+    frame.extend_from_slice(&payload);
+    let crc = mavlink::calculate_crc(&frame[1..], COMMAND_LONG_DATA::EXTRA_CRC);
+    frame.extend_from_slice(&crc.to_le_bytes());
+    g.sock.send_to(&frame, g.to).await.unwrap();
+    let deadline = tokio::time::Instant::now() + WAIT;
+    let mut buf = [0u8; 2048];
+    let ack = loop {
+        let (n, _) = tokio::time::timeout_at(deadline, g.sock.recv_from(&mut buf))
+            .await
+            .expect("no ack")
+            .unwrap();
+        let Ok(raw) = mavlink::MavlinkReader::new(&buf[..n]).read_any_raw_message::<MavMessage>()
+        else {
+            continue;
+        };
+        if raw.message_id() == 77 {
+            break raw.payload().to_vec();
+        }
+    };
+    assert_eq!(u16::from_le_bytes([ack[0], ack[1]]), 31_337);
+    assert_eq!(ack[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+    fleet.shutdown().await.unwrap();
+}
