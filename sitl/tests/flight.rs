@@ -447,3 +447,50 @@ async fn guided_follows_position_and_velocity_setpoints_then_rtl_lands_home() {
     assert!(done, "RTL landed and disarmed");
     fleet.shutdown().await.unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn crosswind_and_gusts_keep_cross_track_under_half_a_metre() {
+    // 6 m/s east along y = 0 with a 5 m/s wind from the north and 1 m/s gusts.
+    let mut cfg = FleetConfig {
+        speedup: 60.0,
+        truth_hz: 50.0,
+        seed: 11,
+        wind: Wind {
+            speed_mps: 5.0,
+            from_deg: 0.0,
+            gust_mps: 1.0,
+            gust_tau_s: 2.0,
+        },
+        ..FleetConfig::default()
+    };
+    let f = LocalFrame::new(cfg.origin);
+    let mut v = VehicleConfig::at_enu(1, 0.0, 0.0);
+    v.start_alt_m = 15.0;
+    let end = f.to_geo([200.0, 0.0, 0.0]);
+    v.mission = vec![
+        MissionItem::waypoint(0.0, 0.0, 0.0),
+        MissionItem::change_speed(6.0),
+        MissionItem::waypoint(end.lat_deg, end.lon_deg, 15.0),
+    ];
+    v.start_mission = true;
+    cfg.vehicles.push(v);
+    let fleet = Fleet::start(cfg).await.unwrap();
+    fleet.wait_until(45.0).await;
+    let h = fleet.truth_history();
+    fleet.shutdown().await.unwrap();
+    let cruise: Vec<_> = h
+        .iter()
+        .filter(|t| t.pos_enu_m[0] > 10.0 && t.pos_enu_m[0] < 190.0)
+        .collect();
+    let xt = cruise
+        .iter()
+        .map(|t| t.pos_enu_m[1].abs())
+        .fold(0.0, f64::max);
+    eprintln!("crosswind cross-track {xt:.3} m");
+    assert!(xt < 0.5, "cross-track {xt} m in wind");
+    let last = h.last().unwrap();
+    assert!(
+        (last.pos_enu_m[0] - 200.0).hypot(last.pos_enu_m[1]) < 0.5,
+        "{last:?}"
+    );
+}
