@@ -93,9 +93,10 @@ pub struct FleetConfig {
     pub gps_noise: GpsNoise,
     /// Faults of every link, from time 0 (change at run time with `Fleet::set_faults`).
     pub faults: LinkFaults,
-    /// Rate of the in-memory ground-truth history (0 = keep none).
+    /// Rate of the in-memory ground-truth history (0 = keep none; the truth
+    /// file, if any, then samples at 10 Hz).
     pub truth_hz: f64,
-    /// Write the ground-truth history here at shutdown (`.csv` or JSON).
+    /// Stream ground truth to this file while running (`.csv`, else a JSON array).
     pub truth_path: Option<PathBuf>,
 }
 
@@ -171,6 +172,12 @@ impl FleetConfig {
             if !(v.is_finite() && v > 0.0) {
                 return bad(format!("sitl.{name} must be > 0, got {v}"));
             }
+        }
+        if !(0.01..=10_000.0).contains(&self.speedup) {
+            return bad(format!(
+                "sitl.speedup must be in [0.01, 10000], got {}",
+                self.speedup
+            ));
         }
         if self.physics_hz > 1000.0 {
             return bad(format!(

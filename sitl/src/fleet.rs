@@ -8,13 +8,12 @@
 //! speed-up. One receive task per socket forwards datagrams to it.
 
 use std::net::{Ipv4Addr, SocketAddr};
-use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::error::MessageReadError;
-use mavlink::{MavHeader, MavlinkReader};
+use mavlink::{MavHeader, MavlinkReader, Message};
 use tokio::net::UdpSocket;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
@@ -84,7 +83,12 @@ pub struct World {
     vehicles: Vec<SimVehicle>,
     truth_every: u64,
     steps: u64,
+    /// Kept in memory only when `truth_hz` > 0 (the library's history).
+    keep_history: bool,
     history: Vec<VehicleTruth>,
+    /// Streamed to the truth file, if one was asked for.
+    sink: Option<truth::Sink>,
+    sink_error: Option<std::io::Error>,
 }
 
 /// Derives independent seeds from the fleet seed (SplitMix64 finaliser).
@@ -136,6 +140,43 @@ pub fn encode(sysid: u8, seq: &mut u8, msg: &MavMessage, buf: &mut Vec<u8>) {
     *seq = seq.wrapping_add(1);
     // Writing into a Vec cannot fail.
     let _ = mavlink::write_v2_msg(buf, header, msg);
+}
+
+/// A COMMAND_LONG (76) or COMMAND_INT (75) whose command number the dialect
+/// does not name (so it cannot be parsed): its command number and target system.
+pub fn unknown_command(msg_id: u32, payload: &[u8]) -> Option<(u16, u8)> {
+    if msg_id != 75 && msg_id != 76 {
+        return None;
+    }
+    // Both put the u16 command after 28 bytes of params, then the target
+    // system; MAVLink 2 trims trailing zero bytes, so pad.
+    let mut p = [0u8; 31];
+    let n = payload.len().min(31);
+    p[..n].copy_from_slice(&payload[..n]);
+    Some((u16::from_le_bytes([p[28], p[29]]), p[30]))
+}
+
+/// Encodes COMMAND_ACK(command, UNSUPPORTED) by hand: the typed message cannot
+/// carry a command number outside the dialect. MAVLink 2, trailing zeros trimmed.
+pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, buf: &mut Vec<u8>) {
+    use mavlink::MessageData;
+    let [c0, c1] = command.to_le_bytes();
+    // command, result, progress, result_param2 (i32), target_system, target_component
+    let mut payload = vec![c0, c1, 3, 0, 0, 0, 0, 0, to.sysid, to.compid];
+    while payload.len() > 1 && payload.last() == Some(&0) {
+        payload.pop();
+    }
+    let id = mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA::ID;
+    buf.clear();
+    buf.extend_from_slice(&[0xFD, payload.len() as u8, 0, 0, *seq, sysid, 1]);
+    buf.extend_from_slice(&id.to_le_bytes()[..3]);
+    buf.extend_from_slice(&payload);
+    let crc = mavlink::calculate_crc(
+        &buf[1..],
+        mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA::EXTRA_CRC,
+    );
+    buf.extend_from_slice(&crc.to_le_bytes());
+    *seq = seq.wrapping_add(1);
 }
 
 impl SimVehicle {
@@ -195,14 +236,33 @@ impl SimVehicle {
             let mut reader = MavlinkReader::new(&bytes[..]);
             // Bounded: a datagram holds at most a few frames.
             for _ in 0..64 {
-                match reader.read_any_message::<MavMessage>() {
-                    Ok((h, msg)) => {
+                match reader.read_any_raw_message::<MavMessage>() {
+                    Ok(raw) => {
                         let from = Peer {
-                            sysid: h.system_id as u8,
-                            compid: h.component_id,
+                            sysid: raw.system_id() as u8,
+                            compid: raw.component_id(),
                         };
                         self.peers[peer].1 = Some(from.sysid);
-                        self.v.handle(from, &msg, now_us);
+                        match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
+                            Ok(msg) => self.v.handle(from, &msg, now_us),
+                            Err(_) => {
+                                if let Some((command, target)) =
+                                    unknown_command(raw.message_id(), raw.payload())
+                                    && (target == 0 || target == self.v.sysid())
+                                    && from.sysid != self.v.sysid()
+                                {
+                                    let mut buf = Vec::with_capacity(24);
+                                    encode_unsupported_ack(
+                                        self.v.sysid(),
+                                        &mut self.seq,
+                                        command,
+                                        from,
+                                        &mut buf,
+                                    );
+                                    self.downlink.send(now_us, (Some(from.sysid), buf));
+                                }
+                            }
+                        }
                     }
                     Err(MessageReadError::Parse(_)) => continue,
                     Err(_) => break,
@@ -246,7 +306,17 @@ impl World {
             sv.v.step(now, dt);
             sv.flush(now, self.epoch_unix_us);
             if record {
-                self.history.push(sv.v.truth(now));
+                let t = sv.v.truth(now);
+                if let Some(sink) = &mut self.sink
+                    && let Err(e) = sink.push(&t)
+                {
+                    // Keep flying; report the first write error at shutdown.
+                    self.sink_error.get_or_insert(e);
+                    self.sink = None;
+                }
+                if self.keep_history {
+                    self.history.push(t);
+                }
             }
         }
     }
@@ -340,6 +410,13 @@ impl Fleet {
                 seq: 0,
             })
             .collect();
+        let sink = match &cfg.truth_path {
+            Some(p) => Some(truth::Sink::create(p).map_err(|source| FleetError::Truth {
+                path: p.display().to_string(),
+                source,
+            })?),
+            None => None,
+        };
         let epoch_unix_us = SystemTime::now()
             .duration_since(UNIX_EPOCH)
             .map_or(0, |d| d.as_micros() as u64);
@@ -351,7 +428,10 @@ impl Fleet {
                 vehicles,
                 truth_every,
                 steps: 0,
+                keep_history: cfg.truth_hz > 0.0,
                 history: Vec::new(),
+                sink,
+                sink_error: None,
             }),
         });
         let (stop, stop_rx) = watch::channel(false);
@@ -399,7 +479,7 @@ impl Fleet {
         self.shared.lock().truth()
     }
 
-    /// The recorded truth history so far (empty unless `truth_hz` > 0 or a truth path is set).
+    /// The recorded truth history so far (empty unless `truth_hz` > 0).
     pub fn truth_history(&self) -> Vec<VehicleTruth> {
         self.shared.lock().history.clone()
     }
@@ -447,8 +527,16 @@ impl Fleet {
             }
         }
         if let Some(path) = self.truth_path.take() {
-            let history = std::mem::take(&mut self.shared.lock().history);
-            truth::write(Path::new(&path), &history).map_err(|source| FleetError::Truth {
+            let (sink, err) = {
+                let mut w = self.shared.lock();
+                (w.sink.take(), w.sink_error.take())
+            };
+            let result = match (sink, err) {
+                (_, Some(e)) => Err(e),
+                (Some(s), None) => s.finish(),
+                (None, None) => Ok(()),
+            };
+            result.map_err(|source| FleetError::Truth {
                 path: path.display().to_string(),
                 source,
             })?;
@@ -522,5 +610,58 @@ async fn sim_task(
             },
             _ = stop.changed() => return,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega::{MavCmd, MavResult};
+
+    #[test]
+    fn hand_encoded_unsupported_ack_parses_like_a_real_one() {
+        // With a known command the result must equal the typed encoder's frame.
+        let to = Peer {
+            sysid: 255,
+            compid: 190,
+        };
+        let (mut seq_a, mut seq_b) = (7u8, 7u8);
+        let mut a = Vec::new();
+        encode_unsupported_ack(
+            3,
+            &mut seq_a,
+            MavCmd::MAV_CMD_DO_SET_SERVO as u16,
+            to,
+            &mut a,
+        );
+        let typed = MavMessage::COMMAND_ACK(mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_SERVO,
+            result: MavResult::MAV_RESULT_UNSUPPORTED,
+            progress: 0,
+            result_param2: 0,
+            target_system: 255,
+            target_component: 190,
+        });
+        let mut b = Vec::new();
+        encode(3, &mut seq_b, &typed, &mut b);
+        assert_eq!(a, b);
+        // An unnamed command number still yields a CRC-valid frame.
+        let mut c = Vec::new();
+        encode_unsupported_ack(3, &mut seq_a, 31_337, to, &mut c);
+        let raw = MavlinkReader::new(&c[..])
+            .read_any_raw_message::<MavMessage>()
+            .unwrap();
+        assert_eq!(raw.message_id(), 77);
+        assert_eq!(&raw.payload()[..3], &[0x69, 0x7A, 3]);
+    }
+
+    #[test]
+    fn unknown_command_reads_command_and_target_from_trimmed_payloads() {
+        let mut p = vec![0u8; 28];
+        p.extend_from_slice(&31_337u16.to_le_bytes());
+        assert_eq!(unknown_command(76, &p), Some((31_337, 0)));
+        p.push(4);
+        assert_eq!(unknown_command(75, &p), Some((31_337, 4)));
+        assert_eq!(unknown_command(0, &p), None);
     }
 }
