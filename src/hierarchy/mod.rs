@@ -6,3 +6,7 @@
 //! - Level 2 (`discrete`): strings of cells, predicate P2.
 //! - Level 1 (`spline`, `separation`): monotone smoothing splines, predicate P1.
 //! - Level 0 (`flight`): spline → timed waypoints; predicate P0 on trajectories.
+
+pub mod sample;
+pub mod separation;
+pub mod spline;

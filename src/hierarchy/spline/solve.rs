@@ -1,0 +1,768 @@
+//! The per-vehicle convex program and its refinement.
+#![allow(clippy::needless_range_loop)] // index maps shared by several arrays read best as loops
+//!
+//! Decision variables on a knot set K ⊇ {0, 1, .., p}: position and velocity
+//! of each axis at each knot, and one auxiliary w per piece and axis. On a
+//! piece of length h with (toward-terminal) end velocities v_a, v_b and
+//! displacement Δ, ẋ ≥ 0 on the whole piece iff
+//! (v_a + v_b, 2w, v_a − v_b) ∈ SOC₃ and β + w ≥ 0, β = 3Δ/h − v_a − v_b
+//! (DESIGN.md). The energy of a Hermite piece is a convex quadratic of its end
+//! states, the waypoint penalty is quadratic, the knot disc is one SOC₃ per
+//! knot: clarabel solves the whole thing to optimality.
+//!
+//! Why refinement reaches the optimum of the continuous problem. Let
+//! F(z) = Σ_k E*(interval k; z) + penalty(z) be the true least objective with
+//! the states z at the integer knots fixed, E* the closed-form least-energy
+//! monotone transfer ([`super::monotone_transfer_energy`]); the continuous
+//! optimum is min F. The optimal path through z is, per interval, the Hermite
+//! cubic if that is monotone, else decelerate–rest–accelerate, which is
+//! piecewise cubic with two extra knots a, b whose times are known in closed
+//! form ([`super::rest_durations`]). So after each solve we set the inner
+//! knots of every interval whose cubic is at the monotonicity boundary to the
+//! a, b of the current z, and solve again. The new knot set contains the
+//! optimal path through the current z, so the objective never increases; at a
+//! fixed point the restricted objective touches F from above at z and is
+//! minimal there, so z satisfies F's optimality conditions: the optimum. We
+//! stop when a round improves by less than 1e-9 relative.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+
+use super::{EndCondition, Params, Piece, Problem, Solution, Spline, SplineError, rest_durations};
+
+/// A half-plane that follows a moving reference during [k, k+1]:
+/// nᵀ(p(t) − L(t)) ≥ −slack for all t in [k, k+1], where L moves linearly
+/// from `l0` (at k) to `l1` (at k+1). Enforced on the Bernstein control
+/// points of every piece in the interval, which is sufficient for all t
+/// (convex hull property).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Corridor {
+    pub k: usize,
+    pub n: [f64; 2],
+    pub l0: [f64; 2],
+    pub l1: [f64; 2],
+    pub slack: f64,
+}
+
+/// |p_axis(k)| ≤ bound at the integer knot k.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KnotBound {
+    pub k: usize,
+    pub axis: usize,
+    pub bound: f64,
+}
+
+const MAX_ROUNDS: usize = 60;
+const REL_IMPROVEMENT_STOP: f64 = 1e-9;
+const MIN_KNOT_GAP: f64 = 1e-3;
+
+/// Solves one vehicle's problem (no inter-vehicle constraints).
+pub fn solve(vehicle: usize, problem: &Problem, params: &Params) -> Result<Solution, SplineError> {
+    solve_with(vehicle, problem, params, &[], &[])
+}
+
+/// Solves one vehicle's problem with extra corridor and knot constraints
+/// (used by the fleet to enforce separation).
+pub fn solve_with(
+    vehicle: usize,
+    problem: &Problem,
+    params: &Params,
+    corridors: &[Corridor],
+    bounds: &[KnotBound],
+) -> Result<Solution, SplineError> {
+    let setup = Setup::new(vehicle, problem, params)?;
+    let p = setup.p;
+    for c in corridors {
+        if c.k >= p || !c.slack.is_finite() || c.slack < 0.0 {
+            return Err(bad(
+                vehicle,
+                format!("corridor on interval {} is invalid", c.k),
+            ));
+        }
+    }
+    for b in bounds {
+        if b.k > p || b.axis > 1 || b.bound.is_nan() || b.bound < 0.0 {
+            return Err(bad(
+                vehicle,
+                format!("knot bound at knot {} is invalid", b.k),
+            ));
+        }
+        if b.k == 0 && problem.p0[b.axis].abs() > b.bound + 1e-12 {
+            return Err(SplineError::Infeasible {
+                vehicle,
+                reason: format!(
+                    "initial position {:?} breaks the bound |axis {}| <= {} needed for separation",
+                    problem.p0, b.axis, b.bound
+                ),
+            });
+        }
+    }
+
+    // A large initial speed may need a knot in the first interval: one cubic
+    // from v_a needs Δ ≥ v_a/4 on a unit interval, which the room left may
+    // not allow; a knot at 1.5·room/v_a always does (stopping over that time
+    // covers room/2).
+    let mut extra: Vec<f64> = Vec::new();
+    for a in 0..2 {
+        let d = setup.dir[a];
+        let va = d * setup.v0[a];
+        if d == 0.0 || va <= 0.0 {
+            continue;
+        }
+        let room = d * (problem.waypoints[1][a] - problem.p0[a]) + setup.radius;
+        extra.push((1.5 * room / va).clamp(1e-3, 0.5));
+    }
+    extra.sort_by(f64::total_cmp);
+    extra.dedup_by(|b, a| (*b - *a).abs() < MIN_KNOT_GAP);
+
+    // Phase 1: knots at the rest windows of the current solution, every
+    // piece still a free cone. Phase 2 (polish): the rest windows pinned
+    // (velocity 0, position constant), which removes the cones at their apex
+    // where the interior-point method is slow to converge.
+    let mut windows: Vec<[Option<(f64, f64)>; 2]> = vec![[None, None]; p];
+    let first = setup.solve_on(&extra, &windows, false, corridors, bounds)?;
+    let objective_one_cubic = first.objective;
+    let mut current = first;
+    let mut best = current.clone();
+    let mut refinements = 0;
+    let mut refinement_status = None;
+    for pin in [false, true] {
+        for round in 0..MAX_ROUNDS {
+            let next = setup.rest_windows(&current.spline, pin);
+            let moved = window_change(&next, &windows);
+            if moved < 1e-7 && !(pin && round == 0) {
+                break;
+            }
+            windows = next;
+            match setup.solve_on(&extra, &windows, pin, corridors, bounds) {
+                Ok(sol) => current = sol,
+                // A failed refinement leaves the best path so far, which is
+                // feasible; say so in the solution.
+                Err(e) => {
+                    refinement_status = Some(e.to_string());
+                    break;
+                }
+            }
+            refinements += 1;
+            let improvement = best.objective - current.objective;
+            if improvement > 0.0 {
+                best = current.clone();
+            }
+            if round >= 3 && improvement.abs() <= REL_IMPROVEMENT_STOP * best.objective.max(1e-12) {
+                break;
+            }
+        }
+        current = best.clone();
+    }
+    Ok(Solution {
+        refinements,
+        refinement_status,
+        objective_one_cubic,
+        ..best
+    })
+}
+
+fn window_change(a: &[[Option<(f64, f64)>; 2]], b: &[[Option<(f64, f64)>; 2]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .flat_map(|(n, o)| n.iter().zip(o))
+        .map(|(n, o)| match (n, o) {
+            (Some(x), Some(y)) => (x.0 - y.0).abs().max((x.1 - y.1).abs()),
+            (None, None) => 0.0,
+            _ => f64::INFINITY,
+        })
+        .fold(0.0, f64::max)
+}
+
+fn bad(vehicle: usize, what: String) -> SplineError {
+    SplineError::BadInput { vehicle, what }
+}
+
+/// Validated data shared by every solve of one vehicle.
+struct Setup<'a> {
+    vehicle: usize,
+    problem: &'a Problem,
+    params: Params,
+    p: usize,
+    /// +1: the axis increases toward the terminal; −1 decreases; 0 fixed at 0.
+    dir: [f64; 2],
+    v0: [f64; 2],
+    clipped: [bool; 2],
+    radius: f64,
+}
+
+impl<'a> Setup<'a> {
+    fn new(vehicle: usize, problem: &'a Problem, params: &Params) -> Result<Self, SplineError> {
+        let w = &problem.waypoints;
+        if w.len() < 2 {
+            return Err(bad(
+                vehicle,
+                format!(
+                    "needs at least 2 waypoints (steps 0..p, p >= 1), got {}",
+                    w.len()
+                ),
+            ));
+        }
+        if let Some((k, _)) = w
+            .iter()
+            .enumerate()
+            .find(|(_, c)| !c[0].is_finite() || !c[1].is_finite())
+        {
+            return Err(bad(vehicle, format!("waypoint {k} is not finite")));
+        }
+        if !(params.tau.is_finite() && params.tau > 0.0) {
+            return Err(bad(
+                vehicle,
+                format!("spline.tau must be > 0 and finite, got {}", params.tau),
+            ));
+        }
+        if !(params.epsilon >= 0.0 && params.epsilon < 0.5) {
+            return Err(bad(
+                vehicle,
+                format!("epsilon must be in [0, 0.5) cells, got {}", params.epsilon),
+            ));
+        }
+        let all_finite = problem.p0.iter().chain(&problem.v0).all(|x| x.is_finite());
+        if !all_finite {
+            return Err(bad(
+                vehicle,
+                format!(
+                    "initial state is not finite: p0 {:?}, v0 {:?}",
+                    problem.p0, problem.v0
+                ),
+            ));
+        }
+        let p = w.len() - 1;
+        let radius = 0.5 - params.epsilon;
+        let off = (0..2)
+            .map(|a| (problem.p0[a] - w[0][a]).abs())
+            .fold(0.0, f64::max);
+        if off > 0.5 + 1e-9 {
+            return Err(bad(
+                vehicle,
+                format!(
+                    "initial position {:?} is not in its start cell {:?}",
+                    problem.p0, w[0]
+                ),
+            ));
+        }
+        if params.end == EndCondition::Dock && (w[p][0] != 0.0 || w[p][1] != 0.0) {
+            return Err(bad(
+                vehicle,
+                format!(
+                    "end = dock needs the last waypoint at the terminal, got {:?}",
+                    w[p]
+                ),
+            ));
+        }
+        let mut dir = [0.0; 2];
+        let mut v0 = problem.v0;
+        let mut clipped = [false; 2];
+        for a in 0..2 {
+            let x0 = problem.p0[a];
+            dir[a] = if x0.abs() < 1e-12 { 0.0 } else { -x0.signum() };
+            if dir[a] * v0[a] < 0.0 || (dir[a] == 0.0 && v0[a] != 0.0) {
+                v0[a] = 0.0;
+                clipped[a] = true;
+            }
+            let room = dir[a] * (w[1][a] - x0) + radius;
+            if dir[a] != 0.0 && room < -1e-12 {
+                return Err(SplineError::Infeasible {
+                    vehicle,
+                    reason: format!(
+                        "initial position {:?} is already past the disc of waypoint 1 {:?} on axis {}; \
+                         a monotone path cannot go back",
+                        problem.p0, w[1], a
+                    ),
+                });
+            }
+        }
+        Ok(Setup {
+            vehicle,
+            problem,
+            params: *params,
+            p,
+            dir,
+            v0,
+            clipped,
+            radius,
+        })
+    }
+
+    /// The rest windows [a, b] of every interval and axis whose current knot
+    /// states put it on the rest branch of the closed form.
+    fn rest_windows(&self, spline: &Spline, genuine_only: bool) -> Vec<[Option<(f64, f64)>; 2]> {
+        (0..self.p)
+            .map(|k| {
+                let (sa, sb) = (spline.state(k as f64), spline.state(k as f64 + 1.0));
+                let mut out = [None, None];
+                for (a, slot) in out.iter_mut().enumerate() {
+                    let d = self.dir[a];
+                    if d == 0.0 {
+                        continue;
+                    }
+                    let delta = (d * (sb.p[a] - sa.p[a])).max(0.0);
+                    let (va, vb) = ((d * sa.v[a]).max(0.0), (d * sb.v[a]).max(0.0));
+                    let scale = va + vb;
+                    if scale <= 1e-9 {
+                        continue;
+                    }
+                    // Tolerant: a cubic touching ẋ = 0 is the limit of a rest.
+                    let tol = if genuine_only { 1e-7 } else { 1e-3 };
+                    if 3.0 * delta > va + vb - (va * vb).sqrt() + tol * scale {
+                        continue;
+                    }
+                    let (mut t1, mut t2) = rest_durations(delta, va, vb);
+                    if t1 + t2 > 1.0 - 2.0 * MIN_KNOT_GAP && genuine_only {
+                        continue;
+                    }
+                    if t1 + t2 > 1.0 - MIN_KNOT_GAP {
+                        // Not (or barely) a rest: two knots around the point
+                        // where the cubic touches ẋ = 0 let the next solve
+                        // open a rest there if it pays.
+                        let (lo, hi) = ((1.0 - t2).max(0.0), t1.min(1.0));
+                        t1 = lo.min(hi);
+                        t2 = 1.0 - lo.max(hi);
+                    }
+                    // Never start a rest at t = 0 unless the vehicle starts at rest.
+                    let can_snap_start = k > 0 || self.v0[a] == 0.0;
+                    let snap = |t: f64| {
+                        if t < MIN_KNOT_GAP && can_snap_start {
+                            0.0
+                        } else if t < MIN_KNOT_GAP {
+                            MIN_KNOT_GAP
+                        } else if t > 1.0 - MIN_KNOT_GAP {
+                            1.0
+                        } else {
+                            t
+                        }
+                    };
+                    *slot = Some((k as f64 + snap(t1), k as f64 + snap(1.0 - t2)));
+                }
+                out
+            })
+            .collect()
+    }
+
+    fn solve_on(
+        &self,
+        extra: &[f64],
+        windows: &[[Option<(f64, f64)>; 2]],
+        pin: bool,
+        corridors: &[Corridor],
+        bounds: &[KnotBound],
+    ) -> Result<Solution, SplineError> {
+        let p = self.p;
+        let mut knots: Vec<f64> = Vec::with_capacity(p + 1 + extra.len() + 4 * p);
+        let mut orig: Vec<usize> = Vec::with_capacity(p + 1); // index of knot k in `knots`
+        for k in 0..=p {
+            orig.push(knots.len());
+            knots.push(k as f64);
+            if k < p {
+                let mut inner: Vec<f64> = windows[k]
+                    .iter()
+                    .flatten()
+                    .flat_map(|&(a, b)| [a, b])
+                    .chain(if k == 0 { extra.to_vec() } else { Vec::new() })
+                    .filter(|&t| {
+                        t > k as f64 + MIN_KNOT_GAP / 2.0 && t < k as f64 + 1.0 - MIN_KNOT_GAP / 2.0
+                    })
+                    .collect();
+                inner.sort_by(f64::total_cmp);
+                inner.dedup_by(|b, a| (*b - *a).abs() < MIN_KNOT_GAP / 2.0);
+                knots.extend(inner);
+            }
+        }
+        let knot_index = |t: f64| {
+            let i = knots.partition_point(|&x| x < t - MIN_KNOT_GAP / 2.0);
+            i.min(knots.len() - 1)
+        };
+        // Pieces (and knots) at rest on an axis, from the windows.
+        let mut rest_piece = vec![[false; 2]; knots.len()];
+        let mut rest_pins: Vec<(usize, usize, usize)> = Vec::new(); // (axis, ja, jb)
+        for w in windows {
+            for (a, win) in w.iter().enumerate() {
+                if let Some((ta, tb)) = *win {
+                    let (ja, jb) = (knot_index(ta), knot_index(tb));
+                    if jb > ja && pin {
+                        for r in &mut rest_piece[ja..jb] {
+                            r[a] = true;
+                        }
+                        rest_pins.push((a, ja, jb));
+                    }
+                }
+            }
+        }
+        let m = knots.len() - 1; // pieces
+        let xi = |j: usize, a: usize| (j * 2 + a) * 2;
+        let vi = |j: usize, a: usize| (j * 2 + a) * 2 + 1;
+        let wi = |j: usize, a: usize| 4 * (m + 1) + j * 2 + a;
+        let n = 4 * (m + 1) + 2 * m;
+
+        let mut b = Builder::new(n);
+        let tau = self.params.tau;
+        // Energy: per piece and axis, two squared linear forms.
+        for j in 0..m {
+            let h = knots[j + 1] - knots[j];
+            for a in 0..2 {
+                let s = (12.0 / (h * h * h)).sqrt();
+                b.square(&[
+                    (xi(j + 1, a), s),
+                    (xi(j, a), -s),
+                    (vi(j, a), -s * h / 2.0),
+                    (vi(j + 1, a), -s * h / 2.0),
+                ]);
+                let s2 = 1.0 / h.sqrt();
+                b.square(&[(vi(j + 1, a), s2), (vi(j, a), -s2)]);
+            }
+        }
+        // Waypoint penalty at the integer knots.
+        for (k, &j) in orig.iter().enumerate() {
+            for a in 0..2 {
+                let target = self.problem.waypoints[k][a];
+                b.diag(xi(j, a), 2.0 * tau);
+                b.q[xi(j, a)] += -2.0 * tau * target;
+            }
+        }
+        // Initial state.
+        for a in 0..2 {
+            b.zero(&[(xi(0, a), 1.0)], self.problem.p0[a]);
+            b.zero(&[(vi(0, a), 1.0)], self.v0[a]);
+        }
+        // End.
+        for a in 0..2 {
+            let d = self.dir[a];
+            if d == 0.0 {
+                continue; // fixed at 0 below
+            }
+            match self.params.end {
+                EndCondition::Dock => {
+                    b.zero(&[(xi(m, a), 1.0)], 0.0);
+                    b.zero(&[(vi(m, a), 1.0)], 0.0);
+                }
+                EndCondition::Free => {
+                    // −d·x_m ≥ 0: never past the axis.
+                    b.nonneg(&[(xi(m, a), d)], 0.0);
+                }
+            }
+        }
+        // Rest windows: velocity 0 and position constant on [a, b].
+        let mut pinned_v = vec![[false; 2]; knots.len()];
+        for a in 0..2 {
+            // "Pinned" means fixed at zero: then the cone degenerates.
+            pinned_v[0][a] = self.v0[a] == 0.0;
+            if self.params.end == EndCondition::Dock || self.dir[a] == 0.0 {
+                pinned_v[m][a] = true;
+            }
+        }
+        for &(a, ja, jb) in &rest_pins {
+            if self.dir[a] == 0.0 {
+                continue;
+            }
+            for j in ja..=jb {
+                if !pinned_v[j][a] {
+                    pinned_v[j][a] = true;
+                    b.zero(&[(vi(j, a), 1.0)], 0.0);
+                }
+                if j > ja {
+                    b.zero(&[(xi(j, a), 1.0), (xi(ja, a), -1.0)], 0.0);
+                }
+            }
+        }
+        // Monotonicity, exactly, per piece and axis.
+        for j in 0..m {
+            let h = knots[j + 1] - knots[j];
+            for a in 0..2 {
+                let d = self.dir[a];
+                if d == 0.0 {
+                    if j == 0 {
+                        for jj in 0..=m {
+                            if jj > 0 {
+                                b.zero(&[(xi(jj, a), 1.0)], 0.0);
+                                b.zero(&[(vi(jj, a), 1.0)], 0.0);
+                            }
+                        }
+                    }
+                    b.zero(&[(wi(j, a), 1.0)], 0.0);
+                    continue;
+                }
+                if rest_piece[j][a] {
+                    // At rest (pinned below): a cone at its apex would only
+                    // slow the interior-point method down.
+                    b.zero(&[(wi(j, a), 1.0)], 0.0);
+                    continue;
+                }
+                // s = w + d(3(x_b − x_a)/h − v_a − v_b) ≥ 0
+                b.nonneg(
+                    &[
+                        (wi(j, a), -1.0),
+                        (xi(j + 1, a), -3.0 * d / h),
+                        (xi(j, a), 3.0 * d / h),
+                        (vi(j, a), d),
+                        (vi(j + 1, a), d),
+                    ],
+                    0.0,
+                );
+                if pinned_v[j][a] || pinned_v[j + 1][a] {
+                    // One end velocity is fixed (at rest or measured): then
+                    // ẋ ≥ 0 on the piece iff β ≥ 0 with w = 0 and the other
+                    // end ≥ 0 — linear, no cone at its apex.
+                    b.zero(&[(wi(j, a), 1.0)], 0.0);
+                    let other = if pinned_v[j][a] {
+                        vi(j + 1, a)
+                    } else {
+                        vi(j, a)
+                    };
+                    b.nonneg(&[(other, -d)], 0.0);
+                    if pinned_v[j][a] && pinned_v[j + 1][a] {
+                        b.nonneg(&[(vi(j, a), -d)], 0.0);
+                    }
+                    continue;
+                }
+                // (d(v_a + v_b), 2w, d(v_a − v_b)) ∈ SOC₃
+                b.soc(&[
+                    (vec![(vi(j, a), -d), (vi(j + 1, a), -d)], 0.0),
+                    (vec![(wi(j, a), -2.0)], 0.0),
+                    (vec![(vi(j, a), -d), (vi(j + 1, a), d)], 0.0),
+                ]);
+            }
+        }
+        // Interior passage at knots 1..p.
+        for (k, &j) in orig.iter().enumerate().skip(1) {
+            let wpt = self.problem.waypoints[k];
+            b.soc(&[
+                (vec![], self.radius),
+                (vec![(xi(j, 0), -1.0)], -wpt[0]),
+                (vec![(xi(j, 1), -1.0)], -wpt[1]),
+            ]);
+        }
+        // Separation corridors on the control points of each piece in [k, k+1].
+        for c in corridors {
+            let lref = |t: f64| {
+                let s = t - c.k as f64;
+                [
+                    c.l0[0] + s * (c.l1[0] - c.l0[0]),
+                    c.l0[1] + s * (c.l1[1] - c.l0[1]),
+                ]
+            };
+            for j in orig[c.k]..orig[c.k + 1] {
+                let (ta, tb) = (knots[j], knots[j + 1]);
+                let h = tb - ta;
+                let (la, lb) = (lref(ta), lref(tb));
+                for cp in 0..4 {
+                    let f = cp as f64 / 3.0;
+                    let lc = [la[0] + f * (lb[0] - la[0]), la[1] + f * (lb[1] - la[1])];
+                    let mut row = Vec::with_capacity(4);
+                    for a in 0..2 {
+                        let na = c.n[a];
+                        // P0 = x_a, P1 = x_a + h v_a/3, P2 = x_b − h v_b/3, P3 = x_b
+                        match cp {
+                            0 => row.push((xi(j, a), -na)),
+                            1 => {
+                                row.push((xi(j, a), -na));
+                                row.push((vi(j, a), -na * h / 3.0));
+                            }
+                            2 => {
+                                row.push((xi(j + 1, a), -na));
+                                row.push((vi(j + 1, a), na * h / 3.0));
+                            }
+                            _ => row.push((xi(j + 1, a), -na)),
+                        }
+                    }
+                    let nl = c.n[0] * lc[0] + c.n[1] * lc[1];
+                    b.nonneg(&row, c.slack - nl);
+                }
+            }
+        }
+        for kb in bounds {
+            let j = orig[kb.k];
+            b.nonneg(&[(xi(j, kb.axis), 1.0)], kb.bound);
+            b.nonneg(&[(xi(j, kb.axis), -1.0)], kb.bound);
+        }
+
+        let x = b.solve(self.vehicle)?;
+        // Read the path back; clip the solver's last-digit cone violations of
+        // the knot velocities (|error| ~ 1e-9) so the exact check holds.
+        let state = |j: usize| {
+            let mut pos = [x[xi(j, 0)], x[xi(j, 1)]];
+            let mut vel = [x[vi(j, 0)], x[vi(j, 1)]];
+            for a in 0..2 {
+                let d = self.dir[a];
+                if d == 0.0 {
+                    pos[a] = 0.0;
+                    vel[a] = 0.0;
+                } else if d * vel[a] < 0.0 {
+                    vel[a] = 0.0;
+                }
+            }
+            if j == 0 {
+                pos = self.problem.p0;
+                vel = self.v0;
+            }
+            if j == m && self.params.end == EndCondition::Dock {
+                pos = [0.0; 2];
+                vel = [0.0; 2];
+            }
+            (pos, vel)
+        };
+        let mut pieces = Vec::with_capacity(m);
+        for j in 0..m {
+            let (p0, v0) = state(j);
+            let (p1, v1) = state(j + 1);
+            pieces.push(Piece {
+                t0: knots[j],
+                t1: knots[j + 1],
+                p0,
+                v0,
+                p1,
+                v1,
+            });
+        }
+        let spline = Spline { pieces };
+        let energy = spline.energy();
+        let penalty: f64 = (0..=p)
+            .map(|k| {
+                let q = spline.position(k as f64);
+                let w = self.problem.waypoints[k];
+                tau * ((q[0] - w[0]).powi(2) + (q[1] - w[1]).powi(2))
+            })
+            .sum();
+        Ok(Solution {
+            spline,
+            objective: energy + penalty,
+            energy,
+            penalty,
+            v0_used: self.v0,
+            v0_clipped: self.clipped,
+            refinements: 0,
+            refinement_status: None,
+            objective_one_cubic: energy + penalty,
+        })
+    }
+}
+
+type Row = (Vec<(usize, f64)>, f64);
+
+/// Collects the conic program ½xᵀPx + qᵀx, Ax + s = b, s ∈ K in triplets.
+struct Builder {
+    n: usize,
+    p_i: Vec<usize>,
+    p_j: Vec<usize>,
+    p_v: Vec<f64>,
+    q: Vec<f64>,
+    zero: Vec<Row>,
+    nonneg: Vec<Row>,
+    soc: Vec<[Row; 3]>,
+}
+
+impl Builder {
+    fn new(n: usize) -> Self {
+        Builder {
+            n,
+            p_i: Vec::new(),
+            p_j: Vec::new(),
+            p_v: Vec::new(),
+            q: vec![0.0; n],
+            zero: Vec::new(),
+            nonneg: Vec::new(),
+            soc: Vec::new(),
+        }
+    }
+
+    /// Adds (gᵀx)² to the objective (P += 2ggᵀ, upper triangle).
+    fn square(&mut self, g: &[(usize, f64)]) {
+        for (a, &(i, gi)) in g.iter().enumerate() {
+            for &(j, gj) in &g[a..] {
+                self.p_i.push(i.min(j));
+                self.p_j.push(i.max(j));
+                self.p_v.push(2.0 * gi * gj);
+            }
+        }
+    }
+
+    fn diag(&mut self, i: usize, v: f64) {
+        self.p_i.push(i);
+        self.p_j.push(i);
+        self.p_v.push(v);
+    }
+
+    /// Row: b − aᵀx = 0, written as the equality aᵀx = b.
+    fn zero(&mut self, a: &[(usize, f64)], b: f64) {
+        self.zero.push((a.to_vec(), b));
+    }
+
+    /// Row: b − aᵀx ≥ 0.
+    fn nonneg(&mut self, a: &[(usize, f64)], b: f64) {
+        self.nonneg.push((a.to_vec(), b));
+    }
+
+    /// Three rows b − Ax ∈ SOC₃ (first component the norm bound).
+    fn soc(&mut self, rows: &[Row; 3]) {
+        self.soc.push(rows.clone());
+    }
+
+    fn solve(self, vehicle: usize) -> Result<Vec<f64>, SplineError> {
+        let n = self.n;
+        let p = CscMatrix::new_from_triplets(n, n, self.p_i, self.p_j, self.p_v);
+        let mut ai = Vec::new();
+        let mut aj = Vec::new();
+        let mut av = Vec::new();
+        let mut bv = Vec::new();
+        let mut row = 0;
+        let mut push = |r: &Row| {
+            for &(j, v) in &r.0 {
+                ai.push(row);
+                aj.push(j);
+                av.push(v);
+            }
+            bv.push(r.1);
+            row += 1;
+        };
+        self.zero.iter().for_each(&mut push);
+        self.nonneg.iter().for_each(&mut push);
+        for block in &self.soc {
+            block.iter().for_each(&mut push);
+        }
+        let mut cones = vec![
+            SupportedConeT::ZeroConeT(self.zero.len()),
+            SupportedConeT::NonnegativeConeT(self.nonneg.len()),
+        ];
+        cones.extend(std::iter::repeat_n(
+            SupportedConeT::SecondOrderConeT(3),
+            self.soc.len(),
+        ));
+        let a = CscMatrix::new_from_triplets(row, n, ai, aj, av);
+        let settings = DefaultSettings {
+            verbose: false,
+            max_iter: 400,
+            ..DefaultSettings::default()
+        };
+        let mut solver =
+            DefaultSolver::new(&p, &self.q, &a, &bv, &cones, settings).map_err(|e| {
+                SplineError::Solver {
+                    vehicle,
+                    status: "SetupError".into(),
+                    context: e.to_string(),
+                }
+            })?;
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved => Ok(solver.solution.x.clone()),
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                Err(SplineError::Infeasible {
+                    vehicle,
+                    reason: format!(
+                        "no monotone path meets the knot discs, the end condition and the \
+                         separation constraints (clarabel: {:?})",
+                        solver.solution.status
+                    ),
+                })
+            }
+            other => Err(SplineError::Solver {
+                vehicle,
+                status: format!("{other:?}"),
+                context: format!("{n} variables, {row} constraint rows"),
+            }),
+        }
+    }
+}
