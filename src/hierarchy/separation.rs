@@ -1,1 +1,499 @@
+//! Continuous-time separation of Level 1 paths: the exact certificate, the
+//! predicate P1, and the constraints that make a fleet's splines meet
+//! ρ + 2ε. Pure: depends on [`super::spline`] only.
+#![allow(clippy::needless_range_loop)] // per-axis loops over paired arrays
+//!
+//! # The certificate
+//! On every common time interval of two piecewise cubics the squared
+//! distance is a polynomial of degree ≤ 6; its minimum is found exactly from
+//! the real roots of its derivative ([`super::spline::poly`]). A pair counts
+//! only while BOTH vehicles are outside the terminal cell (max(|x|,|y|) > 1/2):
+//! docked vehicles leave the airspace. The times a path crosses the terminal
+//! cell's border are roots of cubics too, so the "outside" sets are exact.
+//! After its last knot a path stays at its last point.
+//!
+//! # Making plans meet ρ + 2ε
+//! The cell and monotonicity constraints do not imply separation (two
+//! vehicles crossing neighbouring cell borders at the same moment can come
+//! arbitrarily close), so the fleet solve ([`super::spline::solve_fleet`])
+//! runs a cutting-plane loop inside Level 1, leaving the discrete plan alone:
+//! solve every vehicle; certify; for every pair whose exact closest approach
+//! is below ρ + 2ε, add to each of the two vehicles a half-plane at the time t*
+//! of closest approach, nᵀp_A(t*) ≥ nᵀm + (ρ + 2ε)/2 + μ and
+//! −nᵀp_B(t*) ≥ −nᵀm + (ρ + 2ε)/2 + μ (m the midpoint, n the unit direction
+//! from B to A, μ a small margin), which are linear in the Hermite knot
+//! states; re-solve the vehicles that got cuts; repeat.
+//!
+//! Guarantee: a plan leaves Level 1 only if its exact certificate
+//! ([`min_separation`]) is ≥ ρ + 2ε — the certificate is the proof, since it
+//! is the minimum of the pairwise squared-distance polynomials over the
+//! continuous time set where both vehicles are outside the terminal cell.
+//! Each cut is a convex constraint, so every re-solve is still an exact
+//! convex program; the cuts make the old closest approach infeasible, so the
+//! violation cannot recur at the same time. What is NOT guaranteed is that
+//! the loop succeeds: if the cuts make a vehicle infeasible or the rounds run
+//! out, the fleet is refused (exit code 4) and nothing goes downstream.
 
+use rayon::prelude::*;
+
+use super::spline::poly;
+use super::spline::{Cut, Spline};
+use crate::exit::{self, Coded};
+
+/// The closest approach of two vehicles over continuous time.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct PairMin {
+    pub i: usize,
+    pub j: usize,
+    /// When (steps).
+    pub t: f64,
+    /// How close (cells).
+    pub distance: f64,
+}
+
+/// One maximal time interval on which a path is outside the terminal cell,
+/// as a polynomial per axis in u = t − t0.
+#[derive(Debug, Clone)]
+struct Segment {
+    t0: f64,
+    t1: f64,
+    c: [[f64; 4]; 2],
+    lo: [f64; 2],
+    hi: [f64; 2],
+}
+
+fn shift(c: &[f64; 4], s: f64) -> [f64; 4] {
+    // Taylor coefficients of the cubic at s.
+    [
+        c[0] + s * (c[1] + s * (c[2] + s * c[3])),
+        c[1] + s * (2.0 * c[2] + 3.0 * s * c[3]),
+        c[2] + 3.0 * s * c[3],
+        c[3],
+    ]
+}
+
+/// The parts of a path outside the terminal cell, up to time `horizon`.
+fn outside_segments(spline: &Spline, horizon: f64) -> Vec<Segment> {
+    let mut out = Vec::new();
+    let mut pieces: Vec<(f64, f64, [[f64; 4]; 2])> = spline
+        .pieces
+        .iter()
+        .filter(|p| p.t1 > p.t0)
+        .map(|p| (p.t0, p.t1, [p.coeffs(0), p.coeffs(1)]))
+        .collect();
+    let end = spline.end_time();
+    if horizon > end {
+        let last = spline.position(end);
+        pieces.push((
+            end,
+            horizon,
+            [[last[0], 0.0, 0.0, 0.0], [last[1], 0.0, 0.0, 0.0]],
+        ));
+    }
+    for (t0, t1, c) in pieces {
+        let h = t1 - t0;
+        let mut cuts = vec![0.0, h];
+        for a in 0..2 {
+            for b in [-0.5, 0.5] {
+                let mut q = c[a];
+                q[0] -= b;
+                cuts.extend(poly::roots_in(&q, 0.0, h));
+            }
+        }
+        cuts.sort_by(f64::total_cmp);
+        cuts.dedup();
+        for w in cuts.windows(2) {
+            let (ua, ub) = (w[0], w[1]);
+            if ub <= ua {
+                continue;
+            }
+            let mid = 0.5 * (ua + ub);
+            let (x, y) = (poly::eval(&c[0], mid), poly::eval(&c[1], mid));
+            if x.abs().max(y.abs()) <= 0.5 {
+                continue;
+            }
+            let cc = [shift(&c[0], ua), shift(&c[1], ua)];
+            let mut lo = [0.0; 2];
+            let mut hi = [0.0; 2];
+            for a in 0..2 {
+                lo[a] = poly::min_on(&cc[a], 0.0, ub - ua).1;
+                hi[a] = poly::max_on(&cc[a], 0.0, ub - ua).1;
+            }
+            out.push(Segment {
+                t0: t0 + ua,
+                t1: t0 + ub,
+                c: cc,
+                lo,
+                hi,
+            });
+        }
+    }
+    out
+}
+
+fn box_distance(a: &Segment, b: &Segment) -> f64 {
+    let dx = (b.lo[0] - a.hi[0]).max(a.lo[0] - b.hi[0]).max(0.0);
+    let dy = (b.lo[1] - a.hi[1]).max(a.lo[1] - b.hi[1]).max(0.0);
+    dx.hypot(dy)
+}
+
+fn pair_min(i: usize, j: usize, a: &[Segment], b: &[Segment], within: f64) -> Option<PairMin> {
+    let mut best: Option<PairMin> = None;
+    for sa in a {
+        for sb in b {
+            let (t0, t1) = (sa.t0.max(sb.t0), sa.t1.min(sb.t1));
+            if t1 < t0 {
+                continue;
+            }
+            let bound = best.map_or(within, |m| m.distance.min(within));
+            if box_distance(sa, sb) >= bound {
+                continue;
+            }
+            let d: Vec<[f64; 4]> = (0..2)
+                .map(|ax| {
+                    let ca = shift(&sa.c[ax], t0 - sa.t0);
+                    let cb = shift(&sb.c[ax], t0 - sb.t0);
+                    [ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2], ca[3] - cb[3]]
+                })
+                .collect();
+            let sq = poly::add(&poly::mul(&d[0], &d[0]), &poly::mul(&d[1], &d[1]));
+            let (u, v) = poly::min_on(&sq, 0.0, t1 - t0);
+            let dist = v.max(0.0).sqrt();
+            if best.is_none_or(|m| dist < m.distance) {
+                best = Some(PairMin {
+                    i,
+                    j,
+                    t: t0 + u,
+                    distance: dist,
+                });
+            }
+        }
+    }
+    best
+}
+
+/// The exact closest approach over all pairs of paths, counting only times
+/// when both vehicles are outside the terminal cell. Pairs that never come
+/// within `within_cells` of each other are skipped (their distance is
+/// certified ≥ `within_cells` by bounding boxes); `None` if no pair does.
+pub fn min_separation(splines: &[&Spline], within_cells: f64) -> Option<PairMin> {
+    let horizon = splines.iter().map(|s| s.end_time()).fold(0.0, f64::max);
+    let segments: Vec<Vec<Segment>> = splines
+        .par_iter()
+        .map(|s| outside_segments(s, horizon))
+        .collect();
+    (0..splines.len())
+        .into_par_iter()
+        .filter_map(|i| {
+            ((i + 1)..splines.len())
+                .filter_map(|j| pair_min(i, j, &segments[i], &segments[j], within_cells))
+                .min_by(|a, b| a.distance.total_cmp(&b.distance))
+        })
+        .min_by(|a, b| a.distance.total_cmp(&b.distance))
+}
+
+/// A failure of P1 (Def. 2.4).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum P1Violation {
+    #[error(
+        "vehicle {vehicle}: at step {k} it is at {at:?}, not inside the disc of radius {radius} around {cell:?}"
+    )]
+    Passage {
+        vehicle: usize,
+        k: usize,
+        at: [f64; 2],
+        cell: [f64; 2],
+        radius: f64,
+    },
+    #[error(
+        "vehicle {vehicle}: axis {axis} moves away from the terminal at t = {t} (velocity {velocity})"
+    )]
+    NotMonotone {
+        vehicle: usize,
+        axis: usize,
+        t: f64,
+        velocity: f64,
+    },
+    #[error("vehicle {vehicle}: the path has {pieces_end} steps but {steps} waypoint steps")]
+    Length {
+        vehicle: usize,
+        pieces_end: f64,
+        steps: usize,
+    },
+    #[error(
+        "vehicles {i} and {j} come within {distance:.4} cells at t = {t:.4} steps; ρ + 2ε = {required}"
+    )]
+    TooClose {
+        i: usize,
+        j: usize,
+        t: f64,
+        distance: f64,
+        required: f64,
+    },
+}
+
+impl Coded for P1Violation {
+    fn exit_code(&self) -> u8 {
+        exit::UNSAFE
+    }
+}
+
+/// The result of checking P1 on a fleet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct P1Report {
+    pub violations: Vec<P1Violation>,
+    pub min_separation: Option<PairMin>,
+}
+
+impl P1Report {
+    pub fn holds(&self) -> bool {
+        self.violations.is_empty()
+    }
+}
+
+/// Numerical slack of the checks, in cells and cells/step: the convex solver
+/// meets its constraints to ~1e-8.
+pub const CHECK_TOL: f64 = 1e-7;
+
+/// P1 on any set of paths, however they were made: terminal approach at the
+/// integer times (inside the cell ξ_k, within 1/2 − ε of its centre for
+/// k ≥ 1; knot 0 is the measured start, within its cell), each axis monotone
+/// toward the terminal for all t (exact minimum velocity per piece), and
+/// pairwise separation > ρ + 2ε while both are outside the terminal cell.
+pub fn check_p1(
+    waypoints: &[&[[f64; 2]]],
+    splines: &[&Spline],
+    epsilon: f64,
+    rho: f64,
+) -> P1Report {
+    let mut violations = Vec::new();
+    for (v, (w, s)) in waypoints.iter().zip(splines).enumerate() {
+        let steps = w.len().saturating_sub(1);
+        if (s.end_time() - steps as f64).abs() > 1e-9 || s.start_time() != 0.0 {
+            violations.push(P1Violation::Length {
+                vehicle: v,
+                pieces_end: s.end_time(),
+                steps,
+            });
+            continue;
+        }
+        for (k, cell) in w.iter().enumerate() {
+            let at = s.position(k as f64);
+            let (ok, radius) = if k == 0 {
+                let off = (at[0] - cell[0]).abs().max((at[1] - cell[1]).abs());
+                (off <= 0.5 + CHECK_TOL, 0.5)
+            } else {
+                let r = 0.5 - epsilon;
+                ((at[0] - cell[0]).hypot(at[1] - cell[1]) <= r + CHECK_TOL, r)
+            };
+            if !ok {
+                violations.push(P1Violation::Passage {
+                    vehicle: v,
+                    k,
+                    at,
+                    cell: *cell,
+                    radius,
+                });
+            }
+        }
+        let start = s.position(0.0);
+        for axis in 0..2 {
+            let d = if start[axis].abs() < 1e-12 {
+                0.0
+            } else {
+                -start[axis].signum()
+            };
+            for piece in &s.pieces {
+                let (t, vmin) = if d == 0.0 {
+                    let (t1, lo) = piece.min_velocity(axis);
+                    let neg = crate::hierarchy::spline::Piece {
+                        p0: [-piece.p0[0], -piece.p0[1]],
+                        v0: [-piece.v0[0], -piece.v0[1]],
+                        p1: [-piece.p1[0], -piece.p1[1]],
+                        v1: [-piece.v1[0], -piece.v1[1]],
+                        ..*piece
+                    };
+                    let (t2, hi) = neg.min_velocity(axis);
+                    if lo < hi { (t1, lo) } else { (t2, hi) }
+                } else if d > 0.0 {
+                    piece.min_velocity(axis)
+                } else {
+                    let neg = crate::hierarchy::spline::Piece {
+                        p0: [-piece.p0[0], -piece.p0[1]],
+                        v0: [-piece.v0[0], -piece.v0[1]],
+                        p1: [-piece.p1[0], -piece.p1[1]],
+                        v1: [-piece.v1[0], -piece.v1[1]],
+                        ..*piece
+                    };
+                    neg.min_velocity(axis)
+                };
+                if vmin < -CHECK_TOL {
+                    violations.push(P1Violation::NotMonotone {
+                        vehicle: v,
+                        axis,
+                        t,
+                        velocity: vmin,
+                    });
+                    break;
+                }
+            }
+        }
+    }
+    let required = rho + 2.0 * epsilon;
+    let min_separation = min_separation(splines, required.max(1.0) + 1.0);
+    if let Some(m) = min_separation
+        && m.distance < required
+    {
+        violations.push(P1Violation::TooClose {
+            i: m.i,
+            j: m.j,
+            t: m.t,
+            distance: m.distance,
+            required,
+        });
+    }
+    P1Report {
+        violations,
+        min_separation,
+    }
+}
+
+/// Every pair whose exact closest approach (both outside the terminal
+/// cell) is below `below` cells, with where it happens.
+pub fn close_pairs(splines: &[&Spline], below: f64) -> Vec<PairMin> {
+    let horizon = splines.iter().map(|s| s.end_time()).fold(0.0, f64::max);
+    let segments: Vec<Vec<Segment>> = splines
+        .par_iter()
+        .map(|s| outside_segments(s, horizon))
+        .collect();
+    let mut out: Vec<PairMin> = (0..splines.len())
+        .into_par_iter()
+        .flat_map_iter(|i| {
+            let segments = &segments;
+            ((i + 1)..splines.len())
+                .filter_map(move |j| pair_min(i, j, &segments[i], &segments[j], below))
+                .filter(move |m| m.distance < below)
+        })
+        .collect();
+    out.sort_by_key(|m| (m.i, m.j));
+    out
+}
+
+/// The two half-planes that push a too-close pair apart at its closest
+/// approach: (cut for m.i, cut for m.j). `target` = ρ + 2ε plus a margin.
+pub fn separating_cuts(a: &Spline, b: &Spline, m: &PairMin, target: f64) -> (Cut, Cut) {
+    let (pa, pb) = (a.position(m.t), b.position(m.t));
+    let d = [pa[0] - pb[0], pa[1] - pb[1]];
+    let len = d[0].hypot(d[1]);
+    let n = if len > 1e-9 {
+        [d[0] / len, d[1] / len]
+    } else {
+        // On top of each other: separate along the line of their starts.
+        let (sa, sb) = (a.position(0.0), b.position(0.0));
+        let e = [sa[0] - sb[0], sa[1] - sb[1]];
+        let l = e[0].hypot(e[1]).max(1e-12);
+        [e[0] / l, e[1] / l]
+    };
+    let mid = n[0] * (pa[0] + pb[0]) / 2.0 + n[1] * (pa[1] + pb[1]) / 2.0;
+    (
+        Cut {
+            t: m.t,
+            n,
+            bound: mid + target / 2.0,
+        },
+        Cut {
+            t: m.t,
+            n: [-n[0], -n[1]],
+            bound: -mid + target / 2.0,
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hierarchy::spline::Piece;
+
+    fn line(from: [f64; 2], to: [f64; 2], t0: f64, t1: f64) -> Spline {
+        let v = [(to[0] - from[0]) / (t1 - t0), (to[1] - from[1]) / (t1 - t0)];
+        Spline {
+            pieces: vec![Piece {
+                t0,
+                t1,
+                p0: from,
+                v0: v,
+                p1: to,
+                v1: v,
+            }],
+        }
+    }
+
+    #[test]
+    fn crossing_corner_has_the_exact_minimum() {
+        // A enters (1,1) from the east while B leaves it southward:
+        // D(t) = (1 − t, t), closest at t = 1/2, distance 1/√2.
+        let a = line([2.0, 1.0], [1.0, 1.0], 0.0, 1.0);
+        let b = line([1.0, 1.0], [1.0, 0.0], 0.0, 1.0);
+        let m = min_separation(&[&a, &b], 10.0).unwrap();
+        assert!((m.t - 0.5).abs() < 1e-9, "{m:?}");
+        assert!((m.distance - std::f64::consts::FRAC_1_SQRT_2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn dense_sampling_never_beats_the_certificate() {
+        // Two curved paths: sampling finds no smaller distance than the
+        // certificate, and gets close to it.
+        let a = Spline {
+            pieces: vec![Piece {
+                t0: 0.0,
+                t1: 2.0,
+                p0: [3.0, 1.0],
+                v0: [-2.0, 0.3],
+                p1: [1.0, 1.0],
+                v1: [0.0, -0.4],
+            }],
+        };
+        let b = line([1.0, 3.0], [1.2, 1.4], 0.0, 2.0);
+        let m = min_separation(&[&a, &b], 10.0).unwrap();
+        let mut sampled = f64::INFINITY;
+        for i in 0..=200_000 {
+            let t = 2.0 * i as f64 / 200_000.0;
+            let (p, q) = (a.position(t), b.position(t));
+            sampled = sampled.min((p[0] - q[0]).hypot(p[1] - q[1]));
+        }
+        assert!(sampled >= m.distance - 1e-12);
+        assert!(sampled - m.distance < 1e-8, "{sampled} vs {}", m.distance);
+    }
+
+    #[test]
+    fn terminal_cell_is_exempt() {
+        // Both end at the terminal centre; inside the cell they may meet.
+        let a = line([1.0, 0.0], [0.0, 0.0], 0.0, 1.0);
+        let b = line([-1.0, 0.0], [0.0, 0.0], 0.0, 1.0);
+        let m = min_separation(&[&a, &b], 10.0).unwrap();
+        // Outside the cell they are ≥ 1 apart (at the border: x = ±1/2).
+        assert!((m.distance - 1.0).abs() < 1e-9, "{m:?}");
+    }
+
+    #[test]
+    fn p1_flags_a_reversal() {
+        let s = Spline {
+            pieces: vec![Piece {
+                t0: 0.0,
+                t1: 1.0,
+                p0: [-1.0, 0.0],
+                v0: [-1.0, 0.0],
+                p1: [0.0, 0.0],
+                v1: [0.0, 0.0],
+            }],
+        };
+        let w = [[-1.0, 0.0], [0.0, 0.0]];
+        let r = check_p1(&[&w], &[&s], 0.1, 0.2);
+        assert!(
+            r.violations
+                .iter()
+                .any(|v| matches!(v, P1Violation::NotMonotone { axis: 0, .. })),
+            "{r:?}"
+        );
+    }
+}

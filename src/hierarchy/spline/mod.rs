@@ -21,10 +21,13 @@
 //! [`solve`] refines: see [`solve`] for the method and why it converges to the
 //! optimum of the continuous problem.
 
+mod fleet;
 pub(crate) mod poly;
 mod solve;
 
-pub use solve::{Corridor, KnotBound, solve, solve_with};
+pub use fleet::{FleetError, FleetPlan, solve_fleet};
+
+pub use solve::{Constraints, Cut, KnotBound, solve, solve_with};
 
 use crate::exit::{self, Coded};
 
@@ -110,6 +113,27 @@ pub(crate) fn rest_durations(delta: f64, va: f64, vb: f64) -> (f64, f64) {
     let t1 = if va > 0.0 { 3.0 * d1 / va } else { 0.0 };
     let t2 = if vb > 0.0 { 3.0 * d2 / vb } else { 0.0 };
     (t1, t2)
+}
+
+/// The direction each axis must move in to approach the terminal from `p0`
+/// (+1, −1, or 0 for an axis already on the terminal's line), and `v0`
+/// clipped into that monotone cone, with which axes were clipped.
+pub fn clip_velocity(p0: [f64; 2], v0: [f64; 2]) -> ([f64; 2], [f64; 2], [bool; 2]) {
+    let mut dir = [0.0; 2];
+    let mut v = v0;
+    let mut clipped = [false; 2];
+    for a in 0..2 {
+        dir[a] = if p0[a].abs() < 1e-12 {
+            0.0
+        } else {
+            -p0[a].signum()
+        };
+        if dir[a] * v[a] < 0.0 || (dir[a] == 0.0 && v[a] != 0.0) {
+            v[a] = 0.0;
+            clipped[a] = true;
+        }
+    }
+    (dir, v, clipped)
 }
 
 /// A C¹ path made of contiguous cubic Hermite pieces. Before its first time

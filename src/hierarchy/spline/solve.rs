@@ -30,18 +30,20 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 
 use super::{EndCondition, Params, Piece, Problem, Solution, Spline, SplineError, rest_durations};
 
-/// A half-plane that follows a moving reference during [k, k+1]:
-/// nᵀ(p(t) − L(t)) ≥ −slack for all t in [k, k+1], where L moves linearly
-/// from `l0` (at k) to `l1` (at k+1). Enforced on the Bernstein control
-/// points of every piece in the interval, which is sufficient for all t
-/// (convex hull property).
+/// A half-plane at one time: nᵀp(t) ≥ bound. Position at t is linear in
+/// the end states of the piece holding t, so this is one linear row.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Corridor {
-    pub k: usize,
+pub struct Cut {
+    pub t: f64,
     pub n: [f64; 2],
-    pub l0: [f64; 2],
-    pub l1: [f64; 2],
-    pub slack: f64,
+    pub bound: f64,
+}
+
+/// Extra constraints on one vehicle, added by the fleet for separation.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Constraints {
+    pub cuts: Vec<Cut>,
+    pub bounds: Vec<KnotBound>,
 }
 
 /// |p_axis(k)| ≤ bound at the integer knot k.
@@ -58,26 +60,24 @@ const MIN_KNOT_GAP: f64 = 1e-3;
 
 /// Solves one vehicle's problem (no inter-vehicle constraints).
 pub fn solve(vehicle: usize, problem: &Problem, params: &Params) -> Result<Solution, SplineError> {
-    solve_with(vehicle, problem, params, &[], &[])
+    solve_with(vehicle, problem, params, &Constraints::default())
 }
 
-/// Solves one vehicle's problem with extra corridor and knot constraints
+/// Solves one vehicle's problem with extra cut and knot constraints
 /// (used by the fleet to enforce separation).
 pub fn solve_with(
     vehicle: usize,
     problem: &Problem,
     params: &Params,
-    corridors: &[Corridor],
-    bounds: &[KnotBound],
+    extra: &Constraints,
 ) -> Result<Solution, SplineError> {
     let setup = Setup::new(vehicle, problem, params)?;
     let p = setup.p;
-    for c in corridors {
-        if c.k >= p || !c.slack.is_finite() || c.slack < 0.0 {
-            return Err(bad(
-                vehicle,
-                format!("corridor on interval {} is invalid", c.k),
-            ));
+    let (cuts, bounds) = (extra.cuts.as_slice(), extra.bounds.as_slice());
+    for c in cuts {
+        let finite = c.n.iter().all(|x| x.is_finite()) && c.bound.is_finite();
+        if !(finite && c.t >= 0.0 && c.t <= p as f64) {
+            return Err(bad(vehicle, format!("cut at t = {} is invalid", c.t)));
         }
     }
     for b in bounds {
@@ -102,7 +102,7 @@ pub fn solve_with(
     // from v_a needs Δ ≥ v_a/4 on a unit interval, which the room left may
     // not allow; a knot at 1.5·room/v_a always does (stopping over that time
     // covers room/2).
-    let mut extra: Vec<f64> = Vec::new();
+    let mut extra_knots: Vec<f64> = Vec::new();
     for a in 0..2 {
         let d = setup.dir[a];
         let va = d * setup.v0[a];
@@ -110,17 +110,17 @@ pub fn solve_with(
             continue;
         }
         let room = d * (problem.waypoints[1][a] - problem.p0[a]) + setup.radius;
-        extra.push((1.5 * room / va).clamp(1e-3, 0.5));
+        extra_knots.push((1.5 * room / va).clamp(1e-3, 0.5));
     }
-    extra.sort_by(f64::total_cmp);
-    extra.dedup_by(|b, a| (*b - *a).abs() < MIN_KNOT_GAP);
+    extra_knots.sort_by(f64::total_cmp);
+    extra_knots.dedup_by(|b, a| (*b - *a).abs() < MIN_KNOT_GAP);
 
     // Phase 1: knots at the rest windows of the current solution, every
     // piece still a free cone. Phase 2 (polish): the rest windows pinned
     // (velocity 0, position constant), which removes the cones at their apex
     // where the interior-point method is slow to converge.
     let mut windows: Vec<[Option<(f64, f64)>; 2]> = vec![[None, None]; p];
-    let first = setup.solve_on(&extra, &windows, false, corridors, bounds)?;
+    let first = setup.solve_on(&extra_knots, &windows, false, cuts, bounds)?;
     let objective_one_cubic = first.objective;
     let mut current = first;
     let mut best = current.clone();
@@ -134,7 +134,7 @@ pub fn solve_with(
                 break;
             }
             windows = next;
-            match setup.solve_on(&extra, &windows, pin, corridors, bounds) {
+            match setup.solve_on(&extra_knots, &windows, pin, cuts, bounds) {
                 Ok(sol) => current = sol,
                 // A failed refinement leaves the best path so far, which is
                 // feasible; say so in the solution.
@@ -255,16 +255,9 @@ impl<'a> Setup<'a> {
                 ),
             ));
         }
-        let mut dir = [0.0; 2];
-        let mut v0 = problem.v0;
-        let mut clipped = [false; 2];
+        let (dir, v0, clipped) = super::clip_velocity(problem.p0, problem.v0);
         for a in 0..2 {
             let x0 = problem.p0[a];
-            dir[a] = if x0.abs() < 1e-12 { 0.0 } else { -x0.signum() };
-            if dir[a] * v0[a] < 0.0 || (dir[a] == 0.0 && v0[a] != 0.0) {
-                v0[a] = 0.0;
-                clipped[a] = true;
-            }
             let room = dir[a] * (w[1][a] - x0) + radius;
             if dir[a] != 0.0 && room < -1e-12 {
                 return Err(SplineError::Infeasible {
@@ -349,7 +342,7 @@ impl<'a> Setup<'a> {
         extra: &[f64],
         windows: &[[Option<(f64, f64)>; 2]],
         pin: bool,
-        corridors: &[Corridor],
+        cuts: &[Cut],
         bounds: &[KnotBound],
     ) -> Result<Solution, SplineError> {
         let p = self.p;
@@ -536,43 +529,26 @@ impl<'a> Setup<'a> {
                 (vec![(xi(j, 1), -1.0)], -wpt[1]),
             ]);
         }
-        // Separation corridors on the control points of each piece in [k, k+1].
-        for c in corridors {
-            let lref = |t: f64| {
-                let s = t - c.k as f64;
-                [
-                    c.l0[0] + s * (c.l1[0] - c.l0[0]),
-                    c.l0[1] + s * (c.l1[1] - c.l0[1]),
-                ]
-            };
-            for j in orig[c.k]..orig[c.k + 1] {
-                let (ta, tb) = (knots[j], knots[j + 1]);
-                let h = tb - ta;
-                let (la, lb) = (lref(ta), lref(tb));
-                for cp in 0..4 {
-                    let f = cp as f64 / 3.0;
-                    let lc = [la[0] + f * (lb[0] - la[0]), la[1] + f * (lb[1] - la[1])];
-                    let mut row = Vec::with_capacity(4);
-                    for a in 0..2 {
-                        let na = c.n[a];
-                        // P0 = x_a, P1 = x_a + h v_a/3, P2 = x_b − h v_b/3, P3 = x_b
-                        match cp {
-                            0 => row.push((xi(j, a), -na)),
-                            1 => {
-                                row.push((xi(j, a), -na));
-                                row.push((vi(j, a), -na * h / 3.0));
-                            }
-                            2 => {
-                                row.push((xi(j + 1, a), -na));
-                                row.push((vi(j + 1, a), na * h / 3.0));
-                            }
-                            _ => row.push((xi(j + 1, a), -na)),
-                        }
-                    }
-                    let nl = c.n[0] * lc[0] + c.n[1] * lc[1];
-                    b.nonneg(&row, c.slack - nl);
-                }
+        // Separation cuts: nᵀp(t) ≥ bound, p(t) in the Hermite basis.
+        for c in cuts {
+            let j = knots.partition_point(|&x| x <= c.t).clamp(1, m) - 1;
+            let (ta, tb) = (knots[j], knots[j + 1]);
+            let h = tb - ta;
+            let s = ((c.t - ta) / h).clamp(0.0, 1.0);
+            let (h00, h10) = (
+                2.0 * s.powi(3) - 3.0 * s * s + 1.0,
+                s.powi(3) - 2.0 * s * s + s,
+            );
+            let (h01, h11) = (-2.0 * s.powi(3) + 3.0 * s * s, s.powi(3) - s * s);
+            let mut row = Vec::with_capacity(8);
+            for a in 0..2 {
+                let na = c.n[a];
+                row.push((xi(j, a), -na * h00));
+                row.push((vi(j, a), -na * h10 * h));
+                row.push((xi(j + 1, a), -na * h01));
+                row.push((vi(j + 1, a), -na * h11 * h));
             }
+            b.nonneg(&row, -c.bound);
         }
         for kb in bounds {
             let j = orig[kb.k];
