@@ -7,6 +7,8 @@
 //! - Level 1 (`spline`, `separation`): monotone smoothing splines, predicate P1.
 //! - Level 0 (`flight`): spline → timed waypoints; predicate P0 on trajectories.
 
+pub mod discrete;
+pub mod grid;
 pub mod sample;
 pub mod separation;
 pub mod spline;
