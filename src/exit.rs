@@ -46,6 +46,11 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
     try_types!(
         crate::config::ConfigError,
         crate::hierarchy::discrete::PlanError,
+        crate::hierarchy::spline::SplineError,
+        crate::hierarchy::spline::FleetError,
+        crate::hierarchy::separation::P1Violation,
+        crate::hierarchy::sample::SampleError,
+        crate::plot::PlotError,
     );
     None
 }

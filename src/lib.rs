@@ -13,4 +13,5 @@ pub mod config;
 pub mod exit;
 pub mod geo;
 pub mod hierarchy;
+pub mod plot;
 pub mod report;

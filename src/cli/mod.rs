@@ -7,6 +7,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod plan;
+pub mod spline;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -24,11 +25,14 @@ pub enum Command {
     // One variant per subcommand; each lives in its own file.
     /// Level 2: plan conflict-free discrete paths for the configured fleet.
     Plan(plan::PlanArgs),
+    /// Level 1 on one axis: the exact monotone smoothing spline of waypoints.
+    Spline(spline::SplineArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
 pub fn run(cli: Cli) -> anyhow::Result<u8> {
     match cli.command {
         Command::Plan(args) => plan::run(args),
+        Command::Spline(args) => spline::run(args),
     }
 }
