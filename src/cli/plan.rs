@@ -27,6 +27,9 @@ pub struct PlanArgs {
     /// Write the plan as JSON to this file.
     #[arg(long, value_name = "OUT")]
     pub json: Option<PathBuf>,
+    /// Draw the grid, the terminal, each vehicle's cells, spline and knots (SVG).
+    #[arg(long, value_name = "OUT")]
+    pub svg: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -46,8 +49,26 @@ pub fn run(args: PlanArgs) -> anyhow::Result<u8> {
     let plan = discrete::plan(&fleet, policy)?;
     let report = discrete::p2(&plan);
     print!("{}", render(&plan, &report));
+    // Level 1 only on a plan that satisfies P2; a plan that cannot meet
+    // rho + 2 eps is an error (exit 4) and nothing is written.
+    let level1 = if report.violations.is_empty() {
+        crate::report::level1::plan_level1(&cfg, &plan)?
+    } else {
+        None
+    };
+    if let Some((_, fleet)) = &level1 {
+        print!("{}", crate::report::level1::render(&cfg, &plan, fleet));
+    }
+    if let (Some(out), Some((problems, fleet))) = (&args.svg, &level1) {
+        let waypoints: Vec<Vec<[f64; 2]>> = problems.iter().map(|p| p.waypoints.clone()).collect();
+        let splines: Vec<_> = fleet.solutions.iter().map(|s| &s.spline).collect();
+        crate::plot::fleet_svg(out, &waypoints, &splines)?;
+    }
     if let Some(out) = &args.json {
-        let json = PlanJson::new(&plan, &report, cfg.grid.cell_m, cfg.grid.step_s);
+        let mut json = PlanJson::new(&plan, &report, cfg.grid.cell_m, cfg.grid.step_s);
+        if let Some((_, fleet)) = &level1 {
+            crate::report::level1::add_to_json(&mut json, &cfg, &plan, fleet);
+        }
         let text = serde_json::to_string(&json)?;
         std::fs::write(out, text + "\n")
             .with_context(|| format!("cannot write {}", out.display()))?;

@@ -2,4 +2,5 @@
 //! QGC .plan files later). Plain serde structs built from the hierarchy's
 //! results; no planning here. Writes files only when a caller asks.
 
+pub mod level1;
 pub mod plan;

@@ -28,6 +28,9 @@ pub struct PlanJson {
     /// seconds and metres.
     pub step_s: f64,
     pub cell_m: f64,
+    /// Level 1: the certified closest approach of the fleet's splines.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub separation: Option<crate::report::level1::SeparationJson>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -54,6 +57,9 @@ pub struct VehicleJson {
     pub hold_steps: Vec<u32>,
     /// The step at which the vehicle reaches the terminal.
     pub dock_step: u32,
+    /// Level 1: objective, max speed and acceleration, Hermite pieces.
+    #[serde(default, skip_serializing_if = "Option::is_none", flatten)]
+    pub level1: Option<crate::report::level1::Level1VehicleJson>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -92,6 +98,7 @@ impl PlanJson {
                     holds: p.holds(),
                     hold_steps: p.hold_steps(),
                     dock_step: p.dock_step(),
+                    level1: None,
                 })
                 .collect(),
             docked: plan.docked.iter().map(|v| v.sysid).collect(),
@@ -111,6 +118,7 @@ impl PlanJson {
             },
             step_s,
             cell_m,
+            separation: None,
         }
     }
 }

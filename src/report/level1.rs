@@ -1,0 +1,180 @@
+//! The Level 1 part of `plan`: from the configured fleet and its discrete
+//! plan to splines, P1, the print-out, the JSON fields and the picture.
+//! Depends on config, hierarchy and report::plan; no I/O but what callers ask.
+
+use std::collections::HashMap;
+
+use crate::config::{Config, Position, SplineEnd};
+use crate::geo::LocalFrame;
+use crate::hierarchy::discrete::DiscretePlan;
+use crate::hierarchy::separation::PairMin;
+use crate::hierarchy::spline::{
+    EndCondition, FleetError, FleetPlan, Params, Piece, Problem, solve_fleet,
+};
+use crate::report::plan::PlanJson;
+
+/// Level 1 parameters from the config.
+pub fn params(cfg: &Config) -> Params {
+    Params {
+        tau: cfg.spline.tau,
+        epsilon: cfg.safety.epsilon_cells,
+        end: match cfg.spline.end {
+            SplineEnd::Dock => EndCondition::Dock,
+            SplineEnd::Free => EndCondition::Free,
+        },
+    }
+}
+
+/// Each vehicle's configured start position in cells (not just its cell):
+/// positions given in metres or degrees keep their offset inside the cell.
+pub fn start_positions(cfg: &Config) -> HashMap<u32, [f64; 2]> {
+    let frame = LocalFrame::new(cfg.terminal.geo()).ok();
+    let cell_m = cfg.grid.cell_m;
+    cfg.vehicles
+        .iter()
+        .filter_map(|v| {
+            let p = match v.position()? {
+                Position::Cell(c) => c.centre(),
+                Position::EnuM([e, n]) => [e / cell_m, n / cell_m],
+                Position::Geo { lat_deg, lon_deg } => {
+                    let [e, n] = frame.as_ref()?.horizontal_enu_m(lat_deg, lon_deg);
+                    [e / cell_m, n / cell_m]
+                }
+            };
+            Some((u32::from(v.sysid), p))
+        })
+        .collect()
+}
+
+/// One Level 1 problem per planned vehicle, in the plan's order: waypoints
+/// are the discrete path's cell centres, the start at rest at its configured
+/// position (telemetry velocities come in through the bridge).
+pub fn problems(plan: &DiscretePlan, starts: &HashMap<u32, [f64; 2]>) -> Vec<Problem> {
+    plan.paths
+        .iter()
+        .map(|path| {
+            let waypoints: Vec<[f64; 2]> = path.cells().map(|c| c.centre()).collect();
+            let p0 = starts.get(&path.sysid).copied().unwrap_or(waypoints[0]);
+            Problem {
+                waypoints,
+                p0,
+                v0: [0.0, 0.0],
+            }
+        })
+        .collect()
+}
+
+/// Plans Level 1 for the discrete plan; `None` if nothing is to be planned.
+pub fn plan_level1(
+    cfg: &Config,
+    plan: &DiscretePlan,
+) -> Result<Option<(Vec<Problem>, FleetPlan)>, FleetError> {
+    if plan.paths.is_empty() {
+        return Ok(None);
+    }
+    let problems = problems(plan, &start_positions(cfg));
+    let fleet = solve_fleet(&problems, &params(cfg), cfg.safety.rho_cells)?;
+    Ok(Some((problems, fleet)))
+}
+
+/// Per-vehicle Level 1 fields of the JSON report.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Level1VehicleJson {
+    /// ∫|u|² + τ Σ|p(k) − ξ_k|² (dimensionless).
+    pub objective: f64,
+    pub max_speed_mps: f64,
+    pub max_accel_mps2: f64,
+    /// The whole path as cubic Hermite pieces, cells and steps.
+    pub pieces: Vec<Piece>,
+}
+
+/// Fleet-level Level 1 fields.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SeparationJson {
+    pub min_separation_cells: f64,
+    /// Sysids of the closest pair.
+    pub pair: [u32; 2],
+    /// When, in steps.
+    pub t_steps: f64,
+    /// ρ + 2ε, cells.
+    pub required_cells: f64,
+    pub separation_rounds: usize,
+}
+
+fn vehicle_fields(fleet: &FleetPlan, i: usize, cell_m: f64, step_s: f64) -> Level1VehicleJson {
+    let s = &fleet.solutions[i];
+    Level1VehicleJson {
+        objective: s.objective,
+        max_speed_mps: s.spline.max_speed().1 * cell_m / step_s,
+        max_accel_mps2: s.spline.max_accel().1 * cell_m / (step_s * step_s),
+        pieces: s.spline.pieces.clone(),
+    }
+}
+
+fn pair_json(m: &PairMin, plan: &DiscretePlan, required: f64, rounds: usize) -> SeparationJson {
+    SeparationJson {
+        min_separation_cells: m.distance,
+        pair: [plan.paths[m.i].sysid, plan.paths[m.j].sysid],
+        t_steps: m.t,
+        required_cells: required,
+        separation_rounds: rounds,
+    }
+}
+
+/// Adds the Level 1 fields to a `plan --json` document.
+pub fn add_to_json(json: &mut PlanJson, cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) {
+    let (cell_m, step_s) = (cfg.grid.cell_m, cfg.grid.step_s);
+    for (i, path) in plan.paths.iter().enumerate() {
+        if let Some(v) = json.vehicles.iter_mut().find(|v| v.sysid == path.sysid) {
+            v.level1 = Some(vehicle_fields(fleet, i, cell_m, step_s));
+        }
+    }
+    let required = cfg.safety.rho_cells + 2.0 * cfg.safety.epsilon_cells;
+    json.separation = fleet
+        .p1
+        .min_separation
+        .map(|m| pair_json(&m, plan, required, fleet.separation_rounds));
+}
+
+/// The Level 1 lines of the `plan` print-out.
+pub fn render(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> String {
+    use std::fmt::Write;
+    let (cell_m, step_s) = (cfg.grid.cell_m, cfg.grid.step_s);
+    let mut s = String::from("level 1 (monotone smoothing splines):\n");
+    for (i, path) in plan.paths.iter().enumerate() {
+        let f = vehicle_fields(fleet, i, cell_m, step_s);
+        let _ = writeln!(
+            s,
+            "  vehicle {} objective {:.4}, max speed {:.2} m/s, max accel {:.2} m/s², {} pieces",
+            path.sysid,
+            f.objective,
+            f.max_speed_mps,
+            f.max_accel_mps2,
+            f.pieces.len()
+        );
+    }
+    let required = cfg.safety.rho_cells + 2.0 * cfg.safety.epsilon_cells;
+    match fleet.p1.min_separation {
+        Some(m) => {
+            let _ = writeln!(
+                s,
+                "P1 holds: certified min separation {:.4} cells (vehicles {} and {} at t = {:.3} steps) >= rho + 2 eps = {:.3}; {} separation round(s), {} cut(s)",
+                m.distance,
+                plan.paths[m.i].sysid,
+                plan.paths[m.j].sysid,
+                m.t,
+                required,
+                fleet.separation_rounds,
+                fleet.cuts
+            );
+        }
+        None => {
+            let _ = writeln!(
+                s,
+                "P1 holds: no two vehicles come within {:.3} cells while outside the terminal cell",
+                required.max(1.0) + 1.0
+            );
+        }
+    }
+    s
+}
