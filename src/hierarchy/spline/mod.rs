@@ -24,10 +24,12 @@
 mod fleet;
 pub(crate) mod poly;
 mod solve;
+mod unconstrained;
 
 pub use fleet::{FleetError, FleetPlan, solve_fleet};
 
 pub use solve::{Constraints, Cut, KnotBound, solve, solve_with};
+pub use unconstrained::solve_unconstrained;
 
 use crate::exit::{self, Coded};
 

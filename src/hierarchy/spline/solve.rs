@@ -54,8 +54,8 @@ pub struct KnotBound {
     pub bound: f64,
 }
 
-const MAX_ROUNDS: usize = 60;
-const REL_IMPROVEMENT_STOP: f64 = 1e-9;
+const MAX_ROUNDS: usize = 40;
+const REL_IMPROVEMENT_STOP: f64 = 1e-8;
 const MIN_KNOT_GAP: f64 = 1e-3;
 
 /// Solves one vehicle's problem (no inter-vehicle constraints).

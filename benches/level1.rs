@@ -1,0 +1,135 @@
+//! Level 1 benchmarks: one vehicle (exact monotone solve vs the unconstrained
+//! banded smoothing spline of the same data, measured in the same run) and
+//! whole fleets end to end (Level 2 + Level 1 + P1).
+//!
+//!     cargo bench -p mavdock --bench level1
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use mavdock::hierarchy::discrete::{self, Policy, Vehicle};
+use mavdock::hierarchy::grid::Cell;
+use mavdock::hierarchy::spline::{
+    EndCondition, Params, Problem, solve, solve_fleet, solve_unconstrained,
+};
+use rand::{RngExt, SeedableRng};
+
+/// A staircase geodesic of `n` waypoints toward the terminal with a few holds.
+fn path(n: usize, seed: u64) -> Problem {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let moves = n - 1;
+    let holds = moves / 8;
+    let d = moves - holds;
+    let dx = d / 2;
+    let mut c = [-(dx as i32), -((d - dx) as i32)];
+    let mut cells = vec![c];
+    let mut hold_left = holds;
+    for step in 0..moves {
+        let left = moves - step;
+        if hold_left > 0 && rng.random_range(0..left) < hold_left && step > 0 {
+            hold_left -= 1;
+        } else if c[0] != 0 && (c[1] == 0 || rng.random_range(0..2) == 0) {
+            c[0] += 1;
+        } else {
+            c[1] += 1;
+        }
+        cells.push(c);
+    }
+    // Any holds not placed keep the path short of the terminal: finish it.
+    while *cells.last().unwrap() != [0, 0] {
+        let mut c = *cells.last().unwrap();
+        if c[0] != 0 {
+            c[0] += 1;
+        } else {
+            c[1] += 1;
+        }
+        cells.push(c);
+    }
+    let waypoints: Vec<[f64; 2]> = cells
+        .iter()
+        .map(|c| [f64::from(c[0]), f64::from(c[1])])
+        .collect();
+    Problem {
+        p0: waypoints[0],
+        v0: [0.0, 0.0],
+        waypoints,
+    }
+}
+
+fn params() -> Params {
+    Params {
+        tau: 100.0,
+        epsilon: 0.1,
+        end: EndCondition::Dock,
+    }
+}
+
+fn one_vehicle(c: &mut Criterion) {
+    let mut g = c.benchmark_group("one_vehicle");
+    g.sample_size(20);
+    for n in [10usize, 25, 50, 100] {
+        let problem = path(n, n as u64);
+        g.bench_with_input(BenchmarkId::new("exact_monotone", n), &problem, |b, p| {
+            b.iter(|| solve(0, p, &params()).unwrap())
+        });
+        g.bench_with_input(
+            BenchmarkId::new("unconstrained_banded", n),
+            &problem,
+            |b, p| b.iter(|| solve_unconstrained(p, &params()).unwrap()),
+        );
+    }
+    g.finish();
+}
+
+/// `n` vehicles, four per level (one strictly inside each quadrant), so
+/// Assumption 3.1 holds on every level.
+fn fleet(n: usize, seed: u64) -> Vec<Vehicle> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(n);
+    let mut level = 2;
+    while out.len() < n {
+        for (sx, sy) in [(1, 1), (-1, 1), (-1, -1), (1, -1)] {
+            if out.len() == n {
+                break;
+            }
+            let a = rng.random_range(1..level);
+            out.push(Vehicle {
+                sysid: out.len() as u32 + 1,
+                cell: Cell {
+                    x: sx * a,
+                    y: sy * (level - a),
+                },
+            });
+        }
+        level += 1;
+    }
+    out
+}
+
+fn fleet_end_to_end(c: &mut Criterion) {
+    let mut g = c.benchmark_group("fleet_end_to_end");
+    g.sample_size(10);
+    for n in [100usize, 1000] {
+        let vehicles = fleet(n, 7);
+        g.bench_with_input(BenchmarkId::from_parameter(n), &vehicles, |b, vs| {
+            b.iter(|| {
+                let plan = discrete::plan(vs, Policy::Refuse).unwrap();
+                let problems: Vec<Problem> = plan
+                    .paths
+                    .iter()
+                    .map(|p| {
+                        let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
+                        Problem {
+                            p0: w[0],
+                            v0: [0.0, 0.0],
+                            waypoints: w,
+                        }
+                    })
+                    .collect();
+                solve_fleet(&problems, &params(), 0.2).unwrap()
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, one_vehicle, fleet_end_to_end);
+criterion_main!(benches);

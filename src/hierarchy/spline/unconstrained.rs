@@ -1,0 +1,212 @@
+//! The unconstrained smoothing spline of the same data (no monotonicity, no
+//! knot discs): one banded linear solve per axis. It is the floor the
+//! benchmarks compare the exact monotone solve against, and a sanity check:
+//! when no constraint is active the two coincide.
+#![allow(clippy::needless_range_loop)] // banded index arithmetic reads best as loops
+
+use super::{EndCondition, Params, Piece, Problem, Spline};
+
+const BAND: usize = 3;
+
+/// Symmetric banded matrix (lower band) with Cholesky solve.
+struct Banded {
+    n: usize,
+    // a[i][d] = H[i][i - d], d = 0..=BAND
+    a: Vec<[f64; BAND + 1]>,
+}
+
+impl Banded {
+    fn new(n: usize) -> Self {
+        Banded {
+            n,
+            a: vec![[0.0; BAND + 1]; n],
+        }
+    }
+
+    fn add(&mut self, i: usize, j: usize, v: f64) {
+        let (r, c) = if i >= j { (i, j) } else { (j, i) };
+        debug_assert!(r - c <= BAND);
+        self.a[r][r - c] += v;
+    }
+
+    /// Solves H z = b in place (Cholesky on the band); None if not positive.
+    fn solve(mut self, mut b: Vec<f64>) -> Option<Vec<f64>> {
+        let n = self.n;
+        for i in 0..n {
+            for d in (0..=BAND.min(i)).rev() {
+                let j = i - d;
+                let mut s = self.a[i][d];
+                for k in j.saturating_sub(BAND).max(i.saturating_sub(BAND))..j {
+                    s -= self.a[i][i - k] * self.a[j][j - k];
+                }
+                if d == 0 {
+                    if s <= 0.0 {
+                        return None;
+                    }
+                    self.a[i][0] = s.sqrt();
+                } else {
+                    self.a[i][d] = s / self.a[j][0];
+                }
+            }
+        }
+        for i in 0..n {
+            let mut s = b[i];
+            for k in i.saturating_sub(BAND)..i {
+                s -= self.a[i][i - k] * b[k];
+            }
+            b[i] = s / self.a[i][0];
+        }
+        for i in (0..n).rev() {
+            let mut s = b[i];
+            for k in (i + 1)..n.min(i + BAND + 1) {
+                s -= self.a[k][k - i] * b[k];
+            }
+            b[i] = s / self.a[i][0];
+        }
+        Some(b)
+    }
+}
+
+/// The unconstrained optimum on the integer knots (initial state and, for
+/// `dock`, the end state fixed). `None` if the data are degenerate.
+pub fn solve_unconstrained(problem: &Problem, params: &Params) -> Option<Spline> {
+    let w = &problem.waypoints;
+    let p = w.len().checked_sub(1).filter(|&p| p >= 1)?;
+    let last_free = params.end == EndCondition::Free;
+    let free_knots = if last_free { p } else { p - 1 };
+    let n = 2 * free_knots;
+    let mut states = vec![[[0.0f64; 2]; 2]; p + 1]; // [k][x|v][axis]
+    for a in 0..2 {
+        // Value of (x_k, v_k): variable index or fixed value.
+        let var = |k: usize, which: usize| -> Option<usize> {
+            (k >= 1 && k <= free_knots).then(|| 2 * (k - 1) + which)
+        };
+        let fixed = |k: usize, which: usize| -> f64 {
+            if k == 0 {
+                if which == 0 {
+                    problem.p0[a]
+                } else {
+                    problem.v0[a]
+                }
+            } else {
+                0.0
+            }
+        };
+        let mut h = Banded::new(n);
+        let mut g = vec![0.0; n];
+        let mut square = |terms: &[((usize, usize), f64)], c: f64| {
+            let mut c0 = c;
+            let mut free: Vec<(usize, f64)> = Vec::with_capacity(4);
+            for &((k, which), coef) in terms {
+                match var(k, which) {
+                    Some(i) => free.push((i, coef)),
+                    None => c0 += coef * fixed(k, which),
+                }
+            }
+            for (x, &(i, ci)) in free.iter().enumerate() {
+                g[i] += 2.0 * c0 * ci;
+                for &(j, cj) in &free[x..] {
+                    h.add(i, j, 2.0 * ci * cj);
+                }
+            }
+        };
+        for k in 0..p {
+            let s = 12f64.sqrt();
+            square(
+                &[
+                    ((k + 1, 0), s),
+                    ((k, 0), -s),
+                    ((k, 1), -s / 2.0),
+                    ((k + 1, 1), -s / 2.0),
+                ],
+                0.0,
+            );
+            square(&[((k + 1, 1), 1.0), ((k, 1), -1.0)], 0.0);
+        }
+        let tau_sqrt = params.tau.sqrt();
+        for (k, wk) in w.iter().enumerate() {
+            square(&[((k, 0), tau_sqrt)], -tau_sqrt * wk[a]);
+        }
+        let z = h.solve(g.iter().map(|x| -x).collect())?;
+        for k in 0..=p {
+            for which in 0..2 {
+                states[k][which][a] = match var(k, which) {
+                    Some(i) => z[i],
+                    None => fixed(k, which),
+                };
+            }
+        }
+    }
+    let pieces = (0..p)
+        .map(|k| Piece {
+            t0: k as f64,
+            t1: k as f64 + 1.0,
+            p0: states[k][0],
+            v0: states[k][1],
+            p1: states[k + 1][0],
+            v1: states[k + 1][1],
+        })
+        .collect();
+    Some(Spline { pieces })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hierarchy::spline::solve;
+
+    fn objective(s: &Spline, w: &[[f64; 2]], tau: f64) -> f64 {
+        s.energy()
+            + (0..w.len())
+                .map(|k| {
+                    let p = s.position(k as f64);
+                    tau * ((p[0] - w[k][0]).powi(2) + (p[1] - w[k][1]).powi(2))
+                })
+                .sum::<f64>()
+    }
+
+    #[test]
+    fn is_a_lower_bound_and_tight_when_nothing_is_active() {
+        // Evenly spaced straight approach, free end: the smooth optimum is
+        // monotone and in every disc, so both agree (to the interior-point
+        // tolerance at the active end bound).
+        let straight = Problem {
+            waypoints: (0..=6).map(|k| [f64::from(k) - 6.0, 0.0]).collect(),
+            p0: [-6.0, 0.0],
+            v0: [1.0, 0.0],
+        };
+        let bent = Problem {
+            waypoints: vec![
+                [-3.0, -2.0],
+                [-2.0, -2.0],
+                [-2.0, -1.0],
+                [-1.0, -1.0],
+                [-1.0, 0.0],
+                [0.0, 0.0],
+            ],
+            p0: [-3.0, -2.0],
+            v0: [0.0, 0.0],
+        };
+        for (problem, end) in [(straight, EndCondition::Free), (bent, EndCondition::Dock)] {
+            let params = Params {
+                tau: 100.0,
+                epsilon: 0.1,
+                end,
+            };
+            let free = solve_unconstrained(&problem, &params).unwrap();
+            let exact = solve(0, &problem, &params).unwrap();
+            let lower = objective(&free, &problem.waypoints, params.tau);
+            assert!(
+                lower <= exact.objective + 1e-9,
+                "{lower} > {}",
+                exact.objective
+            );
+            if end == EndCondition::Free {
+                for k in 0..=6 {
+                    let (a, b) = (free.position(k as f64), exact.spline.position(k as f64));
+                    assert!((a[0] - b[0]).abs() < 1e-3, "knot {k}: {a:?} vs {b:?}");
+                }
+            }
+        }
+    }
+}
