@@ -145,10 +145,19 @@ pub fn solve_with(
             }
             refinements += 1;
             let improvement = best.objective - current.objective;
+            if std::env::var("L1_DEBUG").is_ok() {
+                eprintln!(
+                    "pin {pin} round {round} obj {:.12} moved {moved:.2e}",
+                    current.objective
+                );
+            }
             if improvement > 0.0 {
                 best = current.clone();
             }
-            if round >= 3 && improvement.abs() <= REL_IMPROVEMENT_STOP * best.objective.max(1e-12) {
+            // Phase 1 may need a round or two before a touching point opens
+            // into a rest; the polish is kept only while it improves.
+            let stalled = improvement <= REL_IMPROVEMENT_STOP * best.objective.max(1e-12);
+            if stalled && (pin || round >= 2) {
                 break;
             }
         }
