@@ -719,7 +719,7 @@ impl Builder {
         let a = CscMatrix::new_from_triplets(row, n, ai, aj, av);
         let settings = DefaultSettings {
             verbose: false,
-            max_iter: 400,
+            max_iter: 100,
             ..DefaultSettings::default()
         };
         let mut solver =
