@@ -185,9 +185,6 @@ impl OneAxis {
                 }
             }
         }
-        if std::env::var("L1_DEBUG").is_ok() {
-            eprintln!("indep z {z:?}");
-        }
         fz
     }
 
@@ -237,17 +234,6 @@ fn assert_matches(case: &OneAxis, label: &str, tol: f64) -> (f64, f64, f64) {
     let sol = case.via_solver();
     let indep = case.minimise(case.start());
     let rel = (sol.objective - indep).abs() / indep.max(1e-12);
-    if std::env::var("L1_DEBUG").is_ok() {
-        eprintln!("solver knots {:?}", sol.knot_states());
-        let ks = sol.knot_states();
-        let nk = case.n_knots();
-        let mut z: Vec<f64> = ks[1..=nk].iter().map(|s| s.1[0]).collect();
-        z.extend(ks[1..=nk].iter().map(|s| s.2[0]));
-        eprintln!("F at solver knots {}", case.f(&z));
-        for pc in &sol.spline.pieces {
-            eprintln!("piece {:?} E {}", pc, pc.energy());
-        }
-    }
     eprintln!(
         "{label}: solver {:.9} (one cubic per interval {:.9}, {} refinements, {:?}), independent {:.9}, rel diff {:.2e}",
         sol.objective, sol.objective_one_cubic, sol.refinements, sol.refinement_status, indep, rel

@@ -130,7 +130,8 @@ pub fn solve_with(
         for round in 0..MAX_ROUNDS {
             let next = setup.rest_windows(&current.spline, pin);
             let moved = window_change(&next, &windows);
-            if moved < 1e-7 && !(pin && round == 0) {
+            let any_rest = next.iter().flatten().any(Option::is_some);
+            if (moved < 1e-7 && !(pin && round == 0)) || (pin && !any_rest) {
                 break;
             }
             windows = next;
@@ -145,12 +146,6 @@ pub fn solve_with(
             }
             refinements += 1;
             let improvement = best.objective - current.objective;
-            if std::env::var("L1_DEBUG").is_ok() {
-                eprintln!(
-                    "pin {pin} round {round} obj {:.12} moved {moved:.2e}",
-                    current.objective
-                );
-            }
             if improvement > 0.0 {
                 best = current.clone();
             }
