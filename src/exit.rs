@@ -54,6 +54,11 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::link::command::CommandError,
         crate::link::hub::HubError,
         crate::mission::MissionFileError,
+        crate::hierarchy::spline::SplineError,
+        crate::hierarchy::spline::FleetError,
+        crate::hierarchy::separation::P1Violation,
+        crate::hierarchy::sample::SampleError,
+        crate::plot::PlotError,
     );
     None
 }

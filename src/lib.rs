@@ -15,4 +15,5 @@ pub mod geo;
 pub mod hierarchy;
 pub mod link;
 pub mod mission;
+pub mod plot;
 pub mod report;

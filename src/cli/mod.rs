@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 pub mod download;
 pub mod link_common;
 pub mod plan;
+pub mod spline;
 pub mod telemetry;
 pub mod upload;
 
@@ -34,6 +35,8 @@ pub enum Command {
     Download(download::DownloadArgs),
     /// Show the fleet live; optionally record a tlog.
     Telemetry(telemetry::TelemetryArgs),
+    /// Level 1 on one axis: the exact monotone smoothing spline of waypoints.
+    Spline(spline::SplineArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
@@ -43,5 +46,6 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Upload(a) => upload::run(a),
         Command::Download(a) => download::run(a),
         Command::Telemetry(a) => telemetry::run(a),
+        Command::Spline(args) => spline::run(args),
     }
 }

@@ -9,3 +9,6 @@
 
 pub mod discrete;
 pub mod grid;
+pub mod sample;
+pub mod separation;
+pub mod spline;
