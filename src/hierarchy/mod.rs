@@ -8,4 +8,5 @@
 //! - Level 0 (`flight`): spline → timed waypoints; predicate P0 on trajectories.
 
 pub mod discrete;
+pub mod flight;
 pub mod grid;

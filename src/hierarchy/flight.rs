@@ -1,0 +1,562 @@
+//! Level 0 of the hierarchy: what the vehicles actually fly, and the
+//! predicate P0 (Def. 2.2) checked on any recorded or simulated trajectory.
+//!
+//! A trajectory is a time series of planar positions in the hierarchy's
+//! dimensionless units (cell = 1, step = 1, time 0 = the synchronized mission
+//! start); converting metres and seconds is the caller's job. P0 asks, per
+//! vehicle and against the discrete plan when one is given:
+//! - terminal approach: at every step k before docking, Z(x(k)) is the
+//!   planned cell (without a plan: one cell closer to the terminal than at
+//!   step k − 1, which cannot tell a planned hold from a stall);
+//! - docking: Z(x(p)) is the terminal cell at the dock step p (without a plan:
+//!   p is the start level);
+//! - separation: ‖x_i(t) − x_j(t)‖ > ρ for all t while both are outside the
+//!   terminal cell.
+//!
+//! Positions between samples are linear interpolations, and separation is the
+//! exact minimum of the distance between the two piecewise-linear tracks (the
+//! squared distance is a quadratic on every interval between merged sample
+//! times), so a fast pass between two samples is not missed as long as the
+//! samples themselves are dense enough for straight segments to describe the
+//! flight. A step at which the track has no sample on both sides is reported
+//! as a gap, never silently passed.
+//!
+//! Pure: depends on [`super::grid`] and [`super::discrete`] only.
+
+use std::collections::HashMap;
+
+use super::discrete::DiscretePlan;
+use super::grid::{Cell, TERMINAL};
+
+/// One position sample of a vehicle, in cells, at time `t_steps`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackPoint {
+    pub t_steps: f64,
+    pub pos_cells: [f64; 2],
+}
+
+/// A vehicle's flown trajectory, samples in increasing time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    pub sysid: u32,
+    pub points: Vec<TrackPoint>,
+}
+
+/// P0's parameters, in cells.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct P0Params {
+    /// The required separation ρ.
+    pub rho_cells: f64,
+}
+
+/// One thing P0 found wrong.
+#[derive(Debug, Clone, PartialEq)]
+pub enum P0Violation {
+    /// Z(x(k)) is not the planned cell at step k (or, without a plan, not
+    /// one cell closer than at step k − 1).
+    Approach {
+        sysid: u32,
+        step: u32,
+        expected: Cell,
+        actual: Cell,
+    },
+    /// Not in the terminal cell at the dock step.
+    Dock {
+        sysid: u32,
+        dock_step: u32,
+        actual: Cell,
+    },
+    /// Two vehicles closer than ρ, both outside the terminal cell: the
+    /// closest approach of this encounter.
+    Separation {
+        sysids: [u32; 2],
+        t_steps: f64,
+        distance_cells: f64,
+    },
+    /// No sample on both sides of a step the check needs.
+    Gap { sysid: u32, step: u32 },
+    /// A sample time or position that is not finite, or times out of order.
+    BadSample { sysid: u32, index: usize },
+    /// The plan has a vehicle the recording has no track for.
+    MissingTrack { sysid: u32 },
+}
+
+impl std::fmt::Display for P0Violation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            P0Violation::Approach {
+                sysid,
+                step,
+                expected,
+                actual,
+            } => write!(
+                f,
+                "vehicle {sysid} at step {step}: in cell {actual}, expected {expected}"
+            ),
+            P0Violation::Dock {
+                sysid,
+                dock_step,
+                actual,
+            } => write!(
+                f,
+                "vehicle {sysid} not docked at step {dock_step}: in cell {actual}"
+            ),
+            P0Violation::Separation {
+                sysids: [a, b],
+                t_steps,
+                distance_cells,
+            } => write!(
+                f,
+                "vehicles {a} and {b} {distance_cells:.3} cells apart at t = {t_steps:.3} steps"
+            ),
+            P0Violation::Gap { sysid, step } => {
+                write!(f, "vehicle {sysid}: no position around step {step}")
+            }
+            P0Violation::BadSample { sysid, index } => write!(
+                f,
+                "vehicle {sysid}: sample {index} is not finite or out of time order"
+            ),
+            P0Violation::MissingTrack { sysid } => {
+                write!(f, "vehicle {sysid} is planned but has no track")
+            }
+        }
+    }
+}
+
+/// The closest approach of any two vehicles outside the terminal cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Closest {
+    pub sysids: [u32; 2],
+    pub t_steps: f64,
+    pub distance_cells: f64,
+}
+
+/// What P0 found.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct P0Report {
+    pub violations: Vec<P0Violation>,
+    /// The worst pair over the whole flight (None with fewer than two
+    /// vehicles outside the terminal cell at the same time).
+    pub min_separation: Option<Closest>,
+    /// Per vehicle, the first step at which it was in the terminal cell.
+    pub docked_step: Vec<(u32, Option<u32>)>,
+}
+
+impl P0Report {
+    pub fn ok(&self) -> bool {
+        self.violations.is_empty()
+    }
+}
+
+/// The cell of a dimensionless point: Z with cell = 1, the same tie-break as
+/// [`super::grid::z_enu`] (half toward the terminal).
+pub fn z_cells(p: [f64; 2]) -> Option<Cell> {
+    super::grid::z_enu(p[0], p[1], 1.0, "position").ok()
+}
+
+impl Track {
+    /// The linearly interpolated position at `t`, or None outside the
+    /// sampled span.
+    pub fn position_at(&self, t: f64) -> Option<[f64; 2]> {
+        let pts = &self.points;
+        let first = pts.first()?;
+        let last = pts.last()?;
+        if t < first.t_steps || t > last.t_steps {
+            return None;
+        }
+        // First sample with time >= t.
+        let i = pts.partition_point(|p| p.t_steps < t);
+        let b = pts[i];
+        if b.t_steps == t || i == 0 {
+            return Some(b.pos_cells);
+        }
+        let a = pts[i - 1];
+        let s = (t - a.t_steps) / (b.t_steps - a.t_steps);
+        Some(lerp(a.pos_cells, b.pos_cells, s))
+    }
+
+    fn bad_sample(&self) -> Option<usize> {
+        let mut prev = f64::NEG_INFINITY;
+        for (i, p) in self.points.iter().enumerate() {
+            let finite = p.t_steps.is_finite() && p.pos_cells.iter().all(|v| v.is_finite());
+            if !finite || p.t_steps < prev {
+                return Some(i);
+            }
+            prev = p.t_steps;
+        }
+        None
+    }
+}
+
+fn lerp(a: [f64; 2], b: [f64; 2], s: f64) -> [f64; 2] {
+    [a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s]
+}
+
+fn in_terminal(p: [f64; 2]) -> bool {
+    z_cells(p) == Some(TERMINAL)
+}
+
+/// Checks P0 on `tracks`, against `plan` when given.
+pub fn p0(tracks: &[Track], plan: Option<&DiscretePlan>, params: P0Params) -> P0Report {
+    let mut report = P0Report::default();
+    let mut good: Vec<&Track> = Vec::new();
+    for tr in tracks {
+        match tr.bad_sample() {
+            Some(index) => report.violations.push(P0Violation::BadSample {
+                sysid: tr.sysid,
+                index,
+            }),
+            None => good.push(tr),
+        }
+    }
+
+    let planned: HashMap<u32, &super::discrete::VehiclePath> = plan
+        .map(|p| p.paths.iter().map(|v| (v.sysid, v)).collect())
+        .unwrap_or_default();
+    if let Some(plan) = plan {
+        for v in &plan.paths {
+            if !tracks.iter().any(|t| t.sysid == v.sysid) {
+                report
+                    .violations
+                    .push(P0Violation::MissingTrack { sysid: v.sysid });
+            }
+        }
+    }
+
+    for tr in &good {
+        let docked = approach(tr, planned.get(&tr.sysid).copied(), &mut report.violations);
+        report.docked_step.push((tr.sysid, docked));
+    }
+
+    let (closest, close_calls) = separation(&good, params.rho_cells);
+    report.min_separation = closest;
+    report.violations.extend(close_calls);
+    report
+}
+
+/// Terminal approach and docking of one vehicle; returns its first step in
+/// the terminal cell.
+fn approach(
+    tr: &Track,
+    path: Option<&super::discrete::VehiclePath>,
+    out: &mut Vec<P0Violation>,
+) -> Option<u32> {
+    let sysid = tr.sysid;
+    let Some(start) = tr.position_at(0.0).and_then(z_cells) else {
+        out.push(P0Violation::Gap { sysid, step: 0 });
+        return None;
+    };
+    let dock_step = path.map_or(start.level(), |p| p.dock_step());
+    let mut prev = start;
+    let mut first_docked = (start == TERMINAL).then_some(0);
+    if let Some(p) = path
+        && p.start != start
+    {
+        out.push(P0Violation::Approach {
+            sysid,
+            step: 0,
+            expected: p.start,
+            actual: start,
+        });
+    }
+    for k in 1..=dock_step {
+        let Some(cell) = tr.position_at(f64::from(k)).and_then(z_cells) else {
+            out.push(P0Violation::Gap { sysid, step: k });
+            return first_docked;
+        };
+        if first_docked.is_none() && cell == TERMINAL {
+            first_docked = Some(k);
+        }
+        let ok = match path {
+            Some(p) => p.cell_at(k) == cell,
+            // Without a plan only the move rule is known: the cell must be an
+            // inward neighbour of the previous one.
+            None => prev.is_inward_step_to(cell),
+        };
+        if !ok && k < dock_step {
+            let expected = match path {
+                Some(p) => p.cell_at(k),
+                None => prev.inward_neighbours().next().unwrap_or(TERMINAL),
+            };
+            out.push(P0Violation::Approach {
+                sysid,
+                step: k,
+                expected,
+                actual: cell,
+            });
+        }
+        if k == dock_step && cell != TERMINAL {
+            out.push(P0Violation::Dock {
+                sysid,
+                dock_step,
+                actual: cell,
+            });
+        }
+        prev = cell;
+    }
+    first_docked
+}
+
+/// The exact minimum distance of every pair of piecewise-linear tracks
+/// while both are outside the terminal cell, and one violation per pair
+/// (its closest approach) that comes within `rho`.
+fn separation(tracks: &[&Track], rho: f64) -> (Option<Closest>, Vec<P0Violation>) {
+    let mut best: Option<Closest> = None;
+    let mut close = Vec::new();
+    for (i, a) in tracks.iter().enumerate() {
+        for b in &tracks[i + 1..] {
+            let Some(c) = pair_min(a, b) else { continue };
+            if best.is_none_or(|x| c.distance_cells < x.distance_cells) {
+                best = Some(c);
+            }
+            if c.distance_cells <= rho {
+                close.push(P0Violation::Separation {
+                    sysids: c.sysids,
+                    t_steps: c.t_steps,
+                    distance_cells: c.distance_cells,
+                });
+            }
+        }
+    }
+    (best, close)
+}
+
+/// Closest approach of two tracks over their common span, excluding times
+/// when either is inside the terminal cell.
+fn pair_min(a: &Track, b: &Track) -> Option<Closest> {
+    let (a0, a1) = (a.points.first()?.t_steps, a.points.last()?.t_steps);
+    let (b0, b1) = (b.points.first()?.t_steps, b.points.last()?.t_steps);
+    let (lo, hi) = (a0.max(b0), a1.min(b1));
+    if lo > hi {
+        return None;
+    }
+    // Merged breakpoints: on each interval between them both tracks are
+    // straight, so the relative position is affine in time.
+    let mut ts: Vec<f64> = a
+        .points
+        .iter()
+        .chain(&b.points)
+        .map(|p| p.t_steps)
+        .filter(|&t| t >= lo && t <= hi)
+        .collect();
+    ts.sort_by(f64::total_cmp);
+    ts.dedup();
+    let mut best: Option<Closest> = None;
+    let mut consider = |t: f64| {
+        let (Some(pa), Some(pb)) = (a.position_at(t), b.position_at(t)) else {
+            return;
+        };
+        if in_terminal(pa) || in_terminal(pb) {
+            return;
+        }
+        let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2)).sqrt();
+        if best.is_none_or(|x| d < x.distance_cells) {
+            best = Some(Closest {
+                sysids: [a.sysid, b.sysid],
+                t_steps: t,
+                distance_cells: d,
+            });
+        }
+    };
+    for w in ts.windows(2) {
+        let (t0, t1) = (w[0], w[1]);
+        consider(t0);
+        consider(t1);
+        // Interior minimum of |r0 + (r1 - r0) s|², s in (0, 1).
+        let (Some(pa0), Some(pb0), Some(pa1), Some(pb1)) = (
+            a.position_at(t0),
+            b.position_at(t0),
+            a.position_at(t1),
+            b.position_at(t1),
+        ) else {
+            continue;
+        };
+        let r0 = [pa0[0] - pb0[0], pa0[1] - pb0[1]];
+        let dr = [pa1[0] - pb1[0] - r0[0], pa1[1] - pb1[1] - r0[1]];
+        let dd = dr[0] * dr[0] + dr[1] * dr[1];
+        if dd > 0.0 {
+            let s = -(r0[0] * dr[0] + r0[1] * dr[1]) / dd;
+            if s > 0.0 && s < 1.0 {
+                consider(t0 + s * (t1 - t0));
+            }
+        }
+    }
+    if ts.len() == 1 {
+        consider(ts[0]);
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hierarchy::discrete::{Policy, Vehicle, plan};
+
+    /// A track that follows `cells` (one per step) in straight segments
+    /// between cell centres, sampled `per_step` times a step.
+    fn follow(sysid: u32, cells: &[Cell], per_step: u32) -> Track {
+        let mut points = Vec::new();
+        for (k, w) in cells.windows(2).enumerate() {
+            for s in 0..per_step {
+                let f = f64::from(s) / f64::from(per_step);
+                points.push(TrackPoint {
+                    t_steps: k as f64 + f,
+                    pos_cells: lerp(w[0].centre(), w[1].centre(), f),
+                });
+            }
+        }
+        let last = *cells.last().unwrap();
+        points.push(TrackPoint {
+            t_steps: (cells.len() - 1) as f64,
+            pos_cells: last.centre(),
+        });
+        Track { sysid, points }
+    }
+
+    fn c(x: i32, y: i32) -> Cell {
+        Cell::new(x, y)
+    }
+
+    const PARAMS: P0Params = P0Params { rho_cells: 0.5 };
+
+    #[test]
+    fn a_flight_that_follows_its_plan_satisfies_p0() {
+        let fleet = [
+            Vehicle {
+                sysid: 1,
+                cell: c(3, 0),
+            },
+            Vehicle {
+                sysid: 2,
+                cell: c(0, 3),
+            },
+            Vehicle {
+                sysid: 3,
+                cell: c(-2, -1),
+            },
+        ];
+        let plan = plan(&fleet, Policy::Refuse).unwrap();
+        let tracks: Vec<Track> = plan
+            .paths
+            .iter()
+            .map(|p| follow(p.sysid, &p.cells().collect::<Vec<_>>(), 10))
+            .collect();
+        let r = p0(&tracks, Some(&plan), PARAMS);
+        assert!(r.ok(), "{:?}", r.violations);
+        let docked: HashMap<u32, Option<u32>> = r.docked_step.iter().copied().collect();
+        assert_eq!(docked[&1], Some(3));
+        assert_eq!(docked[&3], Some(3));
+        // Also without the plan: no holds, so the grid alone suffices.
+        assert!(p0(&tracks, None, PARAMS).ok());
+    }
+
+    #[test]
+    fn lagging_a_step_behind_is_an_approach_violation() {
+        // Planned (2,0)->(1,0)->(0,0); flown one step late.
+        let planned = follow(1, &[c(2, 0), c(1, 0), c(0, 0)], 4);
+        let fleet = [Vehicle {
+            sysid: 1,
+            cell: c(2, 0),
+        }];
+        let plan = plan(&fleet, Policy::Refuse).unwrap();
+        assert!(p0(&[planned], Some(&plan), PARAMS).ok());
+        let late = follow(1, &[c(2, 0), c(2, 0), c(1, 0), c(0, 0)], 4);
+        let r = p0(&[late], Some(&plan), PARAMS);
+        assert!(r.violations.contains(&P0Violation::Approach {
+            sysid: 1,
+            step: 1,
+            expected: c(1, 0),
+            actual: c(2, 0),
+        }));
+        assert!(r.violations.contains(&P0Violation::Dock {
+            sysid: 1,
+            dock_step: 2,
+            actual: c(1, 0),
+        }));
+    }
+
+    #[test]
+    fn a_crossing_between_samples_is_found_exactly() {
+        // Two vehicles on crossing straight lines, far from the terminal
+        // cell, meet at (5.5, 5) at t = 0.5; they are sampled only at t = 0
+        // and t = 1.
+        let a = Track {
+            sysid: 1,
+            points: vec![
+                TrackPoint {
+                    t_steps: 0.0,
+                    pos_cells: [5.0, 4.0],
+                },
+                TrackPoint {
+                    t_steps: 1.0,
+                    pos_cells: [6.0, 6.0],
+                },
+            ],
+        };
+        let b = Track {
+            sysid: 2,
+            points: vec![
+                TrackPoint {
+                    t_steps: 0.0,
+                    pos_cells: [6.0, 4.0],
+                },
+                TrackPoint {
+                    t_steps: 1.0,
+                    pos_cells: [5.0, 6.0],
+                },
+            ],
+        };
+        let (closest, v) = separation(&[&a, &b], 0.5);
+        let closest = closest.unwrap();
+        assert!((closest.t_steps - 0.5).abs() < 1e-12);
+        assert!(closest.distance_cells.abs() < 1e-12);
+        assert_eq!(v.len(), 1);
+        // Both sampled endpoints are 1 cell apart, so a check on samples
+        // alone would have passed.
+        assert!((a.points[0].pos_cells[0] - b.points[0].pos_cells[0]).abs() >= 1.0);
+    }
+
+    #[test]
+    fn vehicles_inside_the_terminal_cell_are_not_separation_violations() {
+        let a = follow(1, &[c(1, 0), c(0, 0), c(0, 0)], 4);
+        let b = follow(2, &[c(0, 1), c(0, 0), c(0, 0)], 4);
+        let r = p0(&[a, b], None, PARAMS);
+        // They approach the terminal from two sides and meet only inside it.
+        assert!(
+            r.violations
+                .iter()
+                .all(|v| !matches!(v, P0Violation::Separation { .. })),
+            "{:?}",
+            r.violations
+        );
+    }
+
+    #[test]
+    fn gaps_and_bad_samples_are_reported() {
+        let mut t = follow(1, &[c(3, 0), c(2, 0), c(1, 0), c(0, 0)], 2);
+        t.points.truncate(3); // ends at t = 1
+        let r = p0(&[t], None, PARAMS);
+        assert!(
+            r.violations
+                .contains(&P0Violation::Gap { sysid: 1, step: 2 })
+        );
+        let mut t = follow(1, &[c(1, 0), c(0, 0)], 2);
+        t.points[1].pos_cells[0] = f64::NAN;
+        let r = p0(&[t], None, PARAMS);
+        assert_eq!(
+            r.violations,
+            vec![P0Violation::BadSample { sysid: 1, index: 1 }]
+        );
+    }
+
+    #[test]
+    fn a_planned_vehicle_without_track_is_reported() {
+        let fleet = [Vehicle {
+            sysid: 7,
+            cell: c(1, 1),
+        }];
+        let plan = plan(&fleet, Policy::Refuse).unwrap();
+        let r = p0(&[], Some(&plan), PARAMS);
+        assert_eq!(r.violations, vec![P0Violation::MissingTrack { sysid: 7 }]);
+    }
+}
