@@ -8,6 +8,7 @@
 //! - Level 0 (`flight`): spline → timed waypoints; predicate P0 on trajectories.
 
 pub mod discrete;
+pub mod flight;
 pub mod grid;
 pub mod sample;
 pub mod separation;
