@@ -5,9 +5,10 @@
 //! datagram's source address is kept as its [`Peer`] so that replies go to
 //! each vehicle's own address (the hub routes by system id). `udpout:` sends
 //! to one address; `tcpout:` connects; `tcpin:` accepts any number of
-//! clients; `serial:DEVICE:BAUD` opens a character device.
+//! clients; `serial:DEVICE:BAUD` opens a character device and sets it to raw
+//! 8N1 at BAUD with termios.
 //!
-//! Depends on tokio (net, fs, io) only; the hub drives these.
+//! Depends on tokio (net, fs, io) and libc (termios) only; the hub drives these.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -343,16 +344,14 @@ pub async fn open(
                 local_addr,
             })
         }
-        EndpointSpec::Serial { device, .. } => {
-            // The baud rate is not set here (that needs termios, which no
-            // dependency of mavdock offers): USB CDC autopilot ports ignore
-            // it; for UART adapters set it beforehand (`stty -F DEV BAUD raw`).
-            let file = tokio::fs::OpenOptions::new()
+        EndpointSpec::Serial { device, baud } => {
+            let std_file = std::fs::OpenOptions::new()
                 .read(true)
                 .write(true)
                 .open(device)
-                .await
                 .map_err(open_err)?;
+            serial::configure(&std_file, *baud).map_err(open_err)?;
+            let file = tokio::fs::File::from_std(std_file);
             let reader = file.try_clone().await.map_err(open_err)?;
             spawn_stream_reader(index, 0, reader, tx);
             let writers: Vec<(u32, StreamWriter)> = vec![(0, Box::new(file))];
@@ -365,9 +364,146 @@ pub async fn open(
     }
 }
 
+/// Puts a serial line into raw 8N1 mode at a standard baud rate (termios).
+mod serial {
+    use std::os::fd::AsRawFd;
+
+    /// The termios speed constant for `baud`, for the rates autopilots use.
+    fn speed(baud: u32) -> Option<libc::speed_t> {
+        Some(match baud {
+            9600 => libc::B9600,
+            19200 => libc::B19200,
+            38400 => libc::B38400,
+            57600 => libc::B57600,
+            115200 => libc::B115200,
+            230400 => libc::B230400,
+            460800 => libc::B460800,
+            500000 => libc::B500000,
+            921600 => libc::B921600,
+            1000000 => libc::B1000000,
+            1500000 => libc::B1500000,
+            2000000 => libc::B2000000,
+            _ => return None,
+        })
+    }
+
+    pub fn configure(file: &std::fs::File, baud: u32) -> std::io::Result<()> {
+        let Some(speed) = speed(baud) else {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("unsupported baud rate {baud} (use 57600, 115200, 921600, ...)"),
+            ));
+        };
+        let fd = file.as_raw_fd();
+        // SAFETY: `fd` is an open descriptor owned by `file` for the whole
+        // call, and `tio` is a plain C struct filled in by tcgetattr.
+        unsafe {
+            let mut tio: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(fd, &mut tio) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            libc::cfmakeraw(&mut tio);
+            // No modem control, receiver on: USB and UART adapters alike.
+            tio.c_cflag |= libc::CLOCAL | libc::CREAD;
+            if libc::cfsetispeed(&mut tio, speed) != 0
+                || libc::cfsetospeed(&mut tio, speed) != 0
+                || libc::tcsetattr(fd, libc::TCSANOW, &tio) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+        }
+        Ok(())
+    }
+
+    /// The input speed a descriptor is set to (tests).
+    #[cfg(test)]
+    pub fn current_speed(fd: i32) -> libc::speed_t {
+        // SAFETY: as above; the caller keeps `fd` open.
+        unsafe {
+            let mut tio: libc::termios = std::mem::zeroed();
+            assert_eq!(libc::tcgetattr(fd, &mut tio), 0);
+            libc::cfgetispeed(&tio)
+        }
+    }
+
+    #[cfg(test)]
+    pub fn speed_of(baud: u32) -> Option<libc::speed_t> {
+        speed(baud)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A pseudo-terminal stands in for a UART: the endpoint must put the
+    /// line into raw mode at the requested baud rate and carry bytes both ways.
+    #[tokio::test]
+    async fn serial_sets_the_baud_rate_and_carries_bytes() {
+        use std::io::{Read, Write};
+        use std::os::fd::FromRawFd;
+        let (mut master_fd, mut slave_fd) = (0, 0);
+        // SAFETY: openpty writes two new descriptors into the out-pointers.
+        let rc = unsafe {
+            libc::openpty(
+                &mut master_fd,
+                &mut slave_fd,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(rc, 0, "openpty failed");
+        let slave_path = std::fs::read_link(format!("/proc/self/fd/{slave_fd}")).unwrap();
+        // SAFETY: the descriptors are fresh and owned from here on.
+        let mut master = unsafe { std::fs::File::from_raw_fd(master_fd) };
+        let slave_keepalive = unsafe { std::fs::File::from_raw_fd(slave_fd) };
+        assert_ne!(
+            serial::current_speed(slave_fd),
+            serial::speed_of(57600).unwrap(),
+            "the test needs a line that is not at 57600 yet"
+        );
+
+        let spec = EndpointSpec::parse(&format!("serial:{}:57600", slave_path.display())).unwrap();
+        let (tx, mut rx) = mpsc::channel(8);
+        let opened = open(spec, 3, tx).await.unwrap();
+        assert_eq!(
+            serial::current_speed(slave_fd),
+            serial::speed_of(57600).unwrap()
+        );
+
+        // Raw mode: bytes a terminal would cook (0x0d, 0x03) pass unchanged.
+        let frame = [0xfd, 0x0d, 0x03, 0x00, 0x7f];
+        master.write_all(&frame).unwrap();
+        let mut got = Vec::new();
+        while got.len() < frame.len() {
+            let chunk = tokio::time::timeout(std::time::Duration::from_secs(5), rx.recv())
+                .await
+                .expect("no bytes from the serial line")
+                .unwrap();
+            assert_eq!((chunk.endpoint, chunk.peer), (3, Peer::Stream(0)));
+            got.extend(chunk.bytes);
+        }
+        assert_eq!(got, frame);
+
+        opened.sender.send(None, &[], &[0xfe, 0x0a]).await;
+        let mut back = [0u8; 2];
+        master.read_exact(&mut back).unwrap();
+        assert_eq!(back, [0xfe, 0x0a]);
+        drop(slave_keepalive);
+    }
+
+    #[tokio::test]
+    async fn serial_rejects_a_nonstandard_baud_rate() {
+        let (tx, _rx) = mpsc::channel(1);
+        let spec = EndpointSpec::parse("serial:/dev/null:12345").unwrap();
+        let err = open(spec, 0, tx)
+            .await
+            .err()
+            .expect("must fail")
+            .to_string();
+        assert!(err.contains("serial:/dev/null:12345"), "{err}");
+    }
 
     #[test]
     fn parses_every_scheme() {
