@@ -128,7 +128,7 @@ pub enum SplineEnd {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SplineSection {
-    /// Weight τ of the waypoint term, per cell² (dimensionless units; ≥ 0,
+    /// Weight τ of the waypoint term, per cell² (dimensionless units; > 0,
     /// default 100).
     #[serde(default = "default_tau")]
     pub tau: f64,
@@ -300,10 +300,10 @@ impl PlanSection {
 
 impl SplineSection {
     fn validate(&self) -> Result<(), ConfigError> {
-        if !(self.tau.is_finite() && self.tau >= 0.0) {
+        if !(self.tau.is_finite() && self.tau > 0.0) {
             return Err(invalid(
                 "spline.tau",
-                format!("must be >= 0, got {}", self.tau),
+                format!("must be > 0, got {}", self.tau),
             ));
         }
         if self.samples_per_step < 1 {
@@ -579,6 +579,7 @@ cell = [2, -1]
                 .starts_with("spline.samples_per_step must be >= 1")
         );
         assert!(err("[spline]\ntau = inf").starts_with("spline.tau"));
+        assert_eq!(err("[spline]\ntau = 0"), "spline.tau must be > 0, got 0");
         assert!(err("[terminal]\nlat_deg = 95").contains("terminal latitude"));
         let e = err("[[vehicle]]\nsysid = 3\ncell = [1, 0]\nenu_m = [3.0, 4.0]");
         assert!(
