@@ -51,6 +51,14 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::hierarchy::separation::P1Violation,
         crate::hierarchy::sample::SampleError,
         crate::plot::PlotError,
+        crate::link::settings::SettingsError,
+        crate::link::signing::SigningError,
+        crate::link::endpoint::EndpointError,
+        crate::link::tlog::TlogError,
+        crate::link::transfer::MissionError,
+        crate::link::command::CommandError,
+        crate::link::hub::HubError,
+        crate::mission::MissionFileError,
     );
     None
 }

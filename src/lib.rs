@@ -15,3 +15,5 @@ pub mod geo;
 pub mod hierarchy;
 pub mod plot;
 pub mod report;
+pub mod link;
+pub mod mission;

@@ -8,6 +8,10 @@ use clap::{Parser, Subcommand};
 
 pub mod plan;
 pub mod spline;
+pub mod download;
+pub mod link_common;
+pub mod telemetry;
+pub mod upload;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -27,6 +31,12 @@ pub enum Command {
     Plan(plan::PlanArgs),
     /// Level 1 on one axis: the exact monotone smoothing spline of waypoints.
     Spline(spline::SplineArgs),
+    /// Upload a mission file (.plan or QGC WPL 110) to one vehicle.
+    Upload(upload::UploadArgs),
+    /// Download a vehicle's mission to a file.
+    Download(download::DownloadArgs),
+    /// Show the fleet live; optionally record a tlog.
+    Telemetry(telemetry::TelemetryArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
@@ -34,5 +44,8 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
     match cli.command {
         Command::Plan(args) => plan::run(args),
         Command::Spline(args) => spline::run(args),
+        Command::Upload(a) => upload::run(a),
+        Command::Download(a) => download::run(a),
+        Command::Telemetry(a) => telemetry::run(a),
     }
 }
