@@ -56,6 +56,12 @@ pub struct Config {
     pub plan: PlanSection,
     #[serde(default)]
     pub spline: SplineSection,
+    /// `[link]`: endpoints, ids, rates, retries (the MAVLink layer's settings).
+    #[serde(default)]
+    pub link: crate::link::LinkSettings,
+    /// `[mission]`: how the bridge flies Level 0 (altitude, take-off, timeouts).
+    #[serde(default)]
+    pub mission: MissionSection,
     /// The fleet: `[[vehicle]]` entries.
     #[serde(default, rename = "vehicle")]
     pub vehicles: Vec<VehicleEntry>,
@@ -156,6 +162,69 @@ impl Default for SplineSection {
             end: SplineEnd::default(),
             samples_per_step: default_samples_per_step(),
         }
+    }
+}
+
+/// `[mission]`: the bridge's Level 0 policy. Altitude is held, not planned:
+/// every waypoint is flown at `alt_m` above home (MAV_FRAME_GLOBAL_RELATIVE_ALT).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionSection {
+    /// Flight altitude above home, metres (> 0, default 20).
+    pub alt_m: f64,
+    /// Waypoint acceptance radius sent as NAV_WAYPOINT param2, metres (> 0,
+    /// default 0.5; keep it below the sample spacing).
+    pub accept_radius_m: f64,
+    /// Arm and take off vehicles found on the ground (default true).
+    pub takeoff: bool,
+    /// Read every uploaded mission back and compare (default false).
+    pub verify_upload: bool,
+    /// Seconds (wall clock) to wait for the configured fleet (default 30).
+    pub wait_fleet_s: f64,
+    /// Seconds of vehicle time after the last dock step allowed for landing
+    /// and disarming before the run ends anyway (default 60).
+    pub landing_budget_s: f64,
+    /// Tracking error (cells) beyond which a vehicle is held; default ε.
+    /// The guarantee of Def. 2.4 needs ε; an autopilot whose lag exceeds ε
+    /// can still keep P0 (cells at the steps, ρ) with a larger value here.
+    pub hold_error_cells: Option<f64>,
+}
+
+impl Default for MissionSection {
+    fn default() -> Self {
+        MissionSection {
+            alt_m: 20.0,
+            accept_radius_m: 0.5,
+            takeoff: true,
+            verify_upload: false,
+            wait_fleet_s: 30.0,
+            landing_budget_s: 60.0,
+            hold_error_cells: None,
+        }
+    }
+}
+
+impl MissionSection {
+    fn validate(&self) -> Result<(), ConfigError> {
+        for (field, v) in [
+            ("mission.alt_m", self.alt_m),
+            ("mission.accept_radius_m", self.accept_radius_m),
+            ("mission.wait_fleet_s", self.wait_fleet_s),
+            ("mission.landing_budget_s", self.landing_budget_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid(field, format!("must be > 0, got {v}")));
+            }
+        }
+        if let Some(h) = self.hold_error_cells
+            && !(h.is_finite() && h > 0.0 && h < 0.5)
+        {
+            return Err(invalid(
+                "mission.hold_error_cells",
+                format!("must be in (0, 0.5), got {h}"),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -371,6 +440,10 @@ impl Config {
         self.safety.validate()?;
         self.plan.validate()?;
         self.spline.validate()?;
+        self.mission.validate()?;
+        self.link
+            .validate()
+            .map_err(|e| invalid(format!("link.{}", e.field), e.detail))?;
         self.validate_vehicles()
     }
 

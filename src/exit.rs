@@ -59,6 +59,7 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::link::command::CommandError,
         crate::link::hub::HubError,
         crate::mission::MissionFileError,
+        crate::bridge::BridgeError,
     );
     None
 }

@@ -8,12 +8,13 @@
 //! - `bridge`: orchestration; the only place that spawns tasks.
 //! - `cli`: clap definitions, one file per subcommand.
 
+pub mod bridge;
 pub mod cli;
 pub mod config;
 pub mod exit;
 pub mod geo;
 pub mod hierarchy;
-pub mod plot;
-pub mod report;
 pub mod link;
 pub mod mission;
+pub mod plot;
+pub mod report;

@@ -6,10 +6,12 @@
 
 use clap::{Parser, Subcommand};
 
-pub mod plan;
-pub mod spline;
+pub mod demo;
 pub mod download;
 pub mod link_common;
+pub mod plan;
+pub mod run;
+pub mod spline;
 pub mod telemetry;
 pub mod upload;
 
@@ -37,6 +39,10 @@ pub enum Command {
     Download(download::DownloadArgs),
     /// Show the fleet live; optionally record a tlog.
     Telemetry(telemetry::TelemetryArgs),
+    /// Fly the fleet to the terminal: snapshot, plan, upload, start, monitor.
+    Run(run::RunArgs),
+    /// The SITL in-process and `run` against it: table, report, tlog, SVG.
+    Demo(demo::DemoArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
@@ -47,5 +53,7 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Upload(a) => upload::run(a),
         Command::Download(a) => download::run(a),
         Command::Telemetry(a) => telemetry::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Demo(a) => demo::run(a),
     }
 }

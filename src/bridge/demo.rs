@@ -1,0 +1,133 @@
+//! `demo`: the SITL in-process with the config's fleet (landed at its
+//! configured positions), a hub on a loopback `udpin:` socket that every
+//! simulated vehicle sends to, and [`super::run`] against it.
+
+use std::path::PathBuf;
+
+use crate::config::Config;
+use crate::link::{Hub, LinkSettings};
+
+use super::run::{BridgeError, RunOptions, RunOutcome, run};
+
+/// Disturbances and speed of the simulated fleet.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    /// Simulation time per wall-clock time.
+    pub speedup: f64,
+    /// Mean wind, m/s (from the west).
+    pub wind_mps: f64,
+    /// GPS error standard deviation per axis, m.
+    pub gps_sigma_m: f64,
+    /// Packet loss on every link, both directions (0..1).
+    pub loss: f64,
+    pub seed: u64,
+    /// Stop vehicle `sysid` from talking at this simulation time, s.
+    pub silent: Option<(u8, f64)>,
+    /// Write the SITL's ground truth here (CSV or JSON) at the end.
+    pub truth_path: Option<PathBuf>,
+    /// Rate of the ground-truth history kept in memory, Hz.
+    pub truth_hz: f64,
+}
+
+impl Default for DemoOptions {
+    fn default() -> Self {
+        DemoOptions {
+            speedup: 10.0,
+            wind_mps: 0.0,
+            gps_sigma_m: 0.0,
+            loss: 0.0,
+            seed: 1,
+            silent: None,
+            truth_path: None,
+            truth_hz: 10.0,
+        }
+    }
+}
+
+/// The SITL fleet for `cfg`: every configured vehicle landed at its start.
+pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfig {
+    let starts = crate::report::level1::start_positions(cfg);
+    let cell_m = cfg.grid.cell_m;
+    let vehicles = cfg
+        .vehicles
+        .iter()
+        .map(|v| {
+            let p = starts
+                .get(&u32::from(v.sysid))
+                .copied()
+                .unwrap_or([0.0, 0.0]);
+            let mut vc = mavdock_sitl::VehicleConfig::at_enu(v.sysid, p[0] * cell_m, p[1] * cell_m);
+            if let Some((s, t)) = opts.silent
+                && s == v.sysid
+            {
+                vc.silent_at_s = Some(t);
+            }
+            vc
+        })
+        .collect();
+    let mut fc = mavdock_sitl::FleetConfig {
+        origin: mavdock_sitl::Geo {
+            lat_deg: cfg.terminal.lat_deg,
+            lon_deg: cfg.terminal.lon_deg,
+            alt_m: cfg.terminal.alt_m,
+        },
+        vehicles,
+        speedup: opts.speedup,
+        seed: opts.seed,
+        truth_hz: opts.truth_hz,
+        truth_path: opts.truth_path.clone(),
+        ..mavdock_sitl::FleetConfig::default()
+    };
+    // Agile vehicles: the default plan (10 m cells, 2 s steps) asks for up
+    // to ~15 m/s² from rest, more than the SITL's default 4 m/s².
+    fc.limits.max_accel_mps2 = 20.0;
+    fc.limits.velocity_tau_s = 0.1;
+    fc.wind.speed_mps = opts.wind_mps;
+    fc.wind.from_deg = 270.0;
+    fc.gps_noise.sigma_m = opts.gps_sigma_m;
+    fc.faults.loss = opts.loss;
+    fc
+}
+
+/// Everything a demo produced.
+pub struct DemoRun {
+    pub outcome: RunOutcome,
+    /// The SITL's ground truth history.
+    pub truth: Vec<mavdock_sitl::VehicleTruth>,
+}
+
+/// Starts the SITL, runs the bridge against it over loopback, stops both.
+pub async fn demo(
+    cfg: &Config,
+    opts: &DemoOptions,
+    run_opts: &RunOptions,
+    tlog: Option<&std::path::Path>,
+) -> Result<DemoRun, BridgeError> {
+    let mut cfg = cfg.clone();
+    cfg.link = LinkSettings {
+        endpoints: vec!["udpin:127.0.0.1:0".into()],
+        // Stale after a few seconds of *simulated* silence.
+        stale_after_s: (3.0 / opts.speedup).max(0.5),
+        ..cfg.link.clone()
+    };
+    let hub = Hub::open(cfg.link.clone()).await?;
+    if let Some(p) = tlog {
+        hub.record_tlog(p)?;
+    }
+    let mut fc = sitl_config(&cfg, opts);
+    fc.gcs = hub.local_addr(0);
+    let fleet = mavdock_sitl::Fleet::start(fc)
+        .await
+        .map_err(|e| BridgeError::Write {
+            what: "SITL".into(),
+            reason: e.to_string(),
+        })?;
+    let outcome = run(&cfg, &hub, run_opts).await;
+    let truth = fleet.truth_history();
+    hub.stop_tlog()?;
+    let _ = fleet.shutdown().await;
+    Ok(DemoRun {
+        outcome: outcome?,
+        truth,
+    })
+}

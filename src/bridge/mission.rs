@@ -1,0 +1,187 @@
+//! Level 0's map from a sampled Level 1 spline to a MAVLink mission: one
+//! NAV_WAYPOINT per sample (ENU → geodetic through [`crate::geo`]), a
+//! MAV_CMD_DO_CHANGE_SPEED before each leg whose planned speed differs from
+//! the last one sent, NAV_LOITER_TIME where the plan rests (a hold), and a
+//! final NAV_LAND at the terminal.
+//!
+//! Pure: depends on [`crate::geo`], [`crate::hierarchy::sample`] and
+//! [`crate::mission`]; no I/O.
+
+use crate::geo::{Enu, LocalFrame};
+use crate::hierarchy::sample::EnuSample;
+use crate::mission::{
+    CMD_DO_CHANGE_SPEED, CMD_NAV_LAND, CMD_NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT, Mission,
+    MissionItem,
+};
+
+/// MAV_CMD_NAV_LOITER_TIME.
+pub const CMD_NAV_LOITER_TIME: u16 = 19;
+/// MAV_FRAME_MISSION, for do-commands.
+const FRAME_MISSION: u8 = 2;
+/// A leg shorter than this (metres) is a rest, not a move: flown as a hold.
+pub const REST_M: f64 = 0.02;
+/// Speeds closer than this (m/s) are not worth a new DO_CHANGE_SPEED.
+const SPEED_TOL_MPS: f64 = 1e-3;
+
+/// How the mission is flown: altitude above home and acceptance radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissionPolicy {
+    pub alt_rel_m: f64,
+    pub accept_radius_m: f64,
+}
+
+/// The mission of one vehicle from its samples (the first sample is its
+/// start, where it already is, so it is not a waypoint).
+pub fn mission_from_samples(
+    samples: &[EnuSample],
+    frame: &LocalFrame,
+    policy: MissionPolicy,
+) -> Mission {
+    let mut items = Vec::with_capacity(2 * samples.len() + 1);
+    let alt = policy.alt_rel_m as f32;
+    let point = |enu_m: [f64; 2]| {
+        let g = frame.to_geo(Enu {
+            east_m: enu_m[0],
+            north_m: enu_m[1],
+            up_m: 0.0,
+        });
+        (g.lat_deg, g.lon_deg)
+    };
+    let nav = |command: u16, p1: f32, p2: f32, (lat, lon): (f64, f64)| MissionItem {
+        command,
+        frame: FRAME_GLOBAL_RELATIVE_ALT,
+        params: [p1, p2, 0.0, f32::NAN],
+        x: lat,
+        y: lon,
+        z: alt,
+        autocontinue: true,
+    };
+    let mut last_speed: Option<f64> = None;
+    let mut rest_s = 0.0;
+    let mut here = samples.first().map(|s| s.enu_m);
+    for w in samples.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let d = (b.enu_m[0] - a.enu_m[0]).hypot(b.enu_m[1] - a.enu_m[1]);
+        if d < REST_M {
+            rest_s += b.t_s - a.t_s;
+            continue;
+        }
+        if rest_s > 0.0 {
+            if let Some(p) = here {
+                items.push(nav(CMD_NAV_LOITER_TIME, rest_s as f32, 0.0, point(p)));
+            }
+            rest_s = 0.0;
+        }
+        let speed = b.leg_speed_mps;
+        if last_speed.is_none_or(|s| (s - speed).abs() > SPEED_TOL_MPS) {
+            items.push(MissionItem {
+                command: CMD_DO_CHANGE_SPEED,
+                frame: FRAME_MISSION,
+                // param1 1 = ground speed; param3 -1 = throttle unchanged.
+                params: [1.0, speed as f32, -1.0, 0.0],
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                autocontinue: true,
+            });
+            last_speed = Some(speed);
+        }
+        items.push(nav(
+            CMD_NAV_WAYPOINT,
+            0.0,
+            policy.accept_radius_m as f32,
+            point(b.enu_m),
+        ));
+        here = Some(b.enu_m);
+    }
+    items.push(nav(CMD_NAV_LAND, 0.0, 0.0, point([0.0, 0.0])));
+    Mission { home: None, items }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::Geo;
+
+    fn frame() -> LocalFrame {
+        LocalFrame::new(Geo {
+            lat_deg: 47.4,
+            lon_deg: 8.5,
+            alt_m: 488.0,
+        })
+        .unwrap()
+    }
+
+    fn s(t_s: f64, e: f64, n: f64, v: f64) -> EnuSample {
+        EnuSample {
+            t_s,
+            enu_m: [e, n],
+            leg_speed_mps: v,
+        }
+    }
+
+    const POLICY: MissionPolicy = MissionPolicy {
+        alt_rel_m: 20.0,
+        accept_radius_m: 0.5,
+    };
+
+    #[test]
+    fn legs_get_speeds_rests_become_loiter_and_it_ends_landing_at_the_terminal() {
+        let samples = [
+            s(0.0, 20.0, 0.0, 0.0),
+            s(1.0, 15.0, 0.0, 5.0),
+            s(2.0, 10.0, 0.0, 5.0),
+            s(3.0, 10.0, 0.0, 0.0), // rest 2 s
+            s(4.0, 10.0, 0.0, 0.0),
+            s(6.0, 0.0, 0.0, 5.0),
+        ];
+        let m = mission_from_samples(&samples, &frame(), POLICY);
+        let cmds: Vec<u16> = m.items.iter().map(|i| i.command).collect();
+        assert_eq!(
+            cmds,
+            [
+                CMD_DO_CHANGE_SPEED,
+                CMD_NAV_WAYPOINT,
+                CMD_NAV_WAYPOINT,
+                CMD_NAV_LOITER_TIME,
+                CMD_NAV_WAYPOINT,
+                CMD_NAV_LAND
+            ]
+        );
+        assert_eq!(m.items[0].params[1], 5.0);
+        assert_eq!(m.items[3].params[0], 2.0);
+        assert_eq!(m.items[1].params[1], 0.5);
+        // Geodetic points map back to the sampled ENU metres.
+        let f = frame();
+        let back = f.horizontal_enu_m(m.items[2].x, m.items[2].y);
+        assert!(
+            (back[0] - 10.0).abs() < 1e-6 && back[1].abs() < 1e-6,
+            "{back:?}"
+        );
+        let land = f.horizontal_enu_m(m.items[5].x, m.items[5].y);
+        assert!(land[0].abs() < 1e-6 && land[1].abs() < 1e-6);
+        assert!(
+            m.items
+                .iter()
+                .all(|i| i.command == CMD_DO_CHANGE_SPEED || i.z == 20.0)
+        );
+    }
+
+    #[test]
+    fn a_new_speed_item_only_when_the_speed_changes() {
+        let samples = [
+            s(0.0, 0.0, 30.0, 0.0),
+            s(1.0, 0.0, 28.0, 2.0),
+            s(2.0, 0.0, 24.0, 4.0),
+            s(3.0, 0.0, 20.0, 4.0),
+        ];
+        let m = mission_from_samples(&samples, &frame(), POLICY);
+        let speeds: Vec<f32> = m
+            .items
+            .iter()
+            .filter(|i| i.command == CMD_DO_CHANGE_SPEED)
+            .map(|i| i.params[1])
+            .collect();
+        assert_eq!(speeds, [2.0, 4.0]);
+    }
+}

@@ -1,0 +1,21 @@
+//! The bridge: orchestration of the whole flight, and the only place in
+//! mavdock that spawns tasks.
+//!
+//! - [`mission`]: Level 0's map spline samples → MAVLink mission (pure).
+//! - [`run`]: wait for the fleet, snapshot, plan (Level 2 → Level 1 → P2/P1),
+//!   upload concurrently, take off, start every mission together.
+//! - [`monitor`]: follow the flight on the vehicles' own clocks, tracking
+//!   error and P0 live, speed corrections, holds; the final P0 verdict.
+//! - [`report`]: the final table and the `--report` JSON.
+//! - [`demo`]: the SITL in-process and `run` against it over loopback.
+//!
+//! Depends on every other module of the crate (config, hierarchy, link,
+//! mission, report, plot) and on `mavdock_sitl` for the demo only.
+
+pub mod demo;
+pub mod mission;
+pub mod monitor;
+pub mod report;
+pub mod run;
+
+pub use run::{BridgeError, RunOptions, RunOutcome, run};

@@ -1,0 +1,267 @@
+//! The run's final table and its `--report` JSON: the config that matters,
+//! the plan (as `plan --json`), and per vehicle its docking, tracking error,
+//! separation and holds. Plain data built from the plan and the flight.
+
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::hierarchy::discrete::{DiscretePlan, P2Report};
+use crate::hierarchy::flight::P0Violation;
+use crate::hierarchy::spline::{FleetPlan, Problem};
+use crate::report::plan::PlanJson;
+
+use super::monitor::{FlightResult, Status};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ConfigJson {
+    pub terminal: [f64; 3],
+    pub cell_m: f64,
+    pub step_s: f64,
+    pub epsilon_cells: f64,
+    pub rho_cells: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct VehicleReport {
+    pub sysid: u32,
+    pub status: Option<Status>,
+    pub docked: bool,
+    pub docked_step: Option<u32>,
+    pub planned_dock_step: u32,
+    pub max_tracking_error_cells: Option<f64>,
+    /// Smallest distance to any other vehicle over the flight, metres.
+    pub min_separation_m: Option<f64>,
+    pub holds: u32,
+    pub speed_corrections: u32,
+    /// Plan time 0 on the vehicle's clock (time_boot_ms).
+    pub mission_start_time_boot_ms: Option<f64>,
+    pub violations: Vec<String>,
+    pub events: Vec<String>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    pub config: ConfigJson,
+    pub plan: PlanJson,
+    /// Why the run stopped before flying, if it did.
+    pub stopped: Option<String>,
+    pub vehicles: Vec<VehicleReport>,
+    pub min_separation_m: Option<f64>,
+    pub violations: Vec<String>,
+}
+
+fn involves(v: &P0Violation, sysid: u32) -> bool {
+    match v {
+        P0Violation::Approach { sysid: s, .. }
+        | P0Violation::Dock { sysid: s, .. }
+        | P0Violation::Gap { sysid: s, .. }
+        | P0Violation::BadSample { sysid: s, .. }
+        | P0Violation::MissingTrack { sysid: s } => *s == sysid,
+        P0Violation::Separation { sysids, .. } => sysids.contains(&sysid),
+    }
+}
+
+impl RunReport {
+    pub fn new(
+        cfg: &Config,
+        plan: &DiscretePlan,
+        p2: &P2Report,
+        level1: Option<&(Vec<Problem>, FleetPlan)>,
+        flight: Option<&FlightResult>,
+        stopped: Option<String>,
+    ) -> Self {
+        let mut json = PlanJson::new(plan, p2, cfg.grid.cell_m, cfg.grid.step_s);
+        if let Some((_, fleet)) = level1 {
+            crate::report::level1::add_to_json(&mut json, cfg, plan, fleet);
+        }
+        let cell_m = cfg.grid.cell_m;
+        let vehicles = plan
+            .paths
+            .iter()
+            .map(|path| {
+                let f = flight
+                    .and_then(|f| f.vehicles.iter().find(|v| u32::from(v.sysid) == path.sysid));
+                let docked_step = flight.and_then(|f| {
+                    f.p0.docked_step
+                        .iter()
+                        .find(|d| d.0 == path.sysid)
+                        .and_then(|d| d.1)
+                });
+                let min_sep = f.and_then(|me| {
+                    flight?
+                        .vehicles
+                        .iter()
+                        .filter(|o| o.sysid != me.sysid)
+                        .filter_map(|o| {
+                            crate::hierarchy::flight::p0(
+                                &[me.track.clone(), o.track.clone()],
+                                None,
+                                crate::hierarchy::flight::P0Params { rho_cells: 0.0 },
+                            )
+                            .min_separation
+                            .map(|c| c.distance_cells * cell_m)
+                        })
+                        .reduce(f64::min)
+                });
+                VehicleReport {
+                    sysid: path.sysid,
+                    status: f.map(|v| v.status),
+                    docked: f.is_some_and(|v| v.status == Status::Docked),
+                    docked_step,
+                    planned_dock_step: path.dock_step(),
+                    max_tracking_error_cells: f.map(|v| v.max_tracking_error_cells),
+                    min_separation_m: min_sep,
+                    holds: f.map_or(0, |v| v.holds),
+                    speed_corrections: f.map_or(0, |v| v.speed_corrections),
+                    mission_start_time_boot_ms: f.map(|v| v.t0_ms),
+                    violations: flight
+                        .map(|fl| {
+                            fl.p0
+                                .violations
+                                .iter()
+                                .filter(|x| involves(x, path.sysid))
+                                .map(|x| x.to_string())
+                                .collect()
+                        })
+                        .unwrap_or_default(),
+                    events: f.map(|v| v.events.clone()).unwrap_or_default(),
+                }
+            })
+            .collect();
+        RunReport {
+            config: ConfigJson {
+                terminal: [
+                    cfg.terminal.lat_deg,
+                    cfg.terminal.lon_deg,
+                    cfg.terminal.alt_m,
+                ],
+                cell_m,
+                step_s: cfg.grid.step_s,
+                epsilon_cells: cfg.safety.epsilon_cells,
+                rho_cells: cfg.safety.rho_cells,
+            },
+            plan: json,
+            stopped,
+            vehicles,
+            min_separation_m: flight
+                .and_then(|f| f.p0.min_separation)
+                .map(|c| c.distance_cells * cell_m),
+            violations: flight
+                .map(|f| f.p0.violations.iter().map(|v| v.to_string()).collect())
+                .unwrap_or_default(),
+        }
+    }
+
+    /// The final table, one line per vehicle, and the fleet's verdict.
+    pub fn table(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        if let Some(why) = &self.stopped {
+            let _ = writeln!(s, "not flown: {why}");
+            return s;
+        }
+        let _ = writeln!(
+            s,
+            "{:>5} {:>8} {:>7} {:>7} {:>12} {:>10} {:>5}",
+            "sysid", "status", "docked", "planned", "max err/cell", "min sep m", "holds"
+        );
+        let opt = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
+        for v in &self.vehicles {
+            let _ = writeln!(
+                s,
+                "{:>5} {:>8} {:>7} {:>7} {:>12} {:>10} {:>5}",
+                v.sysid,
+                v.status
+                    .map_or("-".into(), |x| format!("{x:?}").to_lowercase()),
+                v.docked_step.map_or("-".into(), |d| d.to_string()),
+                v.planned_dock_step,
+                opt(v.max_tracking_error_cells, 3),
+                opt(v.min_separation_m, 2),
+                v.holds
+            );
+        }
+        let _ = writeln!(
+            s,
+            "fleet: min separation {} m (rho {} m), {} violation(s){}",
+            opt(self.min_separation_m, 2),
+            self.config.rho_cells * self.config.cell_m,
+            self.violations.len(),
+            if self.violations.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", self.violations.join("; "))
+            }
+        );
+        s
+    }
+}
+
+/// Planned (splines, thin) versus flown (telemetry tracks, thick) paths in
+/// cells, with the grid and the terminal cell.
+pub fn flown_svg(
+    path: &std::path::Path,
+    problems: &[Problem],
+    fleet: &FleetPlan,
+    flight: &FlightResult,
+) -> Result<(), crate::plot::PlotError> {
+    use plotters::prelude::*;
+    let e = |err: &dyn std::fmt::Display| crate::plot::PlotError {
+        path: path.display().to_string(),
+        reason: err.to_string(),
+    };
+    let reach = problems
+        .iter()
+        .flat_map(|p| p.waypoints.iter())
+        .map(|c| c[0].abs().max(c[1].abs()))
+        .fold(1.0, f64::max)
+        + 1.0;
+    let root = SVGBackend::new(path, (800, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("planned (thin) vs flown (thick), cells", ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(40)
+        .build_cartesian_2d(-reach..reach, -reach..reach)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .draw()
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series([Rectangle::new(
+            [(-0.5, -0.5), (0.5, 0.5)],
+            RGBColor(200, 230, 200).filled(),
+        )])
+        .map_err(|x| e(&x))?;
+    for (i, sol) in fleet.solutions.iter().enumerate() {
+        let colour = Palette99::pick(i).to_rgba();
+        let sp = &sol.spline;
+        let n = 200;
+        let pts: Vec<(f64, f64)> = (0..=n)
+            .map(|k| {
+                let t = sp.start_time()
+                    + (sp.end_time() - sp.start_time()) * f64::from(k) / f64::from(n);
+                let p = sp.position(t);
+                (p[0], p[1])
+            })
+            .collect();
+        chart
+            .draw_series([PathElement::new(pts, colour.stroke_width(1))])
+            .map_err(|x| e(&x))?;
+        if let Some(v) = flight.vehicles.get(i) {
+            let flown: Vec<(f64, f64)> = v
+                .track
+                .points
+                .iter()
+                .map(|p| (p.pos_cells[0], p.pos_cells[1]))
+                .collect();
+            chart
+                .draw_series([PathElement::new(flown, colour.stroke_width(3))])
+                .map_err(|x| e(&x))?;
+        }
+    }
+    root.present().map_err(|x| e(&x))?;
+    Ok(())
+}

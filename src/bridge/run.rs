@@ -1,0 +1,555 @@
+//! `run`: from a live fleet to missions flying. Waits for the configured
+//! vehicles (their HEARTBEAT and a GPS position), takes one snapshot, plans
+//! Level 2 → Level 1 and checks P2 and P1 (a plan that fails a predicate is
+//! never uploaded), maps each spline to a mission, uploads all missions
+//! concurrently, takes off where needed, starts every mission at the same
+//! moment and hands over to [`super::monitor`].
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::config::Config;
+use crate::exit::{self, Coded};
+use crate::geo::LocalFrame;
+use crate::hierarchy::discrete::{self, DiscretePlan, Vehicle};
+use crate::hierarchy::grid::{self, TERMINAL};
+use crate::hierarchy::sample;
+use crate::hierarchy::spline::{FleetPlan, Problem, solve_fleet};
+use crate::link::command::{arm, mission_start, takeoff};
+use crate::link::{Hub, HubError, MissionError, UploadOptions};
+use crate::mission::Mission;
+
+use super::mission::{MissionPolicy, mission_from_samples};
+use super::monitor::{self, FlightResult};
+use super::report::RunReport;
+
+/// What the bridge could not do.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error(
+        "vehicles {missing:?} not seen with a GPS position within {waited_s} s (heard: {heard:?})"
+    )]
+    FleetMissing {
+        missing: Vec<u8>,
+        heard: Vec<u8>,
+        waited_s: f64,
+    },
+    #[error("vehicle {sysid}: {what}")]
+    Vehicle { sysid: u8, what: String },
+    #[error("mission upload to vehicle {sysid} failed")]
+    Upload {
+        sysid: u8,
+        #[source]
+        source: MissionError,
+    },
+    #[error("vehicle {sysid}: {step} failed")]
+    Command {
+        sysid: u8,
+        step: &'static str,
+        #[source]
+        source: crate::link::command::CommandError,
+    },
+    #[error("vehicles {0:?} did not reach the flight altitude in time")]
+    Takeoff(Vec<u8>),
+    #[error(transparent)]
+    Hub(#[from] HubError),
+    #[error(transparent)]
+    Plan(#[from] discrete::PlanError),
+    #[error(transparent)]
+    Level1(#[from] crate::hierarchy::spline::FleetError),
+    #[error(transparent)]
+    Sample(#[from] crate::hierarchy::sample::SampleError),
+    #[error("{what}: {reason}")]
+    Write { what: String, reason: String },
+}
+
+impl Coded for BridgeError {
+    fn exit_code(&self) -> u8 {
+        match self {
+            BridgeError::FleetMissing { .. } | BridgeError::Takeoff(_) => exit::LINK,
+            BridgeError::Vehicle { .. } => exit::BAD_INPUT,
+            BridgeError::Upload { source, .. } => source.exit_code(),
+            BridgeError::Command { source, .. } => source.exit_code(),
+            BridgeError::Hub(e) => e.exit_code(),
+            BridgeError::Plan(e) => e.exit_code(),
+            BridgeError::Level1(e) => e.exit_code(),
+            BridgeError::Sample(e) => e.exit_code(),
+            BridgeError::Write { .. } => exit::FAILURE,
+        }
+    }
+}
+
+/// Options of one run.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Plan whichever vehicles are heard (instead of the configured sysids).
+    pub discover: bool,
+    /// Write each vehicle's mission as `<dir>/vehicle-<sysid>.plan`.
+    pub plan_dir: Option<PathBuf>,
+    /// Show progress bars and per-vehicle progress on stderr.
+    pub progress: bool,
+}
+
+/// The outcome of a run: the exit code and everything the report holds.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    pub code: u8,
+    pub report: RunReport,
+    pub plan: DiscretePlan,
+    /// Level 1 (absent when nothing was planned or the run stopped before).
+    pub level1: Option<(Vec<Problem>, FleetPlan)>,
+    pub flight: Option<FlightResult>,
+}
+
+/// One vehicle in the snapshot: position and velocity in cells (per step).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Snapshot {
+    pub sysid: u8,
+    pub pos_cells: [f64; 2],
+    pub vel_cells: [f64; 2],
+    pub alt_rel_m: f64,
+}
+
+/// Runs the whole flight against the fleet behind `hub`.
+pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcome, BridgeError> {
+    let frame = LocalFrame::new(cfg.terminal.geo()).map_err(|e| BridgeError::Vehicle {
+        sysid: 0,
+        what: format!("terminal: {e}"),
+    })?;
+    let clocks = monitor::Clocks::spawn(hub);
+    let wanted: Vec<u8> = cfg.vehicles.iter().map(|v| v.sysid).collect();
+    let sysids = wait_fleet(hub, &wanted, opts.discover, cfg.mission.wait_fleet_s).await?;
+    // Streams at the configured rates; a vehicle that refuses keeps its own.
+    let mut rate_tasks = tokio::task::JoinSet::new();
+    for &s in &sysids {
+        let hub = hub.clone();
+        rate_tasks.spawn(async move { hub.request_rates(s).await });
+    }
+    while rate_tasks.join_next().await.is_some() {}
+
+    let snap = snapshot(hub, &sysids, &frame, cfg)?;
+    let fleet: Vec<Vehicle> = snap
+        .iter()
+        .map(|s| {
+            grid::z_enu(
+                s.pos_cells[0] * cfg.grid.cell_m,
+                s.pos_cells[1] * cfg.grid.cell_m,
+                cfg.grid.cell_m,
+                &format!("vehicle {}", s.sysid),
+            )
+            .map(|cell| Vehicle {
+                sysid: u32::from(s.sysid),
+                cell,
+            })
+            .map_err(|e| BridgeError::Vehicle {
+                sysid: s.sysid,
+                what: e.to_string(),
+            })
+        })
+        .collect::<Result<_, _>>()?;
+
+    // Level 2 and P2.
+    let plan = discrete::plan(&fleet, cfg.plan.policy)?;
+    let p2 = discrete::p2(&plan);
+    if opts.progress {
+        eprint!("{}", crate::cli::plan::render(&plan, &p2));
+    }
+    let stop = |code: u8, level1: Option<(Vec<Problem>, FleetPlan)>, why: String| RunOutcome {
+        code,
+        report: RunReport::new(cfg, &plan, &p2, level1.as_ref(), None, Some(why)),
+        plan: plan.clone(),
+        level1,
+        flight: None,
+    };
+    if !p2.violations.is_empty() {
+        return Ok(stop(exit::UNSAFE, None, p2.verdict()));
+    }
+    if !plan.unplanned.is_empty() {
+        let why = format!(
+            "blocked under policy {}: {}; nothing uploaded",
+            plan.policy,
+            plan.blocked
+                .iter()
+                .map(|b| b.to_string())
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
+        return Ok(stop(exit::BLOCKED, None, why));
+    }
+    if plan.paths.is_empty() {
+        return Ok(stop(
+            exit::OK,
+            None,
+            "every vehicle is docked already".into(),
+        ));
+    }
+
+    // Level 1 and P1 (solve_fleet certifies P1 or fails with exit 4).
+    let by_sysid: BTreeMap<u8, Snapshot> = snap.iter().map(|s| (s.sysid, *s)).collect();
+    let problems: Vec<Problem> = plan
+        .paths
+        .iter()
+        .map(|path| {
+            let s = by_sysid[&(path.sysid as u8)];
+            Problem {
+                waypoints: path.cells().map(|c| c.centre()).collect(),
+                p0: s.pos_cells,
+                v0: s.vel_cells,
+            }
+        })
+        .collect();
+    let level1 = match solve_fleet(
+        &problems,
+        &crate::report::level1::params(cfg),
+        cfg.safety.rho_cells,
+    ) {
+        Ok(f) => f,
+        Err(e) => {
+            let code = e.exit_code();
+            return Ok(stop(code, None, format!("Level 1: {e}; nothing uploaded")));
+        }
+    };
+    if !level1.p1.holds() {
+        let why = format!(
+            "P1 fails: {}; nothing uploaded",
+            level1
+                .p1
+                .violations
+                .iter()
+                .map(|v| v.to_string())
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
+        return Ok(stop(exit::UNSAFE, Some((problems, level1)), why));
+    }
+
+    // Level 0: missions.
+    let policy = MissionPolicy {
+        alt_rel_m: cfg.mission.alt_m,
+        accept_radius_m: cfg.mission.accept_radius_m,
+    };
+    let mut jobs: Vec<(u8, Mission)> = Vec::new();
+    for (path, sol) in plan.paths.iter().zip(&level1.solutions) {
+        let samples = sample::sample(
+            &sol.spline,
+            cfg.spline.samples_per_step,
+            cfg.grid.cell_m,
+            cfg.grid.step_s,
+        )?;
+        jobs.push((
+            path.sysid as u8,
+            mission_from_samples(&samples, &frame, policy),
+        ));
+    }
+    if let Some(dir) = &opts.plan_dir {
+        write_plans(dir, &jobs)?;
+    }
+
+    upload_all(hub, &jobs, cfg, opts.progress).await?;
+    if cfg.mission.takeoff {
+        take_off(hub, &sysids_of(&jobs), &snap, cfg).await?;
+    }
+
+    // Subscribe before the start so the monitor sees every sample after it.
+    let inbound = hub.subscribe();
+    let starts = start_all(hub, &clocks, &sysids_of(&jobs)).await?;
+    let flight = monitor::monitor(
+        hub,
+        inbound,
+        cfg,
+        &frame,
+        &plan,
+        &level1,
+        &starts,
+        &clocks,
+        opts.progress,
+    )
+    .await;
+    let code = flight.exit_code();
+    let report = RunReport::new(
+        cfg,
+        &plan,
+        &p2,
+        Some(&(problems.clone(), level1.clone())),
+        Some(&flight),
+        None,
+    );
+    Ok(RunOutcome {
+        code,
+        report,
+        plan,
+        level1: Some((problems, level1)),
+        flight: Some(flight),
+    })
+}
+
+fn sysids_of(jobs: &[(u8, Mission)]) -> Vec<u8> {
+    jobs.iter().map(|j| j.0).collect()
+}
+
+/// A vehicle is ready once it has sent a HEARTBEAT and a GPS position
+/// (lat = lon = 0 before the fix is never used).
+fn ready(hub: &Hub, sysid: u8) -> bool {
+    hub.vehicle(sysid).is_some_and(|v| {
+        v.heartbeat.is_some()
+            && v.global
+                .is_some_and(|g| g.lat_deg != 0.0 || g.lon_deg != 0.0)
+    })
+}
+
+/// Waits for the configured vehicles (or, with `discover`, takes every
+/// vehicle ready when the wait ends or when the configured ones are all in).
+async fn wait_fleet(
+    hub: &Hub,
+    wanted: &[u8],
+    discover: bool,
+    wait_s: f64,
+) -> Result<Vec<u8>, BridgeError> {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(wait_s);
+    loop {
+        let heard: Vec<u8> = hub
+            .fleet_view()
+            .iter()
+            .map(|v| v.state.system_id)
+            .filter(|&s| ready(hub, s))
+            .collect();
+        let missing: Vec<u8> = wanted
+            .iter()
+            .copied()
+            .filter(|s| !heard.contains(s))
+            .collect();
+        if missing.is_empty() && !discover {
+            return Ok(wanted.to_vec());
+        }
+        if tokio::time::Instant::now() >= deadline {
+            if discover && !heard.is_empty() {
+                return Ok(heard);
+            }
+            return Err(BridgeError::FleetMissing {
+                missing,
+                heard,
+                waited_s: wait_s,
+            });
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// One snapshot of every vehicle's position and velocity, in cells.
+fn snapshot(
+    hub: &Hub,
+    sysids: &[u8],
+    frame: &LocalFrame,
+    cfg: &Config,
+) -> Result<Vec<Snapshot>, BridgeError> {
+    let cell_m = cfg.grid.cell_m;
+    let per_step = cfg.grid.step_s / cell_m;
+    sysids
+        .iter()
+        .map(|&sysid| {
+            let g = hub
+                .vehicle(sysid)
+                .and_then(|v| v.global)
+                .ok_or(BridgeError::Vehicle {
+                    sysid,
+                    what: "no position".into(),
+                })?;
+            let [e, n] = frame.horizontal_enu_m(g.lat_deg, g.lon_deg);
+            let [vn, ve, _] = g.vel_ned_mps;
+            Ok(Snapshot {
+                sysid,
+                pos_cells: [e / cell_m, n / cell_m],
+                vel_cells: [ve * per_step, vn * per_step],
+                alt_rel_m: g.alt_rel_m,
+            })
+        })
+        .collect()
+}
+
+fn write_plans(dir: &std::path::Path, jobs: &[(u8, Mission)]) -> Result<(), BridgeError> {
+    let err = |what: String, e: std::io::Error| BridgeError::Write {
+        what,
+        reason: e.to_string(),
+    };
+    std::fs::create_dir_all(dir).map_err(|e| err(dir.display().to_string(), e))?;
+    for (sysid, m) in jobs {
+        let path = dir.join(format!("vehicle-{sysid}.plan"));
+        std::fs::write(&path, crate::mission::plan::write(m))
+            .map_err(|e| err(path.display().to_string(), e))?;
+    }
+    Ok(())
+}
+
+async fn upload_all(
+    hub: &Hub,
+    jobs: &[(u8, Mission)],
+    cfg: &Config,
+    progress: bool,
+) -> Result<(), BridgeError> {
+    let options = UploadOptions {
+        verify: cfg.mission.verify_upload,
+        wait_vehicle_s: cfg.mission.wait_fleet_s,
+        ..UploadOptions::default()
+    };
+    let up = hub.upload_fleet(jobs.to_vec(), options);
+    let bars = progress.then(|| {
+        let multi = indicatif::MultiProgress::new();
+        let style =
+            indicatif::ProgressStyle::with_template("vehicle {prefix:>3} {bar:30} {pos}/{len}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+        let mut tasks = Vec::new();
+        for (sysid, rx) in &up.progress {
+            let bar = multi.add(indicatif::ProgressBar::new(rx.borrow().total as u64));
+            bar.set_style(style.clone());
+            bar.set_prefix(sysid.to_string());
+            let mut rx = rx.clone();
+            tasks.push(tokio::spawn(async move {
+                while rx.changed().await.is_ok() {
+                    let p = *rx.borrow();
+                    bar.set_length(p.total as u64);
+                    bar.set_position(p.done as u64);
+                }
+                bar.finish();
+            }));
+        }
+        (multi, tasks)
+    });
+    let results = up.finish().await;
+    if let Some((_multi, tasks)) = bars {
+        for t in tasks {
+            let _ = t.await;
+        }
+    }
+    for (sysid, r) in results {
+        r.map_err(|source| BridgeError::Upload { sysid, source })?;
+    }
+    Ok(())
+}
+
+/// GUIDED, arm and NAV_TAKEOFF for every vehicle below the flight altitude,
+/// concurrently; then waits until all are up.
+async fn take_off(
+    hub: &Hub,
+    sysids: &[u8],
+    snap: &[Snapshot],
+    cfg: &Config,
+) -> Result<(), BridgeError> {
+    let alt = cfg.mission.alt_m;
+    let low: Vec<u8> = sysids
+        .iter()
+        .copied()
+        .filter(|s| {
+            snap.iter()
+                .any(|v| v.sysid == *s && v.alt_rel_m < alt - 1.0)
+        })
+        .collect();
+    let mut tasks = tokio::task::JoinSet::new();
+    for &sysid in &low {
+        let hub = hub.clone();
+        tasks.spawn(async move {
+            let cmd = |step, r: Result<_, _>| {
+                r.map(|_| ()).map_err(|source| BridgeError::Command {
+                    sysid,
+                    step,
+                    source,
+                })
+            };
+            cmd("GUIDED", hub.set_mode(sysid, "GUIDED").await)?;
+            cmd("arm", hub.command(sysid, arm(true)).await)?;
+            cmd("takeoff", hub.command(sysid, takeoff(alt as f32)).await)
+        });
+    }
+    while let Some(r) = tasks.join_next().await {
+        r.map_err(|e| BridgeError::Write {
+            what: "takeoff task".into(),
+            reason: e.to_string(),
+        })??;
+    }
+    // Climb at >= 0.3 m/s of vehicle time (the slowest SITL climb); the wall
+    // clock budget is generous because vehicle time may run faster or slower.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(alt / 0.3 + 30.0);
+    loop {
+        let still: Vec<u8> = low
+            .iter()
+            .copied()
+            .filter(|&s| {
+                hub.vehicle(s)
+                    .and_then(|v| v.global)
+                    .is_none_or(|g| g.alt_rel_m < alt - 0.6)
+            })
+            .collect();
+        if still.is_empty() {
+            return Ok(());
+        }
+        if tokio::time::Instant::now() >= deadline {
+            return Err(BridgeError::Takeoff(still));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// The moment each vehicle started its mission, on its own clock.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Start {
+    pub sysid: u8,
+    /// The vehicle's time_boot_ms at the start (plan time 0), estimated from
+    /// its telemetry clock at the moment its COMMAND_ACK came back.
+    pub t0_ms: f64,
+    /// The vehicle's last position report before the start command went out
+    /// (time_boot_ms, lat, lon in degrees): the track's sample before time 0.
+    pub before: Option<(u32, f64, f64)>,
+}
+
+/// Sends MISSION_START to every vehicle at once and estimates, on each
+/// vehicle's own clock, when it started.
+async fn start_all(
+    hub: &Hub,
+    clocks: &monitor::Clocks,
+    sysids: &[u8],
+) -> Result<Vec<Start>, BridgeError> {
+    let mut tasks = tokio::task::JoinSet::new();
+    for &sysid in sysids {
+        let hub = hub.clone();
+        tasks.spawn(async move {
+            let before = hub
+                .vehicle(sysid)
+                .and_then(|v| v.global)
+                .map(|g| (g.time_boot_ms, g.lat_deg, g.lon_deg));
+            let sent = hub.now();
+            let r = hub.command(sysid, mission_start()).await;
+            let acked = hub.now();
+            (sysid, sent, acked, r, before)
+        });
+    }
+    let mut out = Vec::new();
+    while let Some(r) = tasks.join_next().await {
+        let (sysid, sent, acked, r, before) = r.map_err(|e| BridgeError::Write {
+            what: "start task".into(),
+            reason: e.to_string(),
+        })?;
+        r.map_err(|source| BridgeError::Command {
+            sysid,
+            step: "MISSION_START",
+            source,
+        })?;
+        let at = (sent + acked) / 2;
+        let t0_ms = clocks
+            .vehicle_time_ms(sysid, at)
+            .ok_or(BridgeError::Vehicle {
+                sysid,
+                what: "no telemetry clock".into(),
+            })?;
+        out.push(Start {
+            sysid,
+            t0_ms,
+            before,
+        });
+    }
+    out.sort_by_key(|s| s.sysid);
+    Ok(out)
+}
+
+pub(crate) fn in_terminal(pos_cells: [f64; 2]) -> bool {
+    crate::hierarchy::flight::z_cells(pos_cells) == Some(TERMINAL)
+}
