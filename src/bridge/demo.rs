@@ -85,6 +85,8 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
     fc.wind.speed_mps = opts.wind_mps;
     fc.wind.from_deg = 270.0;
     fc.gps_noise.sigma_m = opts.gps_sigma_m;
+    fc.gps_noise.tau_s = 5.0;
+    fc.wind.gust_tau_s = 2.0;
     fc.faults.loss = opts.loss;
     fc
 }
@@ -110,6 +112,12 @@ pub async fn demo(
         stale_after_s: (3.0 / opts.speedup).max(0.5),
         ..cfg.link.clone()
     };
+    // Lossy simulated links: more command re-sends before giving up (at 20 %
+    // loss each way an exchange fails ~36 % of the time).
+    if opts.loss > 0.0 {
+        cfg.link.command.retries = cfg.link.command.retries.max(10);
+        cfg.link.mission.retries = cfg.link.mission.retries.max(10);
+    }
     let hub = Hub::open(cfg.link.clone()).await?;
     if let Some(p) = tlog {
         hub.record_tlog(p)?;

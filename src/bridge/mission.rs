@@ -19,7 +19,7 @@ pub const CMD_NAV_LOITER_TIME: u16 = 19;
 /// MAV_FRAME_MISSION, for do-commands.
 const FRAME_MISSION: u8 = 2;
 /// A leg shorter than this (metres) is a rest, not a move: flown as a hold.
-pub const REST_M: f64 = 0.02;
+pub const REST_M: f64 = 0.002;
 /// Speeds closer than this (m/s) are not worth a new DO_CHANGE_SPEED.
 const SPEED_TOL_MPS: f64 = 1e-3;
 

@@ -455,9 +455,34 @@ async fn take_off(
                     source,
                 })
             };
-            cmd("GUIDED", hub.set_mode(sysid, "GUIDED").await)?;
-            cmd("arm", hub.command(sysid, arm(true)).await)?;
-            cmd("takeoff", hub.command(sysid, takeoff(alt as f32)).await)
+            let climbing = |hub: &Hub| {
+                hub.vehicle(sysid)
+                    .and_then(|v| v.global)
+                    .is_some_and(|g| g.alt_rel_m > 0.1 || g.vel_ned_mps[2] < -0.1)
+            };
+            // A lossy link can lose an ACK: a re-sent command is then refused
+            // (already armed, already climbing). Whether the vehicle climbs
+            // decides; the whole sequence is retried a few times.
+            let mut attempt = 0;
+            loop {
+                attempt += 1;
+                let r = async {
+                    cmd("GUIDED", hub.set_mode(sysid, "GUIDED").await)?;
+                    cmd("arm", hub.command(sysid, arm(true)).await)?;
+                    cmd("takeoff", hub.command(sysid, takeoff(alt as f32)).await)
+                }
+                .await;
+                if r.is_ok() {
+                    return r;
+                }
+                tokio::time::sleep(Duration::from_millis(500)).await;
+                if climbing(&hub) {
+                    return Ok(());
+                }
+                if attempt >= 3 {
+                    return r;
+                }
+            }
         });
     }
     while let Some(r) = tasks.join_next().await {

@@ -1,0 +1,102 @@
+//! Shared ground-truth checks of the end-to-end tests: from the SITL's own
+//! truth history, never from the bridge's report.
+
+use mavdock::bridge::demo::DemoRun;
+use mavdock::config::Config;
+use mavdock::hierarchy::flight::z_cells;
+use mavdock::hierarchy::grid::TERMINAL;
+
+/// Every planned vehicle was in its planned cell at every step (one cell
+/// closer per step except at its planned holds), in the terminal cell at its
+/// dock step, landed and disarmed there at the end; every pair stayed more
+/// than ρ apart while both were outside the terminal cell. Returns the true
+/// minimum separation in metres.
+pub fn assert_docked_on_plan(cfg: &Config, d: &DemoRun) -> f64 {
+    let flight = d.outcome.flight.as_ref().expect("flown");
+    let cell_m = cfg.grid.cell_m;
+    let step_s = cfg.grid.step_s;
+    let rho_m = cfg.safety.rho_cells * cell_m;
+    for path in &d.outcome.plan.paths {
+        let sysid = path.sysid as u8;
+        // Plan time 0 on the vehicle's clock; the SITL's time_boot_ms is
+        // its simulation time, the clock of its truth.
+        let t0_s = flight
+            .vehicles
+            .iter()
+            .find(|v| v.sysid == sysid)
+            .unwrap()
+            .t0_ms
+            / 1000.0;
+        let truth: Vec<_> = d.truth.iter().filter(|r| r.sysid == sysid).collect();
+        let at = |t_s: f64| {
+            let r = truth
+                .iter()
+                .min_by(|a, b| (a.time_s - t_s).abs().total_cmp(&(b.time_s - t_s).abs()))
+                .unwrap();
+            assert!((r.time_s - t_s).abs() < 0.05, "truth sample near {t_s}");
+            [r.pos_enu_m[0] / cell_m, r.pos_enu_m[1] / cell_m]
+        };
+        let holds = path.hold_steps();
+        let mut level = path.start.level();
+        for k in 0..=path.dock_step() {
+            let cell = z_cells(at(t0_s + f64::from(k) * step_s)).unwrap();
+            assert_eq!(cell, path.cell_at(k), "vehicle {sysid} at step {k}");
+            if k > 0 && !holds.contains(&k) {
+                level -= 1;
+            }
+            assert_eq!(
+                cell.level(),
+                level,
+                "vehicle {sysid}: one cell closer at step {k}"
+            );
+        }
+        assert_eq!(
+            z_cells(at(t0_s + f64::from(path.dock_step()) * step_s)),
+            Some(TERMINAL),
+            "vehicle {sysid} docked at its step"
+        );
+        let last = truth.last().unwrap();
+        assert!(
+            !last.armed && last.landed,
+            "vehicle {sysid} landed and disarmed"
+        );
+        assert_eq!(
+            z_cells([last.pos_enu_m[0] / cell_m, last.pos_enu_m[1] / cell_m]),
+            Some(TERMINAL)
+        );
+    }
+    let min_m = true_min_separation_m(cfg, d);
+    assert!(
+        min_m > rho_m,
+        "true min separation {min_m} m <= rho {rho_m} m"
+    );
+    min_m
+}
+
+/// The smallest true distance between two vehicles at the same truth
+/// instant after the first start, both outside the terminal cell.
+pub fn true_min_separation_m(cfg: &Config, d: &DemoRun) -> f64 {
+    let cell_m = cfg.grid.cell_m;
+    let t_start = d.outcome.flight.as_ref().map_or(0.0, |f| {
+        f.vehicles.iter().map(|v| v.t0_ms).fold(f64::MAX, f64::min) / 1000.0
+    });
+    let mut by_time: std::collections::BTreeMap<i64, Vec<[f64; 2]>> = Default::default();
+    for r in d.truth.iter().filter(|r| r.time_s >= t_start) {
+        let p = [r.pos_enu_m[0], r.pos_enu_m[1]];
+        if z_cells([p[0] / cell_m, p[1] / cell_m]) != Some(TERMINAL) {
+            by_time
+                .entry((r.time_s * 1000.0).round() as i64)
+                .or_default()
+                .push(p);
+        }
+    }
+    let mut min_m = f64::INFINITY;
+    for ps in by_time.values() {
+        for (i, a) in ps.iter().enumerate() {
+            for b in &ps[i + 1..] {
+                min_m = min_m.min((a[0] - b[0]).hypot(a[1] - b[1]));
+            }
+        }
+    }
+    min_m
+}
