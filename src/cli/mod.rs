@@ -14,6 +14,7 @@ pub mod run;
 pub mod spline;
 pub mod telemetry;
 pub mod upload;
+pub mod verify;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -43,6 +44,8 @@ pub enum Command {
     Run(run::RunArgs),
     /// The SITL in-process and `run` against it: table, report, tlog, SVG.
     Demo(demo::DemoArgs),
+    /// P0 (Def. 2.2) on the SITL's ground truth against a run report's plan.
+    Verify(verify::VerifyArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
@@ -55,5 +58,6 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Telemetry(a) => telemetry::run(a),
         Command::Run(a) => run::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::Verify(a) => verify::run(a),
     }
 }
