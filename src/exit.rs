@@ -46,6 +46,11 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
     try_types!(
         crate::config::ConfigError,
         crate::hierarchy::discrete::PlanError,
+        crate::hierarchy::spline::SplineError,
+        crate::hierarchy::spline::FleetError,
+        crate::hierarchy::separation::P1Violation,
+        crate::hierarchy::sample::SampleError,
+        crate::plot::PlotError,
         crate::link::settings::SettingsError,
         crate::link::signing::SigningError,
         crate::link::endpoint::EndpointError,
@@ -54,11 +59,7 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::link::command::CommandError,
         crate::link::hub::HubError,
         crate::mission::MissionFileError,
-        crate::hierarchy::spline::SplineError,
-        crate::hierarchy::spline::FleetError,
-        crate::hierarchy::separation::P1Violation,
-        crate::hierarchy::sample::SampleError,
-        crate::plot::PlotError,
+        crate::bridge::BridgeError,
     );
     None
 }

@@ -8,6 +8,7 @@
 //! - `bridge`: orchestration; the only place that spawns tasks.
 //! - `cli`: clap definitions, one file per subcommand.
 
+pub mod bridge;
 pub mod cli;
 pub mod config;
 pub mod exit;

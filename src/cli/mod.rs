@@ -6,12 +6,15 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod demo;
 pub mod download;
 pub mod link_common;
 pub mod plan;
+pub mod run;
 pub mod spline;
 pub mod telemetry;
 pub mod upload;
+pub mod verify;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -29,23 +32,32 @@ pub enum Command {
     // One variant per subcommand; each lives in its own file.
     /// Level 2: plan conflict-free discrete paths for the configured fleet.
     Plan(plan::PlanArgs),
+    /// Level 1 on one axis: the exact monotone smoothing spline of waypoints.
+    Spline(spline::SplineArgs),
     /// Upload a mission file (.plan or QGC WPL 110) to one vehicle.
     Upload(upload::UploadArgs),
     /// Download a vehicle's mission to a file.
     Download(download::DownloadArgs),
     /// Show the fleet live; optionally record a tlog.
     Telemetry(telemetry::TelemetryArgs),
-    /// Level 1 on one axis: the exact monotone smoothing spline of waypoints.
-    Spline(spline::SplineArgs),
+    /// Fly the fleet to the terminal: snapshot, plan, upload, start, monitor.
+    Run(run::RunArgs),
+    /// The SITL in-process and `run` against it: table, report, tlog, SVG.
+    Demo(demo::DemoArgs),
+    /// P0 (Def. 2.2) on the SITL's ground truth against a run report's plan.
+    Verify(verify::VerifyArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
 pub fn run(cli: Cli) -> anyhow::Result<u8> {
     match cli.command {
         Command::Plan(args) => plan::run(args),
+        Command::Spline(args) => spline::run(args),
         Command::Upload(a) => upload::run(a),
         Command::Download(a) => download::run(a),
         Command::Telemetry(a) => telemetry::run(a),
-        Command::Spline(args) => spline::run(args),
+        Command::Run(a) => run::run(a),
+        Command::Demo(a) => demo::run(a),
+        Command::Verify(a) => verify::run(a),
     }
 }

@@ -1,0 +1,60 @@
+//! End to end: the in-process SITL with config/default.toml's fleet, the
+//! bridge over loopback UDP at a speed-up, and assertions from the SITL's
+//! ground truth (not from the bridge's report): every vehicle in its planned
+//! cell at every step (one cell closer per step), docked at its planned
+//! step, and true separation above ρ while outside the terminal cell.
+
+mod e2e_common;
+
+use mavdock::bridge::RunOptions;
+use mavdock::bridge::demo::{DemoOptions, demo};
+use mavdock::config::Config;
+
+fn fly(cfg: &Config, opts: DemoOptions) -> mavdock::bridge::demo::DemoRun {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(demo(cfg, &opts, &RunOptions::default(), None))
+        .expect("demo runs")
+}
+
+fn opts() -> DemoOptions {
+    DemoOptions {
+        speedup: 10.0,
+        truth_hz: 50.0,
+        ..DemoOptions::default()
+    }
+}
+
+#[test]
+fn default_fleet_docks_on_plan_by_ground_truth() {
+    let cfg = Config::load(None, None).unwrap();
+    let d = fly(&cfg, opts());
+    assert_eq!(d.outcome.plan.paths.len(), 16);
+    e2e_common::assert_docked_on_plan(&cfg, &d);
+    assert_eq!(d.outcome.code, 0, "{}", d.outcome.report.table());
+}
+
+#[test]
+fn wind_and_gps_noise_within_epsilon_still_dock_on_plan() {
+    let cfg = Config::load(None, None).unwrap();
+    let d = fly(
+        &cfg,
+        DemoOptions {
+            wind_mps: 3.0,
+            gps_sigma_m: 0.2,
+            seed: 7,
+            ..opts()
+        },
+    );
+    e2e_common::assert_docked_on_plan(&cfg, &d);
+    assert_eq!(d.outcome.code, 0, "{}", d.outcome.report.table());
+}
+
+#[test]
+fn blocked_fleet_is_refused_and_nothing_flies() {
+    let cfg = Config::load(None, Some("fig1a-quadrant")).unwrap();
+    let d = fly(&cfg, opts());
+    assert_eq!(d.outcome.code, 3, "{}", d.outcome.report.table());
+    assert!(d.outcome.flight.is_none());
+    // Ground truth: nobody armed or left the ground.
+    assert!(d.truth.iter().all(|r| !r.armed && r.landed));
+}
