@@ -187,59 +187,33 @@ trait Machine {
     fn progress(&self) -> Progress;
 }
 
-impl Machine for Upload {
-    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
-        Upload::on_message(self, h, m, now)
-    }
-    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
-        Upload::on_tick(self, now)
-    }
-    fn deadline(&self) -> Option<Duration> {
-        Upload::deadline(self)
-    }
-    fn finished(&self) -> bool {
-        self.outcome().is_some()
-    }
-    fn progress(&self) -> Progress {
-        Upload::progress(self)
-    }
+/// The machines share these inherent methods; this forwards them to the trait.
+macro_rules! impl_machine {
+    ($t:ty, $progress:expr) => {
+        impl Machine for $t {
+            fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
+                <$t>::on_message(self, h, m, now)
+            }
+            fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
+                <$t>::on_tick(self, now)
+            }
+            fn deadline(&self) -> Option<Duration> {
+                <$t>::deadline(self)
+            }
+            fn finished(&self) -> bool {
+                self.outcome().is_some()
+            }
+            fn progress(&self) -> Progress {
+                $progress(self)
+            }
+        }
+    };
 }
 
-impl Machine for Download {
-    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
-        Download::on_message(self, h, m, now)
-    }
-    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
-        Download::on_tick(self, now)
-    }
-    fn deadline(&self) -> Option<Duration> {
-        Download::deadline(self)
-    }
-    fn finished(&self) -> bool {
-        self.outcome().is_some()
-    }
-    fn progress(&self) -> Progress {
-        Download::progress(self)
-    }
-}
-
-impl Machine for CommandExchange {
-    fn on_message(&mut self, h: &MavHeader, m: &Msg, now: Duration) -> Vec<Msg> {
-        CommandExchange::on_message(self, h, m, now)
-    }
-    fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
-        CommandExchange::on_tick(self, now)
-    }
-    fn deadline(&self) -> Option<Duration> {
-        CommandExchange::deadline(self)
-    }
-    fn finished(&self) -> bool {
-        self.outcome().is_some()
-    }
-    fn progress(&self) -> Progress {
-        Progress::default()
-    }
-}
+impl_machine!(Upload, Upload::progress);
+impl_machine!(Download, Download::progress);
+// A command has no item progress to report.
+impl_machine!(CommandExchange, |_: &CommandExchange| Progress::default());
 
 impl Hub {
     /// Validates the settings, opens every endpoint and starts the receive

@@ -257,22 +257,10 @@ mod tests {
     use super::*;
     use crate::hierarchy::discrete::{DiscretePlan, Policy, p2};
 
-    fn v(sysid: u32, x: i32, y: i32) -> Vehicle {
-        Vehicle {
-            sysid,
-            cell: Cell::new(x, y),
-        }
-    }
+    use crate::hierarchy::discrete::test_util::v;
 
     fn plan_of(paths: Vec<VehiclePath>) -> DiscretePlan {
-        DiscretePlan {
-            policy: Policy::Refuse,
-            paths,
-            docked: vec![],
-            blocked: vec![],
-            unplanned: vec![],
-            hold_method: None,
-        }
+        crate::hierarchy::discrete::test_util::plan_of(Policy::Refuse, paths)
     }
 
     #[test]

@@ -422,22 +422,10 @@ mod tests {
     use super::*;
     use crate::hierarchy::discrete::{DiscretePlan, Policy, fleets, p2, p2_for_fleet, plan_with};
 
-    fn v(sysid: u32, x: i32, y: i32) -> Vehicle {
-        Vehicle {
-            sysid,
-            cell: Cell::new(x, y),
-        }
-    }
+    use crate::hierarchy::discrete::test_util::v;
 
     fn plan_of(paths: Vec<VehiclePath>) -> DiscretePlan {
-        DiscretePlan {
-            policy: Policy::Hold,
-            paths,
-            docked: vec![],
-            blocked: vec![],
-            unplanned: vec![],
-            hold_method: None,
-        }
+        crate::hierarchy::discrete::test_util::plan_of(Policy::Hold, paths)
     }
 
     /// Every path from `c` with exactly `h` holds placed anywhere before

@@ -304,16 +304,36 @@ pub fn plan_with(fleet: &[Vehicle], opts: &PlanOptions) -> Result<DiscretePlan, 
     })
 }
 
+/// Small constructors shared by the Level 2 unit tests.
 #[cfg(test)]
-mod tests {
+pub(crate) mod test_util {
     use super::*;
 
-    fn v(sysid: u32, x: i32, y: i32) -> Vehicle {
+    pub fn v(sysid: u32, x: i32, y: i32) -> Vehicle {
         Vehicle {
             sysid,
             cell: Cell::new(x, y),
         }
     }
+
+    /// A plan made of `paths` alone, to feed P2 directly.
+    pub fn plan_of(policy: Policy, paths: Vec<VehiclePath>) -> DiscretePlan {
+        DiscretePlan {
+            policy,
+            paths,
+            docked: vec![],
+            blocked: vec![],
+            unplanned: vec![],
+            hold_method: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use test_util::v;
 
     #[test]
     fn bad_input_is_an_error_not_a_panic() {
