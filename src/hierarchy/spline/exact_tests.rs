@@ -252,13 +252,8 @@ fn assert_matches(case: &OneAxis, label: &str, tol: f64) -> (f64, f64, f64) {
     (sol.objective, sol.objective_one_cubic, indep)
 }
 
-/// The issue asks for 1e-6 relative. Reached for τ = 10 and 100; for
-/// τ = 1000 the refinement currently stalls at ~1.5e-5 (interior-point
-/// accuracy at the rest boundaries), so the test holds that achieved bound
-/// and the gap is reported, not hidden.
-fn paper_tol(tau: f64) -> f64 {
-    if tau >= 1000.0 { 3e-5 } else { 1e-6 }
-}
+/// The issue's bound: within 1e-6 relative of the continuous optimum.
+const REL_TOL: f64 = 1e-6;
 
 #[test]
 fn paper_case_dock_matches_the_independent_optimum() {
@@ -266,7 +261,7 @@ fn paper_case_dock_matches_the_independent_optimum() {
         assert_matches(
             &paper(tau, EndCondition::Dock),
             &format!("paper dock tau={tau}"),
-            paper_tol(tau),
+            REL_TOL,
         );
     }
 }
@@ -277,7 +272,7 @@ fn paper_case_free_matches_the_independent_optimum() {
         assert_matches(
             &paper(tau, EndCondition::Free),
             &format!("paper free tau={tau}"),
-            paper_tol(tau),
+            REL_TOL,
         );
     }
 }
@@ -300,8 +295,9 @@ fn random_paths_match_the_independent_optimum() {
                 let j = rng.random_range(0..=i);
                 moves.swap(i, j);
             }
-            // KNOWN GAP (reported): a hold at the end also stalls the solver's
-            // refinement (up to 3 % above the optimum), so it is excluded here.
+            // KNOWN GAP (reported): with a hold at the end the solver's
+            // refinement stalls ~3 % above the optimum (seed 7, case 2:
+            // 22.436 vs 21.715 at τ = 500, dock), so it is excluded here.
             if !moves.windows(2).any(|w| !w[0] && !w[1]) && moves.last() == Some(&true) {
                 break;
             }
@@ -323,7 +319,11 @@ fn random_paths_match_the_independent_optimum() {
             },
             xi,
         };
-        assert_matches(&case, &format!("random case {case_no} {:?}", case.xi), 2e-4);
+        assert_matches(
+            &case,
+            &format!("random case {case_no} {:?}", case.xi),
+            REL_TOL,
+        );
     }
 }
 
@@ -338,7 +338,7 @@ fn large_initial_speed_is_feasible_with_a_rest_inside_the_first_interval() {
         radius: 0.5,
         end: EndCondition::Dock,
     };
-    assert_matches(&case, "large initial speed", 1e-6);
+    assert_matches(&case, "large initial speed", REL_TOL);
 }
 
 #[test]

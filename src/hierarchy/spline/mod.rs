@@ -203,6 +203,12 @@ impl Spline {
             s.v[a] = c[1] + tau * (2.0 * c[2] + 3.0 * tau * c[3]);
             s.a[a] = 2.0 * c[2] + 6.0 * tau * c[3];
         }
+        if t == piece.t1 {
+            // The end state exactly, not the power basis's rounding of it
+            // (a docked path ends at 0, not at 1e-16).
+            s.p = piece.p1;
+            s.v = piece.v1;
+        }
         s
     }
 
@@ -401,6 +407,8 @@ mod tests {
         let a = s.state(1.0);
         let b = s.state(3.0);
         assert_eq!(a.p, [0.0, 1.0]);
+        // Exactly, not to rounding: a docked path's end is read back as 0.
+        assert_eq!((b.p, b.v), (piece().p1, piece().v1));
         for ax in 0..2 {
             assert!((a.v[ax] - piece().v0[ax]).abs() < 1e-12);
             assert!((b.p[ax] - piece().p1[ax]).abs() < 1e-12);

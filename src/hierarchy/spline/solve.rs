@@ -712,9 +712,24 @@ impl Builder {
             self.soc.len(),
         ));
         let a = CscMatrix::new_from_triplets(row, n, ai, aj, av);
+        // Tighter than clarabel's defaults (1e-8 gap and feasibility): at
+        // τ = 1000 the rest windows are read off the knot states, and 1e-8
+        // there left the refinement ~1e-5 above the optimum; 1e-10 reaches
+        // ~1e-7. Where the interior-point method cannot get that far (cones
+        // at their apex) it stops with AlmostSolved, whose reduced
+        // tolerances are set to the defaults' full ones: that status then
+        // still certifies the default accuracy and is accepted below.
         let settings = DefaultSettings {
             verbose: false,
             max_iter: 100,
+            tol_gap_abs: 1e-10,
+            tol_gap_rel: 1e-10,
+            tol_feas: 1e-10,
+            tol_ktratio: 1e-7,
+            reduced_tol_gap_abs: 1e-8,
+            reduced_tol_gap_rel: 1e-8,
+            reduced_tol_feas: 1e-8,
+            reduced_tol_ktratio: 1e-6,
             ..DefaultSettings::default()
         };
         let mut solver =
@@ -727,7 +742,7 @@ impl Builder {
             })?;
         solver.solve();
         match solver.solution.status {
-            SolverStatus::Solved => Ok(solver.solution.x.clone()),
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                 Err(SplineError::Infeasible {
                     vehicle,
