@@ -614,6 +614,12 @@ impl Vehicle {
             MAV_CMD_MISSION_START => {
                 if self.mission.is_empty() || !self.gps_fix {
                     MavResult::MAV_RESULT_FAILED
+                } else if self.mission_state() == MissionState::MISSION_STATE_ACTIVE {
+                    // As ArduCopter: a repeated MISSION_START (a ground station
+                    // re-sending after a lost ACK) switches to AUTO, which it
+                    // already is, and starts the mission only if it is not
+                    // already running: the running mission goes on untouched.
+                    MavResult::MAV_RESULT_ACCEPTED
                 } else {
                     let n = self.mission.len();
                     let first = (p[0] as u16).clamp(1, n - 1);

@@ -580,6 +580,19 @@ async fn mission_execution_reports_current_reached_and_complete() {
         })
         .await;
     assert_eq!(reached, Some(1));
+    // A repeated MISSION_START (as after a lost ACK) is accepted and, as on
+    // ArduCopter, does not restart the running mission: it goes on to item 2.
+    assert_eq!(
+        g.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]).await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    let next = g
+        .expect(Duration::from_secs(5), |m| match m {
+            MavMessage::MISSION_ITEM_REACHED(r) => Some(r.seq),
+            _ => None,
+        })
+        .await;
+    assert_eq!(next, Some(2), "not restarted from item 1");
     // Skip item 2.
     g.send(&MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA {
         seq: 3,
