@@ -16,6 +16,17 @@ pub fn assert_docked_on_plan(cfg: &Config, d: &DemoRun) -> f64 {
     let cell_m = cfg.grid.cell_m;
     let step_s = cfg.grid.step_s;
     let rho_m = cfg.safety.rho_cells * cell_m;
+    // The plan has one time 0 for the whole fleet: every vehicle must have
+    // started within a small fraction of a step of the others (the SITL's
+    // vehicles share one simulation clock), or the per-vehicle checks below
+    // would pass while the fleet as a whole is off its schedule.
+    let t0s: Vec<f64> = flight.vehicles.iter().map(|v| v.t0_ms / 1000.0).collect();
+    let skew_s =
+        t0s.iter().fold(f64::MIN, |a, &b| a.max(b)) - t0s.iter().fold(f64::MAX, |a, &b| a.min(b));
+    assert!(
+        skew_s <= 0.125 * step_s,
+        "mission starts spread over {skew_s:.3} s of vehicle time (step {step_s} s): {t0s:?}"
+    );
     for path in &d.outcome.plan.paths {
         let sysid = path.sysid as u8;
         // Plan time 0 on the vehicle's clock; the SITL's time_boot_ms is
