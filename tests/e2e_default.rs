@@ -11,6 +11,7 @@ use mavdock::bridge::demo::{DemoOptions, demo};
 use mavdock::config::Config;
 
 fn fly(cfg: &Config, opts: DemoOptions) -> mavdock::bridge::demo::DemoRun {
+    let _one_at_a_time = e2e_common::exclusive_flight();
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(demo(cfg, &opts, &RunOptions::default(), None))
         .expect("demo runs")

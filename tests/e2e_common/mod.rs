@@ -6,6 +6,15 @@ use mavdock::config::Config;
 use mavdock::hierarchy::flight::z_cells;
 use mavdock::hierarchy::grid::TERMINAL;
 
+/// Flights run one at a time. The SITL keeps its speed-up against the wall
+/// clock, so two fleets and two bridges sharing 2 cores starve each other and
+/// the vehicles fall behind schedule for reasons that are not the bridge's.
+pub fn exclusive_flight() -> std::sync::MutexGuard<'static, ()> {
+    static FLIGHT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    // A failed flight must not poison the others.
+    FLIGHT.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Every planned vehicle was in its planned cell at every step (one cell
 /// closer per step except at its planned holds), in the terminal cell at its
 /// dock step, landed and disarmed there at the end; every pair stayed more
