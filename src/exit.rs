@@ -60,6 +60,8 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::link::hub::HubError,
         crate::mission::MissionFileError,
         crate::bridge::BridgeError,
+        crate::bridge::replay::ReplayError,
+        crate::cli::verify::ReportError,
     );
     None
 }

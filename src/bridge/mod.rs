@@ -8,6 +8,8 @@
 //!   error and P0 live, speed corrections, holds; the final P0 verdict.
 //! - [`report`]: the final table and the `--report` JSON.
 //! - [`demo`]: the SITL in-process and `run` against it over loopback.
+//! - [`replay`]: a tlog as per-vehicle tracks: state at a moment, the Def. 2.2
+//!   audit, playback to a ground station.
 //!
 //! Depends on every other module of the crate (config, hierarchy, link,
 //! mission, report, plot) and on `mavdock_sitl` for the demo only.
@@ -15,6 +17,7 @@
 pub mod demo;
 pub mod mission;
 pub mod monitor;
+pub mod replay;
 pub mod report;
 pub mod run;
 

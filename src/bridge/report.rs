@@ -6,7 +6,6 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::hierarchy::discrete::{DiscretePlan, P2Report};
-use crate::hierarchy::flight::P0Violation;
 use crate::hierarchy::spline::{FleetPlan, Problem};
 use crate::report::plan::PlanJson;
 
@@ -48,17 +47,6 @@ pub struct RunReport {
     pub vehicles: Vec<VehicleReport>,
     pub min_separation_m: Option<f64>,
     pub violations: Vec<String>,
-}
-
-fn involves(v: &P0Violation, sysid: u32) -> bool {
-    match v {
-        P0Violation::Approach { sysid: s, .. }
-        | P0Violation::Dock { sysid: s, .. }
-        | P0Violation::Gap { sysid: s, .. }
-        | P0Violation::BadSample { sysid: s, .. }
-        | P0Violation::MissingTrack { sysid: s } => *s == sysid,
-        P0Violation::Separation { sysids, .. } => sysids.contains(&sysid),
-    }
 }
 
 impl RunReport {
@@ -119,7 +107,7 @@ impl RunReport {
                             fl.p0
                                 .violations
                                 .iter()
-                                .filter(|x| involves(x, path.sysid))
+                                .filter(|x| x.involves(path.sysid))
                                 .map(|x| x.to_string())
                                 .collect()
                         })

@@ -10,6 +10,7 @@ pub mod demo;
 pub mod download;
 pub mod link_common;
 pub mod plan;
+pub mod replay;
 pub mod run;
 pub mod spline;
 pub mod telemetry;
@@ -44,8 +45,12 @@ pub enum Command {
     Run(run::RunArgs),
     /// The SITL in-process and `run` against it: table, report, tlog, SVG.
     Demo(demo::DemoArgs),
-    /// P0 (Def. 2.2) on the SITL's ground truth against a run report's plan.
+    /// P0 (Def. 2.2) on a flown trajectory (SITL ground truth or a tlog)
+    /// against a run report's plan.
     Verify(verify::VerifyArgs),
+    /// A recorded flight (tlog): plan from its state at a moment, audit it
+    /// with Def. 2.2 (--verify), or play it back to a ground station (--to).
+    Replay(replay::ReplayArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
@@ -59,5 +64,6 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Run(a) => run::run(a),
         Command::Demo(a) => demo::run(a),
         Command::Verify(a) => verify::run(a),
+        Command::Replay(a) => replay::run(a),
     }
 }

@@ -2,7 +2,8 @@
 //! plan per level with the P2 verdict, optionally write the JSON report.
 //! Thin: all logic lives in `config`, `hierarchy::discrete` and `report`.
 
-use std::path::PathBuf;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
@@ -10,6 +11,7 @@ use clap::Args;
 use crate::config::Config;
 use crate::exit;
 use crate::hierarchy::discrete::{self, DiscretePlan, P2Report, Policy};
+use crate::report::level1::StartState;
 use crate::report::plan::PlanJson;
 
 #[derive(Debug, Args)]
@@ -40,34 +42,63 @@ pub enum PolicyArg {
 
 pub fn run(args: PlanArgs) -> anyhow::Result<u8> {
     let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
-    let policy = match args.policy {
+    let fleet = cfg.fleet()?;
+    let starts = crate::report::level1::starts_at_rest(&cfg);
+    let out = Outputs {
+        json: args.json.as_deref(),
+        svg: args.svg.as_deref(),
+    };
+    plan_fleet(&cfg, policy(args.policy, &cfg), &fleet, &starts, out)
+}
+
+/// `--policy` if given, else the config's `[plan] policy`.
+pub fn policy(arg: Option<PolicyArg>, cfg: &Config) -> Policy {
+    match arg {
         Some(PolicyArg::Refuse) => Policy::Refuse,
         Some(PolicyArg::Hold) => Policy::Hold,
         None => cfg.plan.policy,
-    };
-    let fleet = cfg.fleet()?;
-    let plan = discrete::plan(&fleet, policy)?;
-    let report = discrete::p2_for_fleet(&plan, &fleet);
+    }
+}
+
+/// Where `plan`'s files go.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Outputs<'a> {
+    pub json: Option<&'a Path>,
+    pub svg: Option<&'a Path>,
+}
+
+/// `plan`'s work on any fleet (the configured one, or one rebuilt from a
+/// tlog by `replay`): Level 2 and P2, Level 1 from `starts` and P1, the
+/// print-out, the JSON and the SVG; returns the exit code.
+pub fn plan_fleet(
+    cfg: &Config,
+    policy: Policy,
+    fleet: &[discrete::Vehicle],
+    starts: &HashMap<u32, StartState>,
+    out: Outputs<'_>,
+) -> anyhow::Result<u8> {
+    let plan = discrete::plan(fleet, policy)?;
+    let report = discrete::p2_for_fleet(&plan, fleet);
     print!("{}", render(&plan, &report));
     // Level 1 only on a plan that satisfies P2; a plan that cannot meet
     // rho + 2 eps is an error (exit 4) and nothing is written.
     let level1 = if report.violations.is_empty() {
-        crate::report::level1::plan_level1(&cfg, &plan)?
+        crate::report::level1::plan_level1(cfg, &plan, starts)?
     } else {
         None
     };
     if let Some((_, fleet)) = &level1 {
-        print!("{}", crate::report::level1::render(&cfg, &plan, fleet));
+        print!("{}", crate::report::level1::render(cfg, &plan, fleet));
     }
-    if let (Some(out), Some((problems, fleet))) = (&args.svg, &level1) {
+    if let (Some(out), Some((problems, fleet))) = (out.svg, &level1) {
         let waypoints: Vec<Vec<[f64; 2]>> = problems.iter().map(|p| p.waypoints.clone()).collect();
         let splines: Vec<_> = fleet.solutions.iter().map(|s| &s.spline).collect();
         crate::plot::fleet_svg(out, &waypoints, &splines)?;
     }
-    if let Some(out) = &args.json {
+    if let Some(out) = out.json {
         let mut json = PlanJson::new(&plan, &report, cfg.grid.cell_m, cfg.grid.step_s);
         if let Some((_, fleet)) = &level1 {
-            crate::report::level1::add_to_json(&mut json, &cfg, &plan, fleet);
+            crate::report::level1::add_to_json(&mut json, cfg, &plan, fleet);
         }
         let text = serde_json::to_string(&json)?;
         std::fs::write(out, text + "\n")

@@ -3,13 +3,16 @@
 //! `truth.csv`) — against the plan and the per-vehicle start times in a run
 //! report; the same checker ([`crate::hierarchy::flight::p0`]) the live
 //! monitor uses. Every violation is listed with time, vehicles and distance.
+//! `--tlog LOG` instead of `--truth` audits the recorded telemetry (see
+//! `replay --verify`).
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow};
 use clap::Args;
 
+use crate::bridge::replay::{AuditGrid, PlannedFlight};
 use crate::exit;
 use crate::hierarchy::discrete::{DiscretePlan, Policy, VehiclePath};
 use crate::hierarchy::flight::{P0Params, Track, TrackPoint, p0};
@@ -21,20 +24,45 @@ pub struct VerifyArgs {
     #[arg(long, value_name = "FILE")]
     pub report: PathBuf,
     /// Ground truth CSV (time_s,sysid,east_m,north_m,...), as the SITL writes it.
-    #[arg(long, value_name = "FILE")]
-    pub truth: PathBuf,
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present = "tlog",
+        conflicts_with = "tlog"
+    )]
+    pub truth: Option<PathBuf>,
+    /// The flight's tlog instead of ground truth (the same audit as
+    /// `replay LOG --verify --plan REPORT`).
+    #[arg(long, value_name = "LOG")]
+    pub tlog: Option<PathBuf>,
 }
 
-pub fn run(args: VerifyArgs) -> anyhow::Result<u8> {
-    let text = std::fs::read_to_string(&args.report)
-        .with_context(|| format!("cannot read {}", args.report.display()))?;
-    let r: serde_json::Value = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not JSON", args.report.display()))?;
-    let bad = |what: &str| anyhow!("{}: missing or invalid `{what}`", args.report.display());
+/// What a run report says about the flight it planned.
+#[derive(Debug, Clone)]
+pub struct RunReportPlan {
+    pub grid: AuditGrid,
+    /// `[lat_deg, lon_deg, alt_m]` of the terminal.
+    pub terminal: [f64; 3],
+    pub planned: PlannedFlight,
+}
+
+/// Reads the plan, the grid and the per-vehicle plan time 0 (vehicle clock)
+/// of a `run --report` JSON.
+pub fn load_run_report(path: &Path) -> anyhow::Result<RunReportPlan> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let r: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let bad = |what: &str| ReportError {
+        path: path.display().to_string(),
+        what: what.to_string(),
+    };
     let num = |v: &serde_json::Value, k: &str| v[k].as_f64().ok_or_else(|| bad(k));
     let cell_m = num(&r["config"], "cell_m")?;
     let step_s = num(&r["config"], "step_s")?;
     let rho = num(&r["config"], "rho_cells")?;
+    let terminal: [f64; 3] = serde_json::from_value(r["config"]["terminal"].clone())
+        .map_err(|_| bad("config.terminal"))?;
     let mut paths = Vec::new();
     for v in r["plan"]["vehicles"]
         .as_array()
@@ -45,6 +73,9 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<u8> {
             .ok_or_else(|| bad("plan.vehicles[].sysid"))? as u32;
         let cells: Vec<Cell> =
             serde_json::from_value(v["cells"].clone()).map_err(|_| bad("plan.vehicles[].cells"))?;
+        if cells.is_empty() {
+            return Err(bad("plan.vehicles[].cells").into());
+        }
         paths.push(VehiclePath::from_cells(sysid, &cells));
     }
     let mut t0_s: BTreeMap<u32, f64> = BTreeMap::new();
@@ -64,15 +95,56 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<u8> {
         unplanned: Vec::new(),
         hold_method: None,
     };
-    let csv = std::fs::read_to_string(&args.truth)
-        .with_context(|| format!("cannot read {}", args.truth.display()))?;
+    Ok(RunReportPlan {
+        grid: AuditGrid {
+            cell_m,
+            step_s,
+            rho_cells: rho,
+        },
+        terminal,
+        planned: PlannedFlight { plan, t0_s },
+    })
+}
+
+/// A run report without a field the audit needs.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: missing or invalid `{what}`")]
+pub struct ReportError {
+    pub path: String,
+    pub what: String,
+}
+
+impl crate::exit::Coded for ReportError {
+    fn exit_code(&self) -> u8 {
+        exit::BAD_INPUT
+    }
+}
+
+pub fn run(args: VerifyArgs) -> anyhow::Result<u8> {
+    let rp = load_run_report(&args.report)?;
+    if let Some(log) = &args.tlog {
+        return super::replay::audit_tlog(log, &rp.grid, rp.terminal, None, Some(&rp.planned));
+    }
+    let truth = args
+        .truth
+        .as_ref()
+        .expect("clap requires --truth or --tlog");
+    let AuditGrid {
+        cell_m,
+        step_s,
+        rho_cells: rho,
+    } = rp.grid;
+    let t0_s = &rp.planned.t0_s;
+    let plan = &rp.planned.plan;
+    let csv = std::fs::read_to_string(truth)
+        .with_context(|| format!("cannot read {}", truth.display()))?;
     let mut tracks: BTreeMap<u32, Vec<TrackPoint>> = BTreeMap::new();
     for (n, line) in csv.lines().enumerate().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         let parse = |i: usize| -> anyhow::Result<f64> {
             f.get(i)
                 .and_then(|x| x.parse::<f64>().ok())
-                .ok_or_else(|| anyhow!("{} line {}: bad field {i}", args.truth.display(), n + 1))
+                .ok_or_else(|| anyhow!("{} line {}: bad field {i}", truth.display(), n + 1))
         };
         let sysid = parse(1)? as u32;
         let Some(t0) = t0_s.get(&sysid) else { continue };
@@ -85,7 +157,7 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<u8> {
         .into_iter()
         .map(|(sysid, points)| Track { sysid, points })
         .collect();
-    let report = p0(&tracks, Some(&plan), P0Params { rho_cells: rho });
+    let report = p0(&tracks, Some(plan), P0Params { rho_cells: rho });
     for v in &report.violations {
         println!("VIOLATION {v}");
     }

@@ -13,6 +13,12 @@
 //! - separation: ‖x_i(t) − x_j(t)‖ > ρ for all t while both are outside the
 //!   terminal cell.
 //!
+//! Without a plan and without a known time 0 (a recorded flight audited from
+//! the grid alone, [`grid_alone`]): every change of cell along the track
+//! must be to an inward neighbour (the Manhattan distance to the terminal
+//! never increases; holds are allowed), separation as above, and the track
+//! must end in the terminal cell.
+//!
 //! Positions between samples are linear interpolations, and separation is the
 //! exact minimum of the distance between the two piecewise-linear tracks (the
 //! squared distance is a quadratic on every interval between merged sample
@@ -79,6 +85,36 @@ pub enum P0Violation {
     BadSample { sysid: u32, index: usize },
     /// The plan has a vehicle the recording has no track for.
     MissingTrack { sysid: u32 },
+    /// Grid alone: the track left cell `from` for `to`, which is not one of
+    /// its inward neighbours, at `t_steps`.
+    Outward {
+        sysid: u32,
+        t_steps: f64,
+        from: Cell,
+        to: Cell,
+    },
+    /// Grid alone: the track ends at `t_steps` outside the terminal cell.
+    NotDocked {
+        sysid: u32,
+        t_steps: f64,
+        actual: Cell,
+    },
+}
+
+impl P0Violation {
+    /// Whether the violation concerns vehicle `sysid`.
+    pub fn involves(&self, sysid: u32) -> bool {
+        match self {
+            P0Violation::Approach { sysid: s, .. }
+            | P0Violation::Dock { sysid: s, .. }
+            | P0Violation::Gap { sysid: s, .. }
+            | P0Violation::BadSample { sysid: s, .. }
+            | P0Violation::MissingTrack { sysid: s }
+            | P0Violation::Outward { sysid: s, .. }
+            | P0Violation::NotDocked { sysid: s, .. } => *s == sysid,
+            P0Violation::Separation { sysids, .. } => sysids.contains(&sysid),
+        }
+    }
 }
 
 impl std::fmt::Display for P0Violation {
@@ -119,6 +155,23 @@ impl std::fmt::Display for P0Violation {
             P0Violation::MissingTrack { sysid } => {
                 write!(f, "vehicle {sysid} is planned but has no track")
             }
+            P0Violation::Outward {
+                sysid,
+                t_steps,
+                from,
+                to,
+            } => write!(
+                f,
+                "vehicle {sysid} at t = {t_steps:.3} steps: moved from cell {from} to {to}, not one cell closer"
+            ),
+            P0Violation::NotDocked {
+                sysid,
+                t_steps,
+                actual,
+            } => write!(
+                f,
+                "vehicle {sysid} not docked at the end (t = {t_steps:.3} steps): in cell {actual}"
+            ),
         }
     }
 }
@@ -198,24 +251,34 @@ fn in_terminal(p: [f64; 2]) -> bool {
 
 /// Checks P0 on `tracks`, against `plan` when given.
 pub fn p0(tracks: &[Track], plan: Option<&DiscretePlan>, params: P0Params) -> P0Report {
+    p0_clocks(tracks, None, plan, params)
+}
+
+/// P0 when the approach and the separation need different time bases.
+/// `own` are the tracks on each vehicle's own clock shifted to its plan time
+/// 0 (approach and docking are the vehicle's own schedule); `common`, when
+/// given, the same flights on one clock shared by the fleet (separation
+/// compares two vehicles at the same moment, which two vehicle clocks need
+/// not agree on), in steps since any fixed origin. `None`: `own` serves both.
+pub fn p0_clocks(
+    own: &[Track],
+    common: Option<&[Track]>,
+    plan: Option<&DiscretePlan>,
+    params: P0Params,
+) -> P0Report {
     let mut report = P0Report::default();
-    let mut good: Vec<&Track> = Vec::new();
-    for tr in tracks {
-        match tr.bad_sample() {
-            Some(index) => report.violations.push(P0Violation::BadSample {
-                sysid: tr.sysid,
-                index,
-            }),
-            None => good.push(tr),
-        }
-    }
+    let good = well_formed(own, &mut report.violations);
+    let good_common = match common {
+        Some(c) => well_formed(c, &mut report.violations),
+        None => good.clone(),
+    };
 
     let planned: HashMap<u32, &super::discrete::VehiclePath> = plan
         .map(|p| p.paths.iter().map(|v| (v.sysid, v)).collect())
         .unwrap_or_default();
     if let Some(plan) = plan {
         for v in &plan.paths {
-            if !tracks.iter().any(|t| t.sysid == v.sysid) {
+            if !own.iter().any(|t| t.sysid == v.sysid) {
                 report
                     .violations
                     .push(P0Violation::MissingTrack { sysid: v.sysid });
@@ -228,10 +291,131 @@ pub fn p0(tracks: &[Track], plan: Option<&DiscretePlan>, params: P0Params) -> P0
         report.docked_step.push((tr.sysid, docked));
     }
 
+    let (closest, close_calls) = separation(&good_common, params.rho_cells);
+    report.min_separation = closest;
+    report.violations.extend(close_calls);
+    report
+}
+
+/// The tracks whose samples are finite and in time order; one
+/// [`P0Violation::BadSample`] for each other.
+fn well_formed<'a>(tracks: &'a [Track], out: &mut Vec<P0Violation>) -> Vec<&'a Track> {
+    let mut good = Vec::new();
+    for tr in tracks {
+        match tr.bad_sample() {
+            Some(index) => out.push(P0Violation::BadSample {
+                sysid: tr.sysid,
+                index,
+            }),
+            None => good.push(tr),
+        }
+    }
+    good
+}
+
+/// Def. 2.2 from the grid alone, for a recording with neither a plan nor a
+/// known time 0: along each (piecewise-linear) track every change of cell is
+/// to an inward neighbour, checked at every cell border the track crosses,
+/// not only at samples; the track ends in the terminal cell; every pair
+/// stays more than ρ apart while both are outside it (the exact minimum, as
+/// in [`p0`]). `docked_step` is the first whole step at or after the
+/// entry into the terminal cell, on the tracks' time base.
+pub fn grid_alone(tracks: &[Track], params: P0Params) -> P0Report {
+    let mut report = P0Report::default();
+    let good = well_formed(tracks, &mut report.violations);
+    for tr in &good {
+        let mut docked = None;
+        let mut prev: Option<Cell> = None;
+        for (t, cell) in cells_along(tr) {
+            if let Some(p) = prev
+                && p != cell
+                && !p.is_inward_step_to(cell)
+            {
+                report.violations.push(P0Violation::Outward {
+                    sysid: tr.sysid,
+                    t_steps: t,
+                    from: p,
+                    to: cell,
+                });
+            }
+            if docked.is_none() && cell == TERMINAL {
+                docked = Some(t.max(0.0).ceil() as u32);
+            }
+            prev = Some(cell);
+        }
+        if let (Some(last), Some(p)) = (
+            tr.points.last(),
+            tr.points.last().and_then(|p| z_cells(p.pos_cells)),
+        ) && p != TERMINAL
+        {
+            report.violations.push(P0Violation::NotDocked {
+                sysid: tr.sysid,
+                t_steps: last.t_steps,
+                actual: p,
+            });
+        }
+        report.docked_step.push((tr.sysid, docked));
+    }
     let (closest, close_calls) = separation(&good, params.rho_cells);
     report.min_separation = closest;
     report.violations.extend(close_calls);
     report
+}
+
+/// The cells a piecewise-linear track passes through, each with the time it
+/// enters it: between two samples, the cell after every border crossing is
+/// Z of the midpoint before the next crossing (so Z's tie-break decides a
+/// point on a border, as everywhere else).
+fn cells_along(tr: &Track) -> Vec<(f64, Cell)> {
+    let mut out: Vec<(f64, Cell)> = Vec::new();
+    let mut push = |t: f64, c: Option<Cell>| {
+        if let Some(c) = c
+            && out.last().is_none_or(|l| l.1 != c)
+        {
+            out.push((t, c));
+        }
+    };
+    let Some(first) = tr.points.first() else {
+        return out;
+    };
+    push(first.t_steps, z_cells(first.pos_cells));
+    for w in tr.points.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        // Parameters s in (0, 1) where a coordinate crosses a border k + 1/2.
+        let mut cross: Vec<f64> = Vec::new();
+        for axis in 0..2 {
+            let (u0, u1) = (a.pos_cells[axis], b.pos_cells[axis]);
+            if u0 == u1 {
+                continue;
+            }
+            let (lo, hi) = (u0.min(u1), u0.max(u1));
+            // A glitch thousands of cells away is judged by its end cells
+            // alone rather than walked border by border.
+            if hi - lo > 1e4 {
+                continue;
+            }
+            let mut k = (lo - 0.5).ceil();
+            while k + 0.5 <= hi {
+                let s = (k + 0.5 - u0) / (u1 - u0);
+                if s > 0.0 && s < 1.0 {
+                    cross.push(s);
+                }
+                k += 1.0;
+            }
+        }
+        cross.sort_by(f64::total_cmp);
+        cross.dedup();
+        let at = |s: f64| a.t_steps + (b.t_steps - a.t_steps) * s;
+        for (i, &s) in cross.iter().enumerate() {
+            let next = cross.get(i + 1).copied().unwrap_or(1.0);
+            push(
+                at(s),
+                z_cells(lerp(a.pos_cells, b.pos_cells, (s + next) / 2.0)),
+            );
+        }
+        push(b.t_steps, z_cells(b.pos_cells));
+    }
+    out
 }
 
 /// Terminal approach and docking of one vehicle; returns its first step in

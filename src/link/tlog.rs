@@ -207,6 +207,13 @@ impl<R: Read> TlogReader<R> {
         self.stats
     }
 
+    /// The raw bytes of the frame of the record [`Self::next_event`] last
+    /// returned, exactly as logged (for re-sending byte for byte); valid
+    /// until the next call.
+    pub fn last_frame(&self) -> &[u8] {
+        self.slot.bytes()
+    }
+
     /// Refills so that at least `MAX_RECORD_LEN` bytes follow `start`, unless
     /// the source ends first.
     fn fill(&mut self) -> Result<(), TlogError> {
@@ -508,6 +515,26 @@ mod tests {
             offsets[8] - offsets[7],
             "exactly the damaged record is skipped"
         );
+    }
+
+    #[test]
+    fn last_frame_is_the_logged_frame_byte_for_byte() {
+        let bytes = log(30);
+        let mut r = TlogReader::new(&bytes[..]);
+        let (mut n, mut covered) = (0, 0);
+        while let Some(ev) = r.next_event().unwrap() {
+            let TlogEvent::Record(rec) = ev else {
+                panic!("clean log")
+            };
+            let start = rec.offset as usize + TIMESTAMP_LEN;
+            let frame = r.last_frame();
+            assert_eq!(frame, &bytes[start..start + frame.len()]);
+            n += 1;
+            covered += TIMESTAMP_LEN + frame.len();
+        }
+        assert_eq!(n, 30);
+        // Whole records: the frames and timestamps tile the file.
+        assert_eq!(covered, bytes.len());
     }
 
     #[test]

@@ -46,33 +46,58 @@ pub fn start_positions(cfg: &Config) -> HashMap<u32, [f64; 2]> {
         .collect()
 }
 
-/// One Level 1 problem per planned vehicle, in the plan's order: waypoints
-/// are the discrete path's cell centres, the start at rest at its configured
-/// position (telemetry velocities come in through the bridge).
-pub fn problems(plan: &DiscretePlan, starts: &HashMap<u32, [f64; 2]>) -> Vec<Problem> {
-    plan.paths
-        .iter()
-        .map(|path| {
-            let waypoints: Vec<[f64; 2]> = path.cells().map(|c| c.centre()).collect();
-            let p0 = starts.get(&path.sysid).copied().unwrap_or(waypoints[0]);
-            Problem {
-                waypoints,
-                p0,
-                v0: [0.0, 0.0],
-            }
+/// A vehicle's state at plan time 0, in cells and cells per step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StartState {
+    pub pos_cells: [f64; 2],
+    pub vel_cells_per_step: [f64; 2],
+}
+
+/// The configured start positions, at rest.
+pub fn starts_at_rest(cfg: &Config) -> HashMap<u32, StartState> {
+    start_positions(cfg)
+        .into_iter()
+        .map(|(sysid, pos_cells)| {
+            (
+                sysid,
+                StartState {
+                    pos_cells,
+                    vel_cells_per_step: [0.0, 0.0],
+                },
+            )
         })
         .collect()
 }
 
-/// Plans Level 1 for the discrete plan; `None` if nothing is to be planned.
+/// One Level 1 problem per planned vehicle, in the plan's order: waypoints
+/// are the discrete path's cell centres, the start from `starts` (a vehicle
+/// missing there starts at rest at its first cell's centre).
+pub fn problems(plan: &DiscretePlan, starts: &HashMap<u32, StartState>) -> Vec<Problem> {
+    plan.paths
+        .iter()
+        .map(|path| {
+            let waypoints: Vec<[f64; 2]> = path.cells().map(|c| c.centre()).collect();
+            let (p0, v0) = starts
+                .get(&path.sysid)
+                .map_or((waypoints[0], [0.0, 0.0]), |s| {
+                    (s.pos_cells, s.vel_cells_per_step)
+                });
+            Problem { waypoints, p0, v0 }
+        })
+        .collect()
+}
+
+/// Plans Level 1 for the discrete plan from the given start states; `None`
+/// if nothing is to be planned.
 pub fn plan_level1(
     cfg: &Config,
     plan: &DiscretePlan,
+    starts: &HashMap<u32, StartState>,
 ) -> Result<Option<(Vec<Problem>, FleetPlan)>, FleetError> {
     if plan.paths.is_empty() {
         return Ok(None);
     }
-    let problems = problems(plan, &start_positions(cfg));
+    let problems = problems(plan, starts);
     let fleet = solve_fleet(&problems, &params(cfg), cfg.safety.rho_cells)?;
     Ok(Some((problems, fleet)))
 }

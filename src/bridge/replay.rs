@@ -1,0 +1,686 @@
+//! `replay`: a recorded flight (tlog) as data, and the tlog played back.
+//!
+//! - [`Recording`]: per vehicle its GLOBAL_POSITION_INT samples (never a
+//!   lat = lon = 0 pre-fix sample), each on the vehicle's own clock
+//!   (time_boot_ms) and on the log's common clock.
+//! - [`Recording::state_at`]: the fleet state (position, velocity) at any
+//!   moment, to plan from as if live.
+//! - [`audit`]: Def. 2.2 on the recorded positions, against a run report's
+//!   plan or from the grid alone ([`crate::hierarchy::flight`] does the
+//!   checking).
+//! - [`play`]: the recorded frames re-sent byte for byte with their original
+//!   timing (scaled), like MAVProxy's mavplayback.
+//!
+//! Time bases. The tlog's receive timestamps are one clock for every vehicle
+//! (the ground station's), but they carry the network's jitter; time_boot_ms
+//! is smooth but each vehicle's own (real vehicles boot at different moments
+//! and their clocks drift; a SITL at a speed-up runs faster than the log's
+//! clock). So each vehicle's clock is mapped onto the log's by a
+//! least-squares line `log_s = offset_s + rate · boot_s` fitted over all its
+//! samples ([`ClockFit`]): positions of two vehicles are compared at the
+//! same moment of the common clock, while the approach to the plan is
+//! judged on each vehicle's own clock, where its plan time 0 (the run
+//! report's per-vehicle start) lives. Between samples positions are linear,
+//! as P0 interpolates them.
+//!
+//! Which systems are vehicles is [`crate::link::fleet::Fleet`]'s rule (an
+//! autopilot HEARTBEAT that is not a GCS, not the bridge's own system id).
+//!
+//! Depends on config, geo, hierarchy, link (tlog, fleet, endpoint) and tokio
+//! for [`play`] only.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crate::exit::{self, Coded};
+use crate::geo::LocalFrame;
+use crate::hierarchy::discrete::{DiscretePlan, Vehicle};
+use crate::hierarchy::flight::{
+    P0Params, P0Report, P0Violation, Track, TrackPoint, grid_alone, p0_clocks,
+};
+use crate::hierarchy::grid::{TERMINAL, z_enu};
+use crate::link::Msg;
+use crate::link::endpoint::{self, EndpointSpec};
+use crate::link::fleet::Fleet;
+use crate::link::tlog::{SkipReason, TlogError, TlogEvent, TlogReader};
+use crate::report::level1::StartState;
+
+/// What replay cannot do with a log.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("{path}: {source}")]
+    Tlog {
+        path: PathBuf,
+        #[source]
+        source: TlogError,
+    },
+    #[error("{path}: no valid MAVLink record in {bytes} bytes (corrupt or not a tlog)")]
+    NoRecords { path: PathBuf, bytes: u64 },
+    #[error("{path}: no vehicle with a GPS position in the log (systems heard: {heard:?})")]
+    NoVehicles { path: PathBuf, heard: Vec<u8> },
+    #[error("--at {at_s} s is outside the log (0 to {end_s:.3} s)")]
+    AtOutside { at_s: f64, end_s: f64 },
+    #[error("at t = {at_s:.3} s no vehicle has a position yet (first at {first_s:.3} s)")]
+    NothingAt { at_s: f64, first_s: f64 },
+    #[error("vehicle {sysid}: {what}")]
+    Vehicle { sysid: u8, what: String },
+    #[error("--rate must be > 0 and finite, got {0}")]
+    Rate(f64),
+    #[error(transparent)]
+    Endpoint(#[from] crate::link::endpoint::EndpointError),
+}
+
+impl Coded for ReplayError {
+    fn exit_code(&self) -> u8 {
+        match self {
+            ReplayError::Endpoint(e) => e.exit_code(),
+            // An unreadable or empty log is bad input, like a corrupt file.
+            _ => exit::BAD_INPUT,
+        }
+    }
+}
+
+/// One GLOBAL_POSITION_INT sample with a fix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Receive time, seconds since the log's first record.
+    pub recv_s: f64,
+    /// The vehicle's own clock (time_boot_ms), seconds.
+    pub boot_s: f64,
+    /// Horizontal position in the terminal's ENU frame, metres.
+    pub enu_m: [f64; 2],
+    /// Horizontal velocity east, north, m/s.
+    pub vel_enu_mps: [f64; 2],
+}
+
+/// A vehicle clock mapped onto the log's: `log_s = offset_s + rate · boot_s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockFit {
+    pub offset_s: f64,
+    /// Log seconds per vehicle second (0.1 for a SITL at 10× speed-up).
+    pub rate: f64,
+}
+
+impl ClockFit {
+    /// The least-squares line through (boot_s, recv_s); with fewer than two
+    /// distinct vehicle times, rate 1 through the mean.
+    pub fn fit(samples: &[Sample]) -> ClockFit {
+        let n = samples.len() as f64;
+        if samples.is_empty() {
+            return ClockFit {
+                offset_s: 0.0,
+                rate: 1.0,
+            };
+        }
+        let mb = samples.iter().map(|s| s.boot_s).sum::<f64>() / n;
+        let mr = samples.iter().map(|s| s.recv_s).sum::<f64>() / n;
+        let sbb: f64 = samples.iter().map(|s| (s.boot_s - mb).powi(2)).sum();
+        let sbr: f64 = samples
+            .iter()
+            .map(|s| (s.boot_s - mb) * (s.recv_s - mr))
+            .sum();
+        let rate = if sbb > 1e-12 && sbr > 0.0 {
+            sbr / sbb
+        } else {
+            1.0
+        };
+        ClockFit {
+            offset_s: mr - rate * mb,
+            rate,
+        }
+    }
+
+    pub fn to_log(&self, boot_s: f64) -> f64 {
+        self.offset_s + self.rate * boot_s
+    }
+
+    pub fn to_vehicle(&self, log_s: f64) -> f64 {
+        (log_s - self.offset_s) / self.rate
+    }
+}
+
+/// One vehicle's recorded positions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleLog {
+    pub sysid: u8,
+    /// In the order of the vehicle's clock, one per time_boot_ms.
+    pub samples: Vec<Sample>,
+    pub clock: ClockFit,
+    /// Samples dropped: a repeated time_boot_ms, or one going backwards.
+    pub dropped: u64,
+}
+
+impl VehicleLog {
+    /// A sample's time on the common clock (the fitted log time).
+    pub fn log_s(&self, s: &Sample) -> f64 {
+        self.clock.to_log(s.boot_s)
+    }
+
+    /// Position and velocity at `log_s`, linear between samples; the last
+    /// sample after the end; `None` before the first.
+    pub fn state_at(&self, log_s: f64) -> Option<VehicleState> {
+        let first = self.samples.first()?;
+        if log_s < self.log_s(first) {
+            return None;
+        }
+        let i = self.samples.partition_point(|s| self.log_s(s) <= log_s);
+        let a = self.samples[i - 1];
+        let (enu_m, vel_enu_mps, age_s) = match self.samples.get(i) {
+            Some(b) => {
+                let (ta, tb) = (self.log_s(&a), self.log_s(b));
+                let f = (log_s - ta) / (tb - ta);
+                (
+                    lerp(a.enu_m, b.enu_m, f),
+                    lerp(a.vel_enu_mps, b.vel_enu_mps, f),
+                    0.0,
+                )
+            }
+            None => (a.enu_m, a.vel_enu_mps, log_s - self.log_s(&a)),
+        };
+        Some(VehicleState {
+            sysid: self.sysid,
+            boot_s: self.clock.to_vehicle(log_s),
+            enu_m,
+            vel_enu_mps,
+            age_s,
+        })
+    }
+}
+
+fn lerp(a: [f64; 2], b: [f64; 2], f: f64) -> [f64; 2] {
+    [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f]
+}
+
+/// A vehicle's state at one moment of the log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleState {
+    pub sysid: u8,
+    /// The moment on the vehicle's own clock, seconds.
+    pub boot_s: f64,
+    pub enu_m: [f64; 2],
+    pub vel_enu_mps: [f64; 2],
+    /// Seconds since its last sample when the moment is after it (0 inside).
+    pub age_s: f64,
+}
+
+/// A region of the log that was not a valid record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Skipped {
+    pub offset: u64,
+    pub len: u64,
+    pub reason: SkipReason,
+}
+
+impl std::fmt::Display for Skipped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let why = match self.reason {
+            SkipReason::Corrupt => "corrupt",
+            SkipReason::Truncated => "truncated",
+        };
+        write!(
+            f,
+            "bytes {}..{} ({} bytes, {why})",
+            self.offset,
+            self.offset + self.len,
+            self.len
+        )
+    }
+}
+
+/// A tlog read into per-vehicle position series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// Timestamp of the first record, µs since the Unix epoch.
+    pub first_us: u64,
+    /// The last record's time, seconds since the first.
+    pub end_s: f64,
+    pub records: u64,
+    pub vehicles: Vec<VehicleLog>,
+    pub skipped: Vec<Skipped>,
+    /// Systems heard that are not vehicles (ground stations, the bridge).
+    pub not_vehicles: BTreeSet<u8>,
+    /// GLOBAL_POSITION_INT samples without a fix (lat = lon = 0), dropped.
+    pub unfixed: u64,
+}
+
+impl Recording {
+    /// Reads a tlog from `src`; positions go into `frame` (the terminal's
+    /// ENU frame). `own_system_id` is the bridge's, never a vehicle.
+    /// Damaged regions are skipped and listed; only an I/O error fails.
+    pub fn read<R: Read>(
+        src: R,
+        frame: &LocalFrame,
+        own_system_id: u8,
+    ) -> Result<Recording, TlogError> {
+        let mut reader = TlogReader::new(src);
+        let mut fleet = Fleet::new(own_system_id, Duration::MAX);
+        let mut first_us = None;
+        let mut last_us = 0;
+        let mut raw: BTreeMap<u8, Vec<Sample>> = BTreeMap::new();
+        let mut heard = BTreeSet::new();
+        let mut skipped = Vec::new();
+        let mut unfixed = 0;
+        while let Some(ev) = reader.next_event()? {
+            let rec = match ev {
+                TlogEvent::Skipped {
+                    offset,
+                    len,
+                    reason,
+                } => {
+                    skipped.push(Skipped {
+                        offset,
+                        len,
+                        reason,
+                    });
+                    continue;
+                }
+                TlogEvent::Record(r) => r,
+            };
+            let t0 = *first_us.get_or_insert(rec.timestamp_us);
+            last_us = last_us.max(rec.timestamp_us);
+            let Ok(msg) = &rec.message else { continue };
+            let Ok(sys) = u8::try_from(rec.header.system_id) else {
+                continue;
+            };
+            heard.insert(sys);
+            let recv_s = rec.timestamp_us.saturating_sub(t0) as f64 * 1e-6;
+            let now = Duration::from_secs_f64(recv_s);
+            if !fleet.update(&rec.header, msg, now) {
+                continue;
+            }
+            if let Msg::GLOBAL_POSITION_INT(p) = msg {
+                if p.lat == 0 && p.lon == 0 {
+                    unfixed += 1;
+                    continue;
+                }
+                let enu_m =
+                    frame.horizontal_enu_m(f64::from(p.lat) * 1e-7, f64::from(p.lon) * 1e-7);
+                raw.entry(sys).or_default().push(Sample {
+                    recv_s,
+                    boot_s: f64::from(p.time_boot_ms) * 1e-3,
+                    enu_m,
+                    // vx is north, vy east, cm/s.
+                    vel_enu_mps: [f64::from(p.vy) * 0.01, f64::from(p.vx) * 0.01],
+                });
+            }
+        }
+        let first_us = first_us.unwrap_or(0);
+        let vehicles: Vec<VehicleLog> = raw
+            .into_iter()
+            .map(|(sysid, samples)| vehicle_log(sysid, samples))
+            .collect();
+        let not_vehicles = heard
+            .into_iter()
+            .filter(|s| fleet.get(*s).is_none())
+            .collect();
+        Ok(Recording {
+            first_us,
+            end_s: last_us.saturating_sub(first_us) as f64 * 1e-6,
+            records: reader.stats().records,
+            vehicles,
+            skipped,
+            not_vehicles,
+            unfixed,
+        })
+    }
+
+    /// Reads the tlog file at `path`; a log without any valid record, or
+    /// without any vehicle position, is an error.
+    pub fn open(
+        path: &Path,
+        frame: &LocalFrame,
+        own_system_id: u8,
+    ) -> Result<Recording, ReplayError> {
+        let file = std::fs::File::open(path).map_err(|source| ReplayError::Tlog {
+            path: path.to_owned(),
+            source: TlogError::Open {
+                path: path.to_owned(),
+                source,
+            },
+        })?;
+        let bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
+        let rec =
+            Recording::read(file, frame, own_system_id).map_err(|source| ReplayError::Tlog {
+                path: path.to_owned(),
+                source,
+            })?;
+        if rec.records == 0 {
+            return Err(ReplayError::NoRecords {
+                path: path.to_owned(),
+                bytes,
+            });
+        }
+        if rec.vehicles.is_empty() {
+            return Err(ReplayError::NoVehicles {
+                path: path.to_owned(),
+                heard: rec.not_vehicles.iter().copied().collect(),
+            });
+        }
+        Ok(rec)
+    }
+
+    pub fn vehicle(&self, sysid: u32) -> Option<&VehicleLog> {
+        self.vehicles.iter().find(|v| u32::from(v.sysid) == sysid)
+    }
+
+    /// The first moment (log seconds) at which every vehicle of the log has
+    /// a position.
+    pub fn all_positioned_s(&self) -> f64 {
+        self.vehicles
+            .iter()
+            .filter_map(|v| v.samples.first().map(|s| v.log_s(s)))
+            .fold(0.0, f64::max)
+    }
+
+    /// Every vehicle's state at `log_s`; vehicles without a position yet
+    /// are left out (the caller says which).
+    pub fn state_at(&self, log_s: f64) -> Vec<VehicleState> {
+        self.vehicles
+            .iter()
+            .filter_map(|v| v.state_at(log_s))
+            .collect()
+    }
+
+    /// Tracks on the common clock, in steps since the log's first record.
+    pub fn common_tracks(&self, cell_m: f64, step_s: f64) -> Vec<Track> {
+        self.vehicles
+            .iter()
+            .map(|v| track(v, cell_m, |s| v.log_s(s) / step_s))
+            .collect()
+    }
+
+    /// Tracks on each vehicle's own clock, in steps since its plan time 0
+    /// (`t0_s`, vehicle seconds); vehicles without a start are left out.
+    pub fn own_tracks(&self, t0_s: &BTreeMap<u32, f64>, cell_m: f64, step_s: f64) -> Vec<Track> {
+        self.vehicles
+            .iter()
+            .filter_map(|v| {
+                let t0 = *t0_s.get(&u32::from(v.sysid))?;
+                Some(track(v, cell_m, |s| (s.boot_s - t0) / step_s))
+            })
+            .collect()
+    }
+}
+
+fn track(v: &VehicleLog, cell_m: f64, t_steps: impl Fn(&Sample) -> f64) -> Track {
+    Track {
+        sysid: u32::from(v.sysid),
+        points: v
+            .samples
+            .iter()
+            .map(|s| TrackPoint {
+                t_steps: t_steps(s),
+                pos_cells: [s.enu_m[0] / cell_m, s.enu_m[1] / cell_m],
+            })
+            .collect(),
+    }
+}
+
+/// Orders a vehicle's samples on its own clock, dropping repeats (the same
+/// time_boot_ms heard twice, e.g. on two links) and samples from the past.
+fn vehicle_log(sysid: u8, raw: Vec<Sample>) -> VehicleLog {
+    let mut samples: Vec<Sample> = Vec::with_capacity(raw.len());
+    let mut dropped = 0;
+    for s in raw {
+        if samples.last().is_some_and(|l| s.boot_s <= l.boot_s) {
+            dropped += 1;
+        } else {
+            samples.push(s);
+        }
+    }
+    let clock = ClockFit::fit(&samples);
+    VehicleLog {
+        sysid,
+        samples,
+        clock,
+        dropped,
+    }
+}
+
+/// The plan a flight is audited against: a run report's discrete plan and
+/// each vehicle's plan time 0 on its own clock.
+#[derive(Debug, Clone)]
+pub struct PlannedFlight {
+    pub plan: DiscretePlan,
+    /// Plan time 0 per sysid, vehicle seconds (time_boot_ms / 1000).
+    pub t0_s: BTreeMap<u32, f64>,
+}
+
+/// The grid the audit works in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AuditGrid {
+    pub cell_m: f64,
+    pub step_s: f64,
+    pub rho_cells: f64,
+}
+
+/// Def. 2.2 on the recorded positions: against `planned` (approach and
+/// docking on each vehicle's clock from its plan time 0, separation on the
+/// common clock), or from the grid alone on the common clock.
+pub fn audit(rec: &Recording, planned: Option<&PlannedFlight>, g: AuditGrid) -> P0Report {
+    let params = P0Params {
+        rho_cells: g.rho_cells,
+    };
+    let common = rec.common_tracks(g.cell_m, g.step_s);
+    match planned {
+        Some(p) => {
+            let own = rec.own_tracks(&p.t0_s, g.cell_m, g.step_s);
+            p0_clocks(&own, Some(&common), Some(&p.plan), params)
+        }
+        None => grid_alone(&common, params),
+    }
+}
+
+/// A violation with its times: seconds since the log's first record and on
+/// the clocks of the vehicles involved.
+pub fn describe(
+    v: &P0Violation,
+    rec: &Recording,
+    planned: Option<&PlannedFlight>,
+    g: AuditGrid,
+) -> String {
+    let step_s = g.step_s;
+    let clock = |sysid: u32, log_s: f64| {
+        rec.vehicle(sysid).map_or(String::new(), |l| {
+            format!("vehicle {sysid} clock {:.3} s", l.clock.to_vehicle(log_s))
+        })
+    };
+    // A plan step on a vehicle's own clock, and that moment on the log's.
+    let at_step = |sysid: u32, step: u32| {
+        let t0 = planned.and_then(|p| p.t0_s.get(&sysid).copied());
+        match (t0, rec.vehicle(sysid)) {
+            (Some(t0), Some(l)) => {
+                let boot = t0 + f64::from(step) * step_s;
+                format!(
+                    " [at {:.3} s since log start; vehicle {sysid} clock {boot:.3} s]",
+                    l.clock.to_log(boot)
+                )
+            }
+            _ => String::new(),
+        }
+    };
+    let times = match v {
+        P0Violation::Separation {
+            sysids: [a, b],
+            t_steps,
+            distance_cells: _,
+        } => {
+            let log_s = t_steps * step_s;
+            format!(
+                " [at {log_s:.3} s since log start; {}, {}]",
+                clock(*a, log_s),
+                clock(*b, log_s)
+            )
+        }
+        P0Violation::Outward { sysid, t_steps, .. }
+        | P0Violation::NotDocked { sysid, t_steps, .. } => {
+            let log_s = t_steps * step_s;
+            format!(
+                " [at {log_s:.3} s since log start; {}]",
+                clock(*sysid, log_s)
+            )
+        }
+        P0Violation::Approach { sysid, step, .. } | P0Violation::Gap { sysid, step } => {
+            at_step(*sysid, *step)
+        }
+        P0Violation::Dock {
+            sysid, dock_step, ..
+        } => at_step(*sysid, *dock_step),
+        P0Violation::BadSample { .. } | P0Violation::MissingTrack { .. } => String::new(),
+    };
+    let distance = match v {
+        P0Violation::Separation { distance_cells, .. } => {
+            format!(" ({:.3} m)", distance_cells * g.cell_m)
+        }
+        _ => String::new(),
+    };
+    format!("{v}{distance}{times}")
+}
+
+/// What [`play`] sent.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlayStats {
+    pub frames: u64,
+    pub skipped_bytes: u64,
+    /// Stopped by Ctrl-C before the end.
+    pub interrupted: bool,
+}
+
+/// Re-sends every frame of the tlog at `path` to `url` (the link layer's
+/// endpoint syntax), byte for byte, at the original intervals divided by
+/// `rate`. Progress (and skipped regions) go to stderr when `progress`;
+/// Ctrl-C stops it.
+pub async fn play(
+    path: &Path,
+    url: &str,
+    rate: f64,
+    progress: bool,
+) -> Result<PlayStats, ReplayError> {
+    if !(rate.is_finite() && rate > 0.0) {
+        return Err(ReplayError::Rate(rate));
+    }
+    let spec = EndpointSpec::parse(url)?;
+    let tlog_err = |source| ReplayError::Tlog {
+        path: path.to_owned(),
+        source,
+    };
+    let mut reader = TlogReader::open(path).map_err(tlog_err)?;
+    let (tx, mut rx) = tokio::sync::mpsc::channel(64);
+    let opened = endpoint::open(spec, 0, tx).await?;
+    // A `udpin:` endpoint sends to whoever has sent to it.
+    let mut peers: Vec<std::net::SocketAddr> = Vec::new();
+    let mut stats = PlayStats::default();
+    let start = tokio::time::Instant::now();
+    let mut first_us = None;
+    let mut last_report = start;
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    while let Some(ev) = reader.next_event().map_err(tlog_err)? {
+        let rec = match ev {
+            TlogEvent::Skipped {
+                offset,
+                len,
+                reason,
+            } => {
+                stats.skipped_bytes += len;
+                if progress {
+                    eprintln!(
+                        "warning: {}: skipped {}",
+                        path.display(),
+                        Skipped {
+                            offset,
+                            len,
+                            reason
+                        }
+                    );
+                }
+                continue;
+            }
+            TlogEvent::Record(r) => r,
+        };
+        let t0 = *first_us.get_or_insert(rec.timestamp_us);
+        // A timestamp before the first (a clock step back) is sent at once.
+        let due_s = rec.timestamp_us.saturating_sub(t0) as f64 * 1e-6 / rate;
+        let due = start + Duration::from_secs_f64(due_s);
+        tokio::select! {
+            _ = tokio::time::sleep_until(due) => {}
+            _ = &mut ctrl_c => {
+                stats.interrupted = true;
+                break;
+            }
+        }
+        while let Ok(chunk) = rx.try_recv() {
+            if let endpoint::Peer::Udp(a) = chunk.peer
+                && !peers.contains(&a)
+            {
+                peers.push(a);
+            }
+        }
+        opened.sender.send(None, &peers, reader.last_frame()).await;
+        stats.frames += 1;
+        if progress && last_report.elapsed() >= Duration::from_secs(1) {
+            last_report = tokio::time::Instant::now();
+            eprintln!(
+                "replay: {} frames sent, log time {:.1} s",
+                stats.frames,
+                rec.timestamp_us.saturating_sub(t0) as f64 * 1e-6
+            );
+        }
+    }
+    Ok(stats)
+}
+
+/// The planner's input from a fleet state: each vehicle's cell by Z, its
+/// position in cells and velocity in cells per step. Vehicles already in
+/// the terminal cell are docked: they are returned apart, not planned (the
+/// planner admits one vehicle per start cell, and the terminal holds many).
+pub struct StartFleet {
+    pub fleet: Vec<Vehicle>,
+    pub starts: HashMap<u32, StartState>,
+    pub docked: Vec<u8>,
+}
+
+pub fn start_fleet(
+    states: &[VehicleState],
+    cell_m: f64,
+    step_s: f64,
+) -> Result<StartFleet, ReplayError> {
+    let mut out = StartFleet {
+        fleet: Vec::new(),
+        starts: HashMap::new(),
+        docked: Vec::new(),
+    };
+    for s in states {
+        let cell = z_enu(
+            s.enu_m[0],
+            s.enu_m[1],
+            cell_m,
+            &format!("vehicle {}", s.sysid),
+        )
+        .map_err(|e| ReplayError::Vehicle {
+            sysid: s.sysid,
+            what: e.to_string(),
+        })?;
+        if cell == TERMINAL {
+            out.docked.push(s.sysid);
+            continue;
+        }
+        out.fleet.push(Vehicle {
+            sysid: u32::from(s.sysid),
+            cell,
+        });
+        out.starts.insert(
+            u32::from(s.sysid),
+            StartState {
+                pos_cells: [s.enu_m[0] / cell_m, s.enu_m[1] / cell_m],
+                vel_cells_per_step: [
+                    s.vel_enu_mps[0] * step_s / cell_m,
+                    s.vel_enu_mps[1] * step_s / cell_m,
+                ],
+            },
+        );
+    }
+    Ok(out)
+}

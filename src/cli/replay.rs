@@ -1,0 +1,294 @@
+//! `mavdock replay LOG.tlog`: a recorded flight, three ways.
+//! - default: rebuild the fleet state at `--at` (default: the first moment
+//!   every vehicle in the log has a position) and plan from it as if live,
+//!   with `plan`'s output (print-out, `--json`, `--svg`);
+//! - `--verify [--plan REPORT.json]`: Def. 2.2 on the recorded positions,
+//!   against a run report's plan or from the grid alone; exit 4 on a
+//!   violation;
+//! - `--to URL [--rate X]`: re-send the frames with their timing.
+//!
+//! Thin: the work is in [`crate::bridge::replay`] and [`super::plan`].
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+
+use crate::bridge::replay::{self, AuditGrid, PlannedFlight, Recording};
+use crate::config::Config;
+use crate::exit;
+use crate::geo::{Geo, LocalFrame};
+
+use super::plan::{Outputs, PolicyArg};
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The tlog (as `run --tlog`, `telemetry --tlog`, MAVProxy write them).
+    #[arg(value_name = "LOG")]
+    pub log: PathBuf,
+    /// Config file (TOML): terminal, grid, safety; default: the embedded
+    /// config/default.toml. Its fleet is replaced by the log's vehicles.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Scenario laid over the config (as for `plan`).
+    #[arg(long, value_name = "NAME|FILE")]
+    pub scenario: Option<String>,
+    /// Override `[plan] policy`.
+    #[arg(long, value_enum)]
+    pub policy: Option<PolicyArg>,
+    /// The moment to plan from, seconds since the log's first record
+    /// (default: the first moment every vehicle has a position).
+    #[arg(long, value_name = "SECONDS", conflicts_with_all = ["verify", "to"])]
+    pub at: Option<f64>,
+    /// Write the plan as JSON to this file.
+    #[arg(long, value_name = "OUT", conflicts_with_all = ["verify", "to"])]
+    pub json: Option<PathBuf>,
+    /// Draw the plan (SVG), as `plan --svg`.
+    #[arg(long, value_name = "OUT", conflicts_with_all = ["verify", "to"])]
+    pub svg: Option<PathBuf>,
+    /// Audit the recorded flight with Def. 2.2 instead of planning.
+    #[arg(long, conflicts_with = "to")]
+    pub verify: bool,
+    /// With --verify: the run report (`run --report`) whose plan and
+    /// per-vehicle start times the flight is checked against; without it,
+    /// the grid alone.
+    #[arg(long, value_name = "REPORT", requires = "verify")]
+    pub plan: Option<PathBuf>,
+    /// Re-send the recorded frames to this endpoint (udpout:HOST:PORT, ...).
+    #[arg(long, value_name = "URL")]
+    pub to: Option<String>,
+    /// With --to: playback speed (2 = twice as fast).
+    #[arg(long, value_name = "X", default_value_t = 1.0, requires = "to")]
+    pub rate: f64,
+}
+
+pub fn run(args: ReplayArgs) -> anyhow::Result<u8> {
+    if let Some(url) = &args.to {
+        let rt = tokio::runtime::Runtime::new()?;
+        let stats = rt.block_on(replay::play(&args.log, url, args.rate, true))?;
+        println!(
+            "replay: sent {} frames to {url}{}{}",
+            stats.frames,
+            if stats.skipped_bytes > 0 {
+                format!(" ({} damaged bytes skipped)", stats.skipped_bytes)
+            } else {
+                String::new()
+            },
+            if stats.interrupted {
+                " (interrupted)"
+            } else {
+                ""
+            }
+        );
+        return Ok(exit::OK);
+    }
+    let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
+    if args.verify {
+        return match &args.plan {
+            Some(report) => {
+                let rp = super::verify::load_run_report(report)?;
+                audit_tlog(
+                    &args.log,
+                    &rp.grid,
+                    rp.terminal,
+                    Some(&cfg),
+                    Some(&rp.planned),
+                )
+            }
+            None => {
+                let g = AuditGrid {
+                    cell_m: cfg.grid.cell_m,
+                    step_s: cfg.grid.step_s,
+                    rho_cells: cfg.safety.rho_cells,
+                };
+                let t = cfg.terminal;
+                audit_tlog(
+                    &args.log,
+                    &g,
+                    [t.lat_deg, t.lon_deg, t.alt_m],
+                    Some(&cfg),
+                    None,
+                )
+            }
+        };
+    }
+    plan_from_log(&args, &cfg)
+}
+
+fn open(log: &Path, terminal: [f64; 3], own_system_id: u8) -> anyhow::Result<Recording> {
+    let frame = LocalFrame::new(Geo {
+        lat_deg: terminal[0],
+        lon_deg: terminal[1],
+        alt_m: terminal[2],
+    })?;
+    let rec = Recording::open(log, &frame, own_system_id)?;
+    // A damaged log is still used; say which bytes were not.
+    for s in &rec.skipped {
+        eprintln!("warning: {}: skipped {s}", log.display());
+    }
+    Ok(rec)
+}
+
+fn plan_from_log(args: &ReplayArgs, cfg: &Config) -> anyhow::Result<u8> {
+    let t = cfg.terminal;
+    let rec = open(
+        &args.log,
+        [t.lat_deg, t.lon_deg, t.alt_m],
+        cfg.link.system_id,
+    )?;
+    let default_at = rec.all_positioned_s();
+    let at_s = match args.at {
+        Some(at) if !(at.is_finite() && (0.0..=rec.end_s).contains(&at)) => {
+            return Err(replay::ReplayError::AtOutside {
+                at_s: at,
+                end_s: rec.end_s,
+            }
+            .into());
+        }
+        Some(at) => at,
+        None => default_at,
+    };
+    let states = rec.state_at(at_s);
+    if states.is_empty() {
+        return Err(replay::ReplayError::NothingAt {
+            at_s,
+            first_s: rec
+                .vehicles
+                .iter()
+                .filter_map(|v| v.samples.first().map(|s| v.log_s(s)))
+                .fold(f64::INFINITY, f64::min),
+        }
+        .into());
+    }
+    let sysids: Vec<String> = states.iter().map(|s| s.sysid.to_string()).collect();
+    println!(
+        "replay: fleet state at {at_s:.3} s after the log's first record{}; sysids used: {}",
+        if args.at.is_none() {
+            " (the first moment every vehicle has a position)"
+        } else {
+            ""
+        },
+        sysids.join(", ")
+    );
+    let missing: Vec<String> = rec
+        .vehicles
+        .iter()
+        .filter(|v| !states.iter().any(|s| s.sysid == v.sysid))
+        .map(|v| v.sysid.to_string())
+        .collect();
+    if !missing.is_empty() {
+        println!(
+            "  no position yet at that moment (left out): {}",
+            missing.join(", ")
+        );
+    }
+    if !rec.not_vehicles.is_empty() {
+        let ids: Vec<String> = rec.not_vehicles.iter().map(|s| s.to_string()).collect();
+        println!(
+            "  not vehicles (ground stations, bridge): {}",
+            ids.join(", ")
+        );
+    }
+    for s in &states {
+        println!(
+            "  vehicle {}: own clock {:.3} s, ENU ({:.2}, {:.2}) m, velocity ({:.2}, {:.2}) m/s{}",
+            s.sysid,
+            s.boot_s,
+            s.enu_m[0],
+            s.enu_m[1],
+            s.vel_enu_mps[0],
+            s.vel_enu_mps[1],
+            if s.age_s > 0.0 {
+                format!(" (last sample {:.3} s before)", s.age_s)
+            } else {
+                String::new()
+            }
+        );
+    }
+    let start = replay::start_fleet(&states, cfg.grid.cell_m, cfg.grid.step_s)?;
+    if !start.docked.is_empty() {
+        let ids: Vec<String> = start.docked.iter().map(|s| s.to_string()).collect();
+        println!(
+            "  in the terminal cell (docked, not planned): {}",
+            ids.join(", ")
+        );
+    }
+    if start.fleet.is_empty() {
+        // As `run` says of such a fleet: nothing to plan, not an error.
+        println!("every vehicle is docked already: nothing to plan");
+        return Ok(exit::OK);
+    }
+    let out = Outputs {
+        json: args.json.as_deref(),
+        svg: args.svg.as_deref(),
+    };
+    super::plan::plan_fleet(
+        cfg,
+        super::plan::policy(args.policy, cfg),
+        &start.fleet,
+        &start.starts,
+        out,
+    )
+}
+
+/// The audit shared by `replay --verify` and `verify --tlog`: read the log
+/// in the terminal's frame, check Def. 2.2 (against `planned` or from the
+/// grid alone), list every violation with its times; 4 if there is one.
+pub fn audit_tlog(
+    log: &Path,
+    g: &AuditGrid,
+    terminal: [f64; 3],
+    cfg: Option<&Config>,
+    planned: Option<&PlannedFlight>,
+) -> anyhow::Result<u8> {
+    let own = cfg.map_or(crate::link::LinkSettings::default().system_id, |c| {
+        c.link.system_id
+    });
+    let rec = open(log, terminal, own)?;
+    let report = replay::audit(&rec, planned, *g);
+    let sysids: Vec<String> = rec.vehicles.iter().map(|v| v.sysid.to_string()).collect();
+    println!(
+        "audit of {} ({}): {} records, {:.1} s, vehicles {}",
+        log.display(),
+        if planned.is_some() {
+            "against the run report's plan"
+        } else {
+            "grid alone"
+        },
+        rec.records,
+        rec.end_s,
+        sysids.join(", ")
+    );
+    for v in &rec.vehicles {
+        println!(
+            "  vehicle {}: {} samples, clock rate {:.4} log s per vehicle s{}",
+            v.sysid,
+            v.samples.len(),
+            v.clock.rate,
+            if v.dropped > 0 {
+                format!(", {} repeated or out-of-order samples dropped", v.dropped)
+            } else {
+                String::new()
+            }
+        );
+    }
+    for v in &report.violations {
+        println!("VIOLATION {}", replay::describe(v, &rec, planned, *g));
+    }
+    if let Some(c) = report.min_separation {
+        let log_s = c.t_steps * g.step_s;
+        println!(
+            "min separation {:.3} m: vehicles {} and {} at {log_s:.3} s since log start",
+            c.distance_cells * g.cell_m,
+            c.sysids[0],
+            c.sysids[1],
+        );
+    }
+    for (sysid, d) in &report.docked_step {
+        println!(
+            "vehicle {sysid}: docked at step {}",
+            d.map_or("-".into(), |d| d.to_string())
+        );
+    }
+    println!("P0 {}", if report.ok() { "holds" } else { "FAILS" });
+    Ok(if report.ok() { exit::OK } else { exit::UNSAFE })
+}
