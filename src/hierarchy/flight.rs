@@ -743,4 +743,114 @@ mod tests {
         let r = p0(&[], Some(&plan), PARAMS);
         assert_eq!(r.violations, vec![P0Violation::MissingTrack { sysid: 7 }]);
     }
+
+    fn line(sysid: u32, pts: &[(f64, [f64; 2])]) -> Track {
+        Track {
+            sysid,
+            points: pts
+                .iter()
+                .map(|&(t_steps, pos_cells)| TrackPoint { t_steps, pos_cells })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn grid_alone_accepts_a_flight_with_holds_and_sparse_samples() {
+        // A hold at (2, 0), then two cells per sample: the border walk sees
+        // (2,0) -> (1,0) -> (0,0), each an inward step.
+        let a = line(
+            1,
+            &[
+                (0.0, [2.0, 0.0]),
+                (1.0, [2.1, 0.0]),
+                (2.0, [2.0, 0.0]),
+                (4.0, [0.0, 0.0]),
+            ],
+        );
+        let b = follow(2, &[c(0, 3), c(0, 2), c(0, 1), c(0, 0)], 3);
+        let r = grid_alone(&[a, b], PARAMS);
+        assert!(r.ok(), "{:?}", r.violations);
+        let docked: HashMap<u32, Option<u32>> = r.docked_step.iter().copied().collect();
+        assert_eq!(docked[&2], Some(3));
+        // Entered at t = 3.5 (x crosses 1/2 at 3.5): first whole step 4.
+        assert_eq!(docked[&1], Some(4));
+    }
+
+    #[test]
+    fn grid_alone_finds_an_outward_move_at_the_border_crossing() {
+        // From (1,0) out to (2,0): crosses x = 1.5 at t = 0.5, then comes
+        // back and docks.
+        let t = line(
+            7,
+            &[(0.0, [1.0, 0.0]), (1.0, [2.0, 0.0]), (3.0, [0.0, 0.0])],
+        );
+        let r = grid_alone(&[t], PARAMS);
+        assert_eq!(r.violations.len(), 1, "{:?}", r.violations);
+        match r.violations[0] {
+            P0Violation::Outward {
+                sysid,
+                t_steps,
+                from,
+                to,
+            } => {
+                assert_eq!((sysid, from, to), (7, c(1, 0), c(2, 0)));
+                assert!((t_steps - 0.5).abs() < 1e-12);
+            }
+            ref other => panic!("{other:?}"),
+        }
+        // A sideways move between two cells of the same level is outward too
+        // (the distance does not drop), and leaving the terminal cell is.
+        let side = line(
+            1,
+            &[(0.0, [1.0, 1.0]), (1.0, [-1.0, 1.0]), (2.0, [0.0, 0.0])],
+        );
+        let r = grid_alone(&[side], PARAMS);
+        assert!(
+            r.violations
+                .iter()
+                .any(|v| matches!(v, P0Violation::Outward { from, to, .. } if *from == c(0, 1) && *to == c(-1, 1))),
+            "{:?}",
+            r.violations
+        );
+        let leave = line(
+            1,
+            &[(0.0, [0.0, 0.0]), (1.0, [1.0, 0.0]), (2.0, [0.0, 0.0])],
+        );
+        assert!(!grid_alone(&[leave], PARAMS).ok());
+    }
+
+    #[test]
+    fn grid_alone_requires_the_track_to_end_docked() {
+        let t = follow(3, &[c(0, -3), c(0, -2), c(0, -1)], 2);
+        let r = grid_alone(&[t], PARAMS);
+        assert_eq!(
+            r.violations,
+            vec![P0Violation::NotDocked {
+                sysid: 3,
+                t_steps: 2.0,
+                actual: c(0, -1),
+            }]
+        );
+    }
+
+    #[test]
+    fn separation_uses_the_common_clock_when_given() {
+        // On their own clocks both cross (5.5, 5) at t = 0.5; on the common
+        // clock vehicle 2's clock is half a step ahead, so it passed that
+        // point while vehicle 1 was still at (5, 4): they never meet.
+        let a = line(1, &[(0.0, [5.0, 4.0]), (1.0, [6.0, 6.0])]);
+        let b = line(2, &[(0.0, [6.0, 4.0]), (1.0, [5.0, 6.0])]);
+        let b_common = line(2, &[(-0.5, [6.0, 4.0]), (0.5, [5.0, 6.0])]);
+        let own = [a.clone(), b];
+        let sep = |r: &P0Report| {
+            r.violations
+                .iter()
+                .filter(|v| matches!(v, P0Violation::Separation { .. }))
+                .count()
+        };
+        assert_eq!(sep(&p0(&own, None, PARAMS)), 1);
+        let r = p0_clocks(&own, Some(&[a, b_common]), None, PARAMS);
+        assert_eq!(sep(&r), 0, "{:?}", r.violations);
+        assert!(r.min_separation.unwrap().distance_cells > PARAMS.rho_cells);
+    }
 }
