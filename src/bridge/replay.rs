@@ -44,7 +44,7 @@ use crate::hierarchy::grid::{TERMINAL, z_enu};
 use crate::link::Msg;
 use crate::link::endpoint::{self, EndpointSpec};
 use crate::link::fleet::Fleet;
-use crate::link::tlog::{SkipReason, TlogError, TlogEvent, TlogReader};
+use crate::link::tlog::{SkipReason, TlogError, TlogEvent, TlogReader, plausible_timestamp};
 use crate::report::level1::StartState;
 
 /// What replay cannot do with a log.
@@ -239,6 +239,9 @@ pub struct Recording {
     pub records: u64,
     pub vehicles: Vec<VehicleLog>,
     pub skipped: Vec<Skipped>,
+    /// Offsets of records whose timestamp jumped implausibly (damaged); each
+    /// was given its predecessor's time.
+    pub bad_timestamps: Vec<u64>,
     /// Systems heard that are not vehicles (ground stations, the bridge).
     pub not_vehicles: BTreeSet<u8>,
     /// GLOBAL_POSITION_INT samples without a fix (lat = lon = 0), dropped.
@@ -257,6 +260,8 @@ impl Recording {
         let mut reader = TlogReader::new(src);
         let mut fleet = Fleet::new(own_system_id, Duration::MAX);
         let mut first_us = None;
+        let mut prev_us = None;
+        let mut bad_timestamps = Vec::new();
         let mut last_us = 0;
         let mut raw: BTreeMap<u8, Vec<Sample>> = BTreeMap::new();
         let mut heard = BTreeSet::new();
@@ -278,14 +283,21 @@ impl Recording {
                 }
                 TlogEvent::Record(r) => r,
             };
-            let t0 = *first_us.get_or_insert(rec.timestamp_us);
-            last_us = last_us.max(rec.timestamp_us);
+            let ts_us = if plausible_timestamp(prev_us, rec.timestamp_us) {
+                rec.timestamp_us
+            } else {
+                bad_timestamps.push(rec.offset);
+                prev_us.unwrap_or(rec.timestamp_us)
+            };
+            prev_us = Some(ts_us);
+            let t0 = *first_us.get_or_insert(ts_us);
+            last_us = last_us.max(ts_us);
             let Ok(msg) = &rec.message else { continue };
             let Ok(sys) = u8::try_from(rec.header.system_id) else {
                 continue;
             };
             heard.insert(sys);
-            let recv_s = rec.timestamp_us.saturating_sub(t0) as f64 * 1e-6;
+            let recv_s = ts_us.saturating_sub(t0) as f64 * 1e-6;
             let now = Duration::from_secs_f64(recv_s);
             if !fleet.update(&rec.header, msg, now) {
                 continue;
@@ -321,6 +333,7 @@ impl Recording {
             records: reader.stats().records,
             vehicles,
             skipped,
+            bad_timestamps,
             not_vehicles,
             unfixed,
         })
@@ -574,6 +587,7 @@ pub async fn play(
     let mut stats = PlayStats::default();
     let start = tokio::time::Instant::now();
     let mut first_us = None;
+    let mut prev_us = None;
     let mut last_report = start;
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -600,9 +614,16 @@ pub async fn play(
             }
             TlogEvent::Record(r) => r,
         };
-        let t0 = *first_us.get_or_insert(rec.timestamp_us);
+        // A damaged timestamp is sent at its predecessor's time.
+        let ts_us = if plausible_timestamp(prev_us, rec.timestamp_us) {
+            rec.timestamp_us
+        } else {
+            prev_us.unwrap_or(rec.timestamp_us)
+        };
+        prev_us = Some(ts_us);
+        let t0 = *first_us.get_or_insert(ts_us);
         // A timestamp before the first (a clock step back) is sent at once.
-        let due_s = rec.timestamp_us.saturating_sub(t0) as f64 * 1e-6 / rate;
+        let due_s = ts_us.saturating_sub(t0) as f64 * 1e-6 / rate;
         let due = start + Duration::from_secs_f64(due_s);
         tokio::select! {
             _ = tokio::time::sleep_until(due) => {}
@@ -625,7 +646,7 @@ pub async fn play(
             eprintln!(
                 "replay: {} frames sent, log time {:.1} s",
                 stats.frames,
-                rec.timestamp_us.saturating_sub(t0) as f64 * 1e-6
+                ts_us.saturating_sub(t0) as f64 * 1e-6
             );
         }
     }

@@ -125,6 +125,12 @@ fn open(log: &Path, terminal: [f64; 3], own_system_id: u8) -> anyhow::Result<Rec
     for s in &rec.skipped {
         eprintln!("warning: {}: skipped {s}", log.display());
     }
+    for offset in &rec.bad_timestamps {
+        eprintln!(
+            "warning: {}: record at byte {offset} has a damaged timestamp; its predecessor's is used",
+            log.display()
+        );
+    }
     Ok(rec)
 }
 

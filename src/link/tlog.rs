@@ -41,6 +41,18 @@ impl Coded for TlogError {
     }
 }
 
+/// The largest jump between consecutive record timestamps taken as real: a
+/// record found by resynchronising after corrupt bytes can have a CRC-valid
+/// frame behind damaged timestamp bytes, and one such timestamp must not
+/// stretch the log to centuries (or stall a playback).
+pub const MAX_TIMESTAMP_JUMP_US: u64 = 3_600_000_000;
+
+/// Whether `ts_us` is a believable successor of the previous record's
+/// timestamp `prev_us` (within [`MAX_TIMESTAMP_JUMP_US`] either way).
+pub fn plausible_timestamp(prev_us: Option<u64>, ts_us: u64) -> bool {
+    prev_us.is_none_or(|p| p.abs_diff(ts_us) <= MAX_TIMESTAMP_JUMP_US)
+}
+
 /// Microseconds since the Unix epoch now (the tlog time base).
 pub fn now_us() -> u64 {
     std::time::SystemTime::now()

@@ -1,0 +1,196 @@
+//! `mavdock replay` without a flight: `--to` re-sends a tlog's frames byte
+//! for byte, in order, with their timing scaled by `--rate`, to a UDP socket
+//! on loopback, skipping (and saying so) a damaged region; corrupt,
+//! unreadable and vehicle-less logs are bad input (exit 2), never a panic.
+
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use mavdock::link::Msg;
+use mavdock::link::frame::encode_with_header;
+use mavdock::link::tlog::TlogWriter;
+use mavlink::dialects::ardupilotmega::*;
+use mavlink::{MavHeader, MavlinkVersion};
+
+fn mavdock() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mavdock"))
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn tmp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("mavdock-replay-cli-{}-{name}", std::process::id()))
+}
+
+fn heartbeat(mavtype: MavType) -> Msg {
+    Msg::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_STANDBY,
+        mavlink_version: 3,
+    })
+}
+
+fn position(i: u32) -> Msg {
+    Msg::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+        time_boot_ms: 1000 + 20 * i,
+        lat: 473_977_000 + i as i32 * 10,
+        lon: 85_456_000,
+        alt: 500_000,
+        relative_alt: 10_000,
+        vx: 50,
+        vy: 0,
+        vz: 0,
+        hdg: 0,
+    })
+}
+
+/// `n` frames 20 ms apart from three systems, MAVLink 1 and 2, with 7
+/// garbage bytes after frame `garbage_after`; returns the frames.
+fn small_log(path: &Path, n: u32, garbage_after: Option<u32>) -> Vec<Vec<u8>> {
+    let mut file = Vec::new();
+    let mut frames = Vec::new();
+    for i in 0..n {
+        let header = MavHeader {
+            system_id: 1 + i % 3,
+            component_id: 1,
+            sequence: i as u8,
+        };
+        let version = if i % 5 == 0 {
+            MavlinkVersion::V1
+        } else {
+            MavlinkVersion::V2
+        };
+        let msg = if i % 4 == 0 {
+            heartbeat(MavType::MAV_TYPE_QUADROTOR)
+        } else {
+            position(i)
+        };
+        let frame = encode_with_header(header, version, &msg);
+        let mut w = TlogWriter::new(Vec::new());
+        w.write_frame(1_700_000_000_000_000 + u64::from(i) * 20_000, &frame)
+            .unwrap();
+        file.extend(w.into_inner().unwrap());
+        if garbage_after == Some(i) {
+            file.extend_from_slice(&[0xFE, 0x00, 0x13, 0xFD, 0x42, 0x42, 0x42]);
+        }
+        frames.push(frame);
+    }
+    std::fs::write(path, file).unwrap();
+    frames
+}
+
+#[test]
+fn to_resends_every_frame_byte_for_byte_in_order_with_scaled_timing() {
+    let log = tmp("small.tlog");
+    // 60 frames over 1.18 s of log time.
+    let frames = small_log(&log, 60, Some(29));
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(10)))
+        .unwrap();
+    let port = sock.local_addr().unwrap().port();
+    let rate = 4.0;
+    let child = mavdock()
+        .arg("replay")
+        .arg(&log)
+        .args(["--to", &format!("udpout:127.0.0.1:{port}"), "--rate"])
+        .arg(rate.to_string())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut got = Vec::new();
+    let mut first = None;
+    let mut buf = [0u8; 600];
+    while got.len() < frames.len() {
+        let n = sock.recv(&mut buf).expect("a frame within 10 s");
+        first.get_or_insert_with(Instant::now);
+        got.push(buf[..n].to_vec());
+    }
+    let span = first.unwrap().elapsed();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
+    assert_eq!(got, frames, "every frame, byte for byte, in order");
+    // 1.18 s of log at 4x: at least 0.295 s between the first and the last.
+    let min = Duration::from_secs_f64(1.18 / rate * 0.95);
+    assert!(span >= min, "played in {span:?}, expected >= {min:?}");
+    let t = text(&out);
+    assert!(t.contains("sent 60 frames"), "{t}");
+    assert!(t.contains("warning:") && t.contains("skipped bytes"), "{t}");
+    let _ = std::fs::remove_file(&log);
+}
+
+#[test]
+fn corrupt_unreadable_and_vehicle_less_logs_are_bad_input() {
+    // Seeded garbage with frame markers sprinkled in.
+    let junk = tmp("junk.tlog");
+    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+    let bytes: Vec<u8> = (0..20_000)
+        .map(|i| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            if i % 97 == 0 { 0xFD } else { x as u8 }
+        })
+        .collect();
+    std::fs::write(&junk, bytes).unwrap();
+    let missing = tmp("does-not-exist.tlog");
+    // Only a ground station talks in this one.
+    let gcs = tmp("gcs.tlog");
+    {
+        let mut w = TlogWriter::create(&gcs).unwrap();
+        for i in 0..10u64 {
+            let h = MavHeader {
+                system_id: 255,
+                component_id: 190,
+                sequence: i as u8,
+            };
+            w.write_message(
+                i * 1000,
+                h,
+                MavlinkVersion::V2,
+                &heartbeat(MavType::MAV_TYPE_GCS),
+            )
+            .unwrap();
+        }
+        w.flush().unwrap();
+    }
+    for (log, says) in [
+        (&junk, "no valid MAVLink record"),
+        (&missing, "cannot open"),
+        (&gcs, "no vehicle"),
+    ] {
+        for args in [&["--verify"][..], &[][..]] {
+            let o = mavdock()
+                .arg("replay")
+                .arg(log)
+                .args(args)
+                .output()
+                .unwrap();
+            let t = text(&o);
+            assert_eq!(o.status.code(), Some(2), "{log:?} {args:?}: {t}");
+            assert!(t.contains(says), "{log:?}: {t}");
+            assert!(!t.contains("panicked"), "{t}");
+        }
+    }
+    let o = mavdock()
+        .arg("replay")
+        .arg(&gcs)
+        .args(["--to", "udpout:127.0.0.1:9", "--rate", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    for p in [&junk, &gcs] {
+        let _ = std::fs::remove_file(p);
+    }
+}
