@@ -23,8 +23,9 @@
 //! report's per-vehicle start) lives. Between samples positions are linear,
 //! as P0 interpolates them.
 //!
-//! Which systems are vehicles is [`crate::link::fleet::Fleet`]'s rule (an
-//! autopilot HEARTBEAT that is not a GCS, not the bridge's own system id).
+//! Which systems are vehicles is [`crate::link::fleet::Fleet`]'s rule, as
+//! live: an autopilot HEARTBEAT of a vehicle MAV_TYPE (not a GCS, tracker,
+//! gimbal, camera, ...), from a system id that is not the bridge's own.
 //!
 //! Depends on config, geo, hierarchy, link (tlog, fleet, endpoint) and tokio
 //! for [`play`] only.
@@ -764,8 +765,8 @@ mod tests {
     /// Vehicle 1 boots at log time -10 s and runs at real time; vehicle 2
     /// boots at log time +1 s and its clock runs twice as fast as the log's.
     /// Both fly east at 2 m/s (log time) from x = 0 and x = 100. A ground
-    /// station (255, and a GCS-type 200) also sends positions; vehicle 1's
-    /// first samples have no fix.
+    /// station (255, and a GCS-type 200) and an antenna tracker (201) also
+    /// send positions; vehicle 1's first samples have no fix.
     fn synthetic() -> (Vec<u8>, LocalFrame) {
         let frame = LocalFrame::new(ORIGIN).unwrap();
         let mut w = TlogWriter::new(Vec::new());
@@ -775,6 +776,7 @@ mod tests {
         };
         put(0.0, 255, &hb(MavType::MAV_TYPE_GCS));
         put(0.0, 200, &hb(MavType::MAV_TYPE_GCS));
+        put(0.0, 201, &hb(MavType::MAV_TYPE_ANTENNA_TRACKER));
         put(0.01, 1, &hb(MavType::MAV_TYPE_QUADROTOR));
         put(0.02, 2, &hb(MavType::MAV_TYPE_QUADROTOR));
         for k in 0..=40 {
@@ -804,6 +806,7 @@ mod tests {
             }
             put(t + 0.005, 200, &gpi(&frame, 0, [1.0, 1.0], [0.0, 0.0]));
             put(t + 0.006, 255, &gpi(&frame, 0, [1.0, 1.0], [0.0, 0.0]));
+            put(t + 0.007, 201, &gpi(&frame, 0, [2.0, 1.0], [0.0, 0.0]));
         }
         (w.into_inner().unwrap(), frame)
     }
@@ -814,7 +817,7 @@ mod tests {
         let rec = Recording::read(&bytes[..], &frame, 255).unwrap();
         let ids: Vec<u8> = rec.vehicles.iter().map(|v| v.sysid).collect();
         assert_eq!(ids, vec![1, 2]);
-        assert_eq!(rec.not_vehicles, BTreeSet::from([200, 255]));
+        assert_eq!(rec.not_vehicles, BTreeSet::from([200, 201, 255]));
         assert_eq!(rec.unfixed, 4);
         assert_eq!(rec.vehicles[0].samples.len(), 37);
         assert!(rec.skipped.is_empty());

@@ -289,10 +289,24 @@ pub fn audit_tlog(
             c.sysids[1],
         );
     }
-    for (sysid, d) in &report.docked_step {
+    if planned.is_some() {
+        for (sysid, d) in &report.docked_step {
+            println!(
+                "vehicle {sysid}: docked at step {}",
+                d.map_or("-".into(), |d| d.to_string())
+            );
+        }
+    } else {
+        // No plan, no step 0: only whether each track ends docked.
+        let undocked = report
+            .violations
+            .iter()
+            .filter(|v| matches!(v, crate::hierarchy::flight::P0Violation::NotDocked { .. }))
+            .count();
         println!(
-            "vehicle {sysid}: docked at step {}",
-            d.map_or("-".into(), |d| d.to_string())
+            "{} of {} vehicles end in the terminal cell",
+            rec.vehicles.len() - undocked,
+            rec.vehicles.len()
         );
     }
     println!("P0 {}", if report.ok() { "holds" } else { "FAILS" });

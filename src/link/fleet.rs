@@ -97,6 +97,35 @@ pub struct VehicleView {
     pub lost: bool,
 }
 
+/// Whether a HEARTBEAT's MAV_TYPE is something that moves on its own (not a
+/// ground station, a tracker, a peripheral or a component).
+pub fn is_vehicle_type(t: MavType) -> bool {
+    use MavType::*;
+    !matches!(
+        t,
+        MAV_TYPE_GCS
+            | MAV_TYPE_ANTENNA_TRACKER
+            | MAV_TYPE_ONBOARD_CONTROLLER
+            | MAV_TYPE_GIMBAL
+            | MAV_TYPE_ADSB
+            | MAV_TYPE_CAMERA
+            | MAV_TYPE_CHARGING_STATION
+            | MAV_TYPE_FLARM
+            | MAV_TYPE_SERVO
+            | MAV_TYPE_ODID
+            | MAV_TYPE_BATTERY
+            | MAV_TYPE_PARACHUTE
+            | MAV_TYPE_LOG
+            | MAV_TYPE_OSD
+            | MAV_TYPE_IMU
+            | MAV_TYPE_GPS
+            | MAV_TYPE_WINCH
+            | MAV_TYPE_ILLUMINATOR
+            | MAV_TYPE_GRIPPER
+            | MAV_TYPE_RADIO
+    )
+}
+
 /// All vehicles heard, by system id.
 #[derive(Debug, Clone)]
 pub struct Fleet {
@@ -124,11 +153,10 @@ impl Fleet {
             return false;
         }
         if let Msg::HEARTBEAT(hb) = msg {
-            // Other ground stations and non-autopilot components do not
-            // make a vehicle.
-            if hb.mavtype == MavType::MAV_TYPE_GCS
-                || hb.autopilot == MavAutopilot::MAV_AUTOPILOT_INVALID
-            {
+            // Other ground stations, peripherals (a gimbal, a camera on the
+            // vehicle's system id) and non-autopilot components do not make
+            // a vehicle, nor take over its autopilot's entry.
+            if !is_vehicle_type(hb.mavtype) || hb.autopilot == MavAutopilot::MAV_AUTOPILOT_INVALID {
                 return false;
             }
         }
@@ -321,7 +349,22 @@ mod tests {
         let mut f = Fleet::new(255, s(3.0));
         f.update(&hdr(255), &hb(MavType::MAV_TYPE_QUADROTOR, false), s(0.0));
         f.update(&hdr(200), &hb(MavType::MAV_TYPE_GCS, false), s(0.0));
+        f.update(
+            &hdr(201),
+            &hb(MavType::MAV_TYPE_ANTENNA_TRACKER, false),
+            s(0.0),
+        );
         assert!(f.is_empty());
+        // A gimbal on a vehicle's system id leaves the autopilot's entry.
+        f.update(&hdr(1), &hb(MavType::MAV_TYPE_QUADROTOR, false), s(0.0));
+        let gimbal = MavHeader {
+            component_id: 154,
+            ..hdr(1)
+        };
+        assert!(!f.update(&gimbal, &hb(MavType::MAV_TYPE_GIMBAL, false), s(0.1)));
+        let v = f.get(1).unwrap();
+        assert_eq!(v.component_id, 1);
+        assert_eq!(v.heartbeat.unwrap().mavtype, MavType::MAV_TYPE_QUADROTOR);
     }
 
     #[test]
