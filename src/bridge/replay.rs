@@ -102,6 +102,9 @@ pub struct ClockFit {
     pub offset_s: f64,
     /// Log seconds per vehicle second (0.1 for a SITL at 10× speed-up).
     pub rate: f64,
+    /// RMS of the receive times about the line, log seconds: the link's
+    /// jitter, or a clock that did not run at one rate.
+    pub rms_residual_s: f64,
 }
 
 impl ClockFit {
@@ -113,6 +116,7 @@ impl ClockFit {
             return ClockFit {
                 offset_s: 0.0,
                 rate: 1.0,
+                rms_residual_s: 0.0,
             };
         }
         let mb = samples.iter().map(|s| s.boot_s).sum::<f64>() / n;
@@ -127,9 +131,15 @@ impl ClockFit {
         } else {
             1.0
         };
+        let offset_s = mr - rate * mb;
+        let ss: f64 = samples
+            .iter()
+            .map(|s| (s.recv_s - offset_s - rate * s.boot_s).powi(2))
+            .sum();
         ClockFit {
-            offset_s: mr - rate * mb,
+            offset_s,
             rate,
+            rms_residual_s: (ss / n).sqrt(),
         }
     }
 
@@ -831,6 +841,8 @@ mod tests {
         // Vehicle clock -> log: 1 s boot = 1 s log for 1, 0.5 s for 2.
         assert!((v1.clock.rate - 1.0).abs() < 1e-3, "{:?}", v1.clock);
         assert!((v2.clock.rate - 0.5).abs() < 1e-3, "{:?}", v2.clock);
+        // Receive times sit 3-4 ms after the vehicle's clock, steadily.
+        assert!(v1.clock.rms_residual_s < 1e-3, "{:?}", v1.clock);
         assert!((v1.clock.to_log(10.0) - 0.003).abs() < 2e-3);
         assert!((v2.clock.to_log(0.0) - 1.004).abs() < 2e-3);
         // Vehicle 1's first fix is at 1 s, vehicle 2's at 1 s too.

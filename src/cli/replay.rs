@@ -266,10 +266,11 @@ pub fn audit_tlog(
     );
     for v in &rec.vehicles {
         println!(
-            "  vehicle {}: {} samples, clock rate {:.4} log s per vehicle s{}",
+            "  vehicle {}: {} samples, clock rate {:.4} log s per vehicle s (rms residual {:.1} ms){}",
             v.sysid,
             v.samples.len(),
             v.clock.rate,
+            v.clock.rms_residual_s * 1e3,
             if v.dropped > 0 {
                 format!(", {} repeated or out-of-order samples dropped", v.dropped)
             } else {
