@@ -39,13 +39,13 @@ use crate::exit::{self, Coded};
 use crate::geo::LocalFrame;
 use crate::hierarchy::discrete::{DiscretePlan, Vehicle};
 use crate::hierarchy::flight::{
-    P0Params, P0Report, P0Violation, Track, TrackPoint, grid_alone, p0_clocks,
+    P0Params, P0Report, P0Violation, Track, TrackPoint, grid_alone, lerp, p0_clocks,
 };
 use crate::hierarchy::grid::{TERMINAL, z_enu};
 use crate::link::Msg;
 use crate::link::endpoint::{self, EndpointSpec};
 use crate::link::fleet::Fleet;
-use crate::link::tlog::{SkipReason, TlogError, TlogEvent, TlogReader, plausible_timestamp};
+use crate::link::tlog::{SkipReason, TimeBase, TlogError, TlogEvent, TlogReader};
 use crate::report::level1::StartState;
 
 /// What replay cannot do with a log.
@@ -200,10 +200,6 @@ impl VehicleLog {
     }
 }
 
-fn lerp(a: [f64; 2], b: [f64; 2], f: f64) -> [f64; 2] {
-    [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f]
-}
-
 /// A vehicle's state at one moment of the log.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleState {
@@ -271,7 +267,7 @@ impl Recording {
         let mut reader = TlogReader::new(src);
         let mut fleet = Fleet::new(own_system_id, Duration::MAX);
         let mut first_us = None;
-        let mut prev_us = None;
+        let mut time = TimeBase::default();
         let mut bad_timestamps = Vec::new();
         let mut last_us = 0;
         let mut raw: BTreeMap<u8, Vec<Sample>> = BTreeMap::new();
@@ -294,13 +290,10 @@ impl Recording {
                 }
                 TlogEvent::Record(r) => r,
             };
-            let ts_us = if plausible_timestamp(prev_us, rec.timestamp_us) {
-                rec.timestamp_us
-            } else {
+            let (ts_us, damaged) = time.next(rec.timestamp_us);
+            if damaged {
                 bad_timestamps.push(rec.offset);
-                prev_us.unwrap_or(rec.timestamp_us)
-            };
-            prev_us = Some(ts_us);
+            }
             let t0 = *first_us.get_or_insert(ts_us);
             last_us = last_us.max(ts_us);
             let Ok(msg) = &rec.message else { continue };
@@ -598,7 +591,7 @@ pub async fn play(
     let mut stats = PlayStats::default();
     let start = tokio::time::Instant::now();
     let mut first_us = None;
-    let mut prev_us = None;
+    let mut time = TimeBase::default();
     let mut last_report = start;
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -626,12 +619,7 @@ pub async fn play(
             TlogEvent::Record(r) => r,
         };
         // A damaged timestamp is sent at its predecessor's time.
-        let ts_us = if plausible_timestamp(prev_us, rec.timestamp_us) {
-            rec.timestamp_us
-        } else {
-            prev_us.unwrap_or(rec.timestamp_us)
-        };
-        prev_us = Some(ts_us);
+        let (ts_us, _) = time.next(rec.timestamp_us);
         let t0 = *first_us.get_or_insert(ts_us);
         // A timestamp before the first (a clock step back) is sent at once.
         let due_s = ts_us.saturating_sub(t0) as f64 * 1e-6 / rate;

@@ -241,7 +241,8 @@ impl Track {
     }
 }
 
-fn lerp(a: [f64; 2], b: [f64; 2], s: f64) -> [f64; 2] {
+/// The point a fraction `s` of the way from `a` to `b`.
+pub fn lerp(a: [f64; 2], b: [f64; 2], s: f64) -> [f64; 2] {
     [a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s]
 }
 

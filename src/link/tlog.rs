@@ -47,10 +47,29 @@ impl Coded for TlogError {
 /// stretch the log to centuries (or stall a playback).
 pub const MAX_TIMESTAMP_JUMP_US: u64 = 3_600_000_000;
 
-/// Whether `ts_us` is a believable successor of the previous record's
-/// timestamp `prev_us` (within [`MAX_TIMESTAMP_JUMP_US`] either way).
-pub fn plausible_timestamp(prev_us: Option<u64>, ts_us: u64) -> bool {
-    prev_us.is_none_or(|p| p.abs_diff(ts_us) <= MAX_TIMESTAMP_JUMP_US)
+/// A log's time base, guarded against damaged timestamps: each record's
+/// timestamp, or its predecessor's when it jumps more than
+/// [`MAX_TIMESTAMP_JUMP_US`] either way (the first record is taken as is).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TimeBase {
+    prev_us: Option<u64>,
+}
+
+impl TimeBase {
+    /// The time to use for a record stamped `ts_us`, and whether the stamp
+    /// was damaged.
+    pub fn next(&mut self, ts_us: u64) -> (u64, bool) {
+        let damaged = self
+            .prev_us
+            .is_some_and(|p| p.abs_diff(ts_us) > MAX_TIMESTAMP_JUMP_US);
+        let t = if damaged {
+            self.prev_us.unwrap_or(ts_us)
+        } else {
+            ts_us
+        };
+        self.prev_us = Some(t);
+        (t, damaged)
+    }
 }
 
 /// Microseconds since the Unix epoch now (the tlog time base).
@@ -547,6 +566,17 @@ mod tests {
         assert_eq!(n, 30);
         // Whole records: the frames and timestamps tile the file.
         assert_eq!(covered, bytes.len());
+    }
+
+    #[test]
+    fn a_damaged_timestamp_takes_its_predecessors_time() {
+        let mut tb = TimeBase::default();
+        let t = 1_700_000_000_000_000;
+        assert_eq!(tb.next(t), (t, false));
+        assert_eq!(tb.next(t + 20_000), (t + 20_000, false));
+        assert_eq!(tb.next(0xFDFD_FDA4_EE7E_4DEA), (t + 20_000, true));
+        assert_eq!(tb.next(t + 40_000), (t + 40_000, false));
+        assert_eq!(tb.next(t - 1), (t - 1, false), "a small step back is real");
     }
 
     #[test]
