@@ -270,3 +270,29 @@ cell = [1, 2]
     ]);
     assert_eq!(code, 3);
 }
+
+/// `mavdock plan | head -1`: the reader goes away early; mavdock must end
+/// quietly (SIGPIPE, as Unix tools do), not panic in `print!`.
+#[cfg(unix)]
+#[test]
+fn closed_stdout_ends_quietly_without_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mavdock"))
+        .args(["plan", "--scenario", "random-large", "--policy", "hold"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run mavdock");
+    // Close the read end before mavdock writes its plan.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().expect("wait");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "stderr: {stderr}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc::SIGPIPE),
+        "status {:?}",
+        out.status
+    );
+}
