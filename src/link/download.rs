@@ -243,24 +243,9 @@ impl Download {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::link::test_support::{GCS, MT, Step, VEH, play};
     use crate::link::transfer::to_wire;
     use mavlink::dialects::ardupilotmega::*;
-
-    const GCS: Ids = Ids::new(255, 190);
-    const VEH: Ids = Ids::new(1, 1);
-    const MT: MavMissionType = MavMissionType::MAV_MISSION_TYPE_MISSION;
-
-    fn ms(v: u64) -> Duration {
-        Duration::from_millis(v)
-    }
-
-    fn header(ids: Ids) -> MavHeader {
-        MavHeader {
-            system_id: u32::from(ids.system_id),
-            component_id: ids.component_id,
-            sequence: 0,
-        }
-    }
 
     fn wp(i: u16) -> MissionItem {
         MissionItem::waypoint(47.0 + f64::from(i) * 1e-4, 8.0, 20.0)
@@ -280,25 +265,7 @@ mod tests {
         Msg::MISSION_ITEM_INT(to_wire(&wp(seq), seq, GCS, MT).unwrap())
     }
 
-    fn names(out: &[Msg]) -> Vec<String> {
-        out.iter()
-            .map(|m| match m {
-                Msg::MISSION_REQUEST_LIST(_) => "LIST".to_string(),
-                Msg::MISSION_REQUEST_INT(r) => format!("REQ{}", r.seq),
-                Msg::MISSION_ACK(a) => format!("ACK{}", a.mavtype as u32),
-                other => format!("{other:?}"),
-            })
-            .collect()
-    }
-
-    enum Step {
-        Rx(u64, Msg),
-        RxFrom(u64, Ids, Msg),
-        Tick(u64),
-        Cancel,
-    }
-
-    fn run(script: Vec<Step>) -> (Vec<String>, Download) {
+    fn run(script: &[Step]) -> (Vec<String>, Download) {
         let settings = MissionTransferSettings {
             ack_timeout_s: 1.5,
             item_timeout_s: 0.25,
@@ -306,16 +273,7 @@ mod tests {
             upload_attempts: 1,
         };
         let mut d = Download::new(GCS, VEH, MT, settings);
-        let mut sent = names(&d.start(ms(0)));
-        for s in script {
-            let out = match s {
-                Step::Rx(t, m) => d.on_message(&header(VEH), &m, ms(t)),
-                Step::RxFrom(t, ids, m) => d.on_message(&header(ids), &m, ms(t)),
-                Step::Tick(t) => d.on_tick(ms(t)),
-                Step::Cancel => d.cancel(),
-            };
-            sent.extend(names(&out));
-        }
+        let sent = play(&mut d, script);
         (sent, d)
     }
 
@@ -416,7 +374,7 @@ mod tests {
             ),
         ];
         for (name, script, want_sent, want) in cases {
-            let (sent, d) = run(script);
+            let (sent, d) = run(&script);
             assert_eq!(sent, want_sent, "{name}");
             let got = match d.outcome() {
                 Some(Ok(items)) => format!("Ok({})", items.len()),
@@ -429,7 +387,7 @@ mod tests {
 
     #[test]
     fn items_come_back_in_order_and_equal() {
-        let (_, mut d) = run(vec![
+        let (_, mut d) = run(&[
             Step::Rx(1, count(3)),
             Step::Rx(2, item(0)),
             Step::Rx(3, item(1)),

@@ -16,6 +16,8 @@ pub mod frame;
 pub mod hub;
 pub mod settings;
 pub mod signing;
+#[cfg(test)]
+pub(crate) mod test_support;
 pub mod tlog;
 pub mod transfer;
 pub mod upload;

@@ -333,15 +333,8 @@ mod tests {
     //! Table-driven tests against a scripted vehicle with fake time, after
     //! MAVSDK's mavlink_mission_transfer_client tests.
     use super::*;
+    use crate::link::test_support::{GCS, MT, Step, VEH, header, ms, play};
     use mavlink::dialects::ardupilotmega::*;
-
-    const GCS: Ids = Ids::new(255, 190);
-    const VEH: Ids = Ids::new(1, 1);
-    const MT: MavMissionType = MavMissionType::MAV_MISSION_TYPE_MISSION;
-
-    fn ms(v: u64) -> Duration {
-        Duration::from_millis(v)
-    }
 
     fn items(n: usize) -> Vec<MissionItem> {
         (0..n)
@@ -355,14 +348,6 @@ mod tests {
             item_timeout_s: 0.25,
             retries: 5,
             upload_attempts: 1,
-        }
-    }
-
-    fn header(ids: Ids) -> MavHeader {
-        MavHeader {
-            system_id: u32::from(ids.system_id),
-            component_id: ids.component_id,
-            sequence: 0,
         }
     }
 
@@ -388,42 +373,11 @@ mod tests {
         ack(GCS, r, MT)
     }
 
-    /// One step of a script: what the vehicle does at a time.
-    #[derive(Clone)]
-    enum Step {
-        /// Vehicle message from VEH.
-        Rx(u64, Msg),
-        /// Message from another sender.
-        RxFrom(u64, Ids, Msg),
-        Tick(u64),
-        Cancel,
-    }
-
-    fn count_of(out: &[Msg]) -> Vec<String> {
-        out.iter()
-            .map(|m| match m {
-                Msg::MISSION_COUNT(c) => format!("COUNT{}", c.count),
-                Msg::MISSION_ITEM_INT(i) => format!("ITEM{}", i.seq),
-                Msg::MISSION_ACK(a) => format!("ACK{}", a.mavtype as u32),
-                other => format!("{other:?}"),
-            })
-            .collect()
-    }
-
     /// Runs a script, returning everything sent (as short names) and the
     /// upload.
     fn run(n: usize, script: &[Step]) -> (Vec<String>, Upload) {
         let mut up = Upload::new(GCS, VEH, &items(n), MT, settings()).unwrap();
-        let mut sent = count_of(&up.start(ms(0)));
-        for step in script {
-            let out = match step {
-                Step::Rx(t, m) => up.on_message(&header(VEH), m, ms(*t)),
-                Step::RxFrom(t, ids, m) => up.on_message(&header(*ids), m, ms(*t)),
-                Step::Tick(t) => up.on_tick(ms(*t)),
-                Step::Cancel => up.cancel(),
-            };
-            sent.extend(count_of(&out));
-        }
+        let sent = play(&mut up, script);
         (sent, up)
     }
 
