@@ -20,6 +20,86 @@ fn fleet_cfg(n: usize, speedup: f64) -> FleetConfig {
     c
 }
 
+/// Starts `cfg` and a ground station for its first vehicle.
+async fn connect(cfg: FleetConfig) -> (Fleet, Gcs) {
+    let fleet = Fleet::start(cfg).await.unwrap();
+    let g = Gcs::new(fleet.vehicles()[0].addr).await;
+    (fleet, g)
+}
+
+/// The next `n` GLOBAL_POSITION_INT that `keep` accepts.
+async fn positions(
+    g: &Gcs,
+    n: usize,
+    keep: impl Fn(&GLOBAL_POSITION_INT_DATA) -> bool,
+) -> Vec<GLOBAL_POSITION_INT_DATA> {
+    let mut out = Vec::new();
+    while out.len() < n {
+        let p = g
+            .expect(WAIT, |m| match m {
+                MavMessage::GLOBAL_POSITION_INT(p) if keep(p) => Some(p.clone()),
+                _ => None,
+            })
+            .await
+            .expect("GLOBAL_POSITION_INT");
+        out.push(p);
+    }
+    out
+}
+
+/// time_boot_ms of the next `n` GLOBAL_POSITION_INT.
+async fn position_times_ms(g: &Gcs, n: usize) -> Vec<u32> {
+    positions(g, n, |_| true)
+        .await
+        .iter()
+        .map(|p| p.time_boot_ms)
+        .collect()
+}
+
+/// The custom mode of the next HEARTBEAT.
+async fn heartbeat_mode(g: &Gcs) -> Option<u32> {
+    g.expect(WAIT, |m| match m {
+        MavMessage::HEARTBEAT(h) => Some(h.custom_mode),
+        _ => None,
+    })
+    .await
+}
+
+/// Asks for the mission list; the count the vehicle answers (home included).
+async fn mission_count(g: &mut Gcs) -> Option<u16> {
+    g.send(&MavMessage::MISSION_REQUEST_LIST(
+        MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+        },
+    ))
+    .await;
+    g.expect(WAIT, |m| match m {
+        MavMessage::MISSION_COUNT(c) => Some(c.count),
+        _ => None,
+    })
+    .await
+}
+
+/// The next MISSION_ITEM_REACHED within `wall`.
+async fn reached(g: &Gcs, wall: Duration) -> Option<u16> {
+    g.expect(wall, |m| match m {
+        MavMessage::MISSION_ITEM_REACHED(r) => Some(r.seq),
+        _ => None,
+    })
+    .await
+}
+
+async fn arm(g: &mut Gcs, on: bool) -> Option<MavResult> {
+    let p1 = if on { 1.0 } else { 0.0 };
+    g.command(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [p1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+    .await
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn vehicles_listen_on_distinct_loopback_ports_and_stream() {
     let fleet = Fleet::start(fleet_cfg(3, 20.0)).await.unwrap();
@@ -53,18 +133,12 @@ async fn vehicles_listen_on_distinct_loopback_ports_and_stream() {
     // After the fix (1 s sim) positions are real; at 10 Hz by default, in simulation time.
     let mut g = Gcs::new(vs[0].addr).await;
     g.heartbeat().await;
-    let mut times = Vec::new();
-    while times.len() < 12 {
-        let p = g
-            .expect(WAIT, |m| match m {
-                MavMessage::GLOBAL_POSITION_INT(p) if p.lat != 0 => Some(p.clone()),
-                _ => None,
-            })
-            .await
-            .expect("GLOBAL_POSITION_INT");
-        assert!((f64::from(p.lat) * 1e-7 - -35.363262).abs() < 1e-3);
-        times.push(p.time_boot_ms);
-    }
+    let ps = positions(&g, 12, |p| p.lat != 0).await;
+    assert!(
+        ps.iter()
+            .all(|p| (f64::from(p.lat) * 1e-7 - -35.363262).abs() < 1e-3)
+    );
+    let times: Vec<u32> = ps.iter().map(|p| p.time_boot_ms).collect();
     let gaps: Vec<u32> = times.windows(2).map(|w| w[1] - w[0]).collect();
     assert!(
         gaps.iter().all(|&d| d == 100),
@@ -77,37 +151,19 @@ async fn vehicles_listen_on_distinct_loopback_ports_and_stream() {
 async fn position_is_zero_before_the_gps_fix_and_arming_is_refused() {
     let mut cfg = fleet_cfg(1, 10.0);
     cfg.gps_fix_s = 1.5;
-    let fleet = Fleet::start(cfg).await.unwrap();
-    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    let (fleet, mut g) = connect(cfg).await;
     g.heartbeat().await;
-    let p = g
-        .expect(WAIT, |m| match m {
-            MavMessage::GLOBAL_POSITION_INT(p) => Some(p.clone()),
-            _ => None,
-        })
-        .await
-        .unwrap();
+    let p = &positions(&g, 1, |_| true).await[0];
     assert!(p.time_boot_ms < 1500);
     assert_eq!((p.lat, p.lon), (0, 0));
-    let r = g
-        .command(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        )
-        .await;
-    assert_eq!(r, Some(MavResult::MAV_RESULT_FAILED));
+    assert_eq!(arm(&mut g, true).await, Some(MavResult::MAV_RESULT_FAILED));
     fleet.wait_until(1.6).await;
-    let r = g
-        .command(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        )
-        .await;
-    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        arm(&mut g, true).await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     assert!(fleet.truth()[0].armed);
-    let r = g
-        .command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 7])
-        .await;
+    let r = arm(&mut g, false).await;
     assert_eq!(
         r,
         Some(MavResult::MAV_RESULT_ACCEPTED),
@@ -118,9 +174,8 @@ async fn position_is_zero_before_the_gps_fix_and_arming_is_refused() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn commands_are_acked_with_the_right_result() {
-    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
+    let (fleet, mut g) = connect(fleet_cfg(1, 20.0)).await;
     fleet.wait_until(1.1).await;
-    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
     use MavCmd::*;
     // Takeoff outside GUIDED, or disarmed, fails.
     assert_eq!(
@@ -139,13 +194,7 @@ async fn commands_are_acked_with_the_right_result() {
             .await,
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
-    let mode = g
-        .expect(WAIT, |m| match m {
-            MavMessage::HEARTBEAT(h) => Some(h.custom_mode),
-            _ => None,
-        })
-        .await;
-    assert_eq!(mode, Some(4));
+    assert_eq!(heartbeat_mode(&g).await, Some(4));
     // AUTO and MISSION_START without a mission fail.
     assert_eq!(
         g.command(MAV_CMD_MISSION_START, [0.0; 7]).await,
@@ -223,8 +272,7 @@ async fn commands_are_acked_with_the_right_result() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn message_interval_is_honoured_in_simulation_time() {
-    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
-    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    let (fleet, mut g) = connect(fleet_cfg(1, 20.0)).await;
     let r = g
         .command(
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -233,17 +281,7 @@ async fn message_interval_is_honoured_in_simulation_time() {
         .await;
     assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
     // The first sample comes at once; the cadence holds from then on.
-    let mut t = Vec::new();
-    while t.len() < 5 {
-        let ms = g
-            .expect(WAIT, |m| match m {
-                MavMessage::GLOBAL_POSITION_INT(p) => Some(p.time_boot_ms),
-                _ => None,
-            })
-            .await
-            .unwrap();
-        t.push(ms);
-    }
+    let t = position_times_ms(&g, 5).await;
     assert!(t[1..].windows(2).all(|w| w[1] - w[0] == 500), "{t:?}");
     // Disable (-1): no more GLOBAL_POSITION_INT.
     let r = g
@@ -269,17 +307,7 @@ async fn message_interval_is_honoured_in_simulation_time() {
         start_stop: 1,
     }))
     .await;
-    let mut t = Vec::new();
-    while t.len() < 4 {
-        let ms = g
-            .expect(WAIT, |m| match m {
-                MavMessage::GLOBAL_POSITION_INT(p) => Some(p.time_boot_ms),
-                _ => None,
-            })
-            .await
-            .unwrap();
-        t.push(ms);
-    }
+    let t = position_times_ms(&g, 4).await;
     assert!(t[1..].windows(2).all(|w| w[1] - w[0] == 500), "{t:?}");
     // Unknown message id is denied.
     let r = g
@@ -324,9 +352,8 @@ fn wp(seq: u16, lat: f64, lon: f64, alt: f32) -> MavMessage {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn mission_upload_download_and_clear() {
-    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
+    let (fleet, mut g) = connect(fleet_cfg(1, 20.0)).await;
     fleet.wait_until(1.1).await;
-    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
     let items = vec![
         wp(0, 0.0, 0.0, 0.0),
         item_int(
@@ -361,21 +388,7 @@ async fn mission_upload_download_and_clear() {
         .await;
     assert_eq!(text.as_deref(), Some("Flight plan received"));
     // Download.
-    g.send(&MavMessage::MISSION_REQUEST_LIST(
-        MISSION_REQUEST_LIST_DATA {
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-        },
-    ))
-    .await;
-    let n = g
-        .expect(WAIT, |m| match m {
-            MavMessage::MISSION_COUNT(c) => Some(c.count),
-            _ => None,
-        })
-        .await;
-    assert_eq!(n, Some(4));
+    assert_eq!(mission_count(&mut g).await, Some(4));
     let mut back = Vec::new();
     for seq in 0..4 {
         g.send(&request_int(seq)).await;
@@ -432,30 +445,14 @@ async fn mission_upload_download_and_clear() {
         g.expect(WAIT, mission_ack).await,
         Some(MavMissionResult::MAV_MISSION_ACCEPTED)
     );
-    g.send(&MavMessage::MISSION_REQUEST_LIST(
-        MISSION_REQUEST_LIST_DATA {
-            target_system: 1,
-            target_component: 1,
-            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
-        },
-    ))
-    .await;
-    let n = g
-        .expect(WAIT, |m| match m {
-            MavMessage::MISSION_COUNT(c) => Some(c.count),
-            _ => None,
-        })
-        .await;
-    assert_eq!(n, Some(1), "only home is left");
+    assert_eq!(mission_count(&mut g).await, Some(1), "only home is left");
     fleet.shutdown().await.unwrap();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn upload_retries_denies_and_flags_sequence_errors() {
-    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
-    let addr = fleet.vehicles()[0].addr;
-    let mut g = Gcs::new(addr).await;
-    let mut other = Gcs::with_id(addr, 254).await;
+    let (fleet, mut g) = connect(fleet_cfg(1, 20.0)).await;
+    let mut other = Gcs::with_id(g.to, 254).await;
     g.send(&count(2)).await;
     let first = g.expect(WAIT, mission_request).await;
     assert_eq!(first, Some(0));
@@ -507,8 +504,7 @@ async fn upload_retries_denies_and_flags_sequence_errors() {
 async fn legacy_firmware_requests_with_mission_request() {
     let mut cfg = fleet_cfg(1, 20.0);
     cfg.legacy_mission_request = true;
-    let fleet = Fleet::start(cfg).await.unwrap();
-    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    let (fleet, mut g) = connect(cfg).await;
     g.send(&count(1)).await;
     let r = g
         .expect(WAIT, |m| match m {
@@ -537,8 +533,7 @@ async fn mission_execution_reports_current_reached_and_complete() {
     v.start_alt_m = 10.0; // hovering, armed, LOITER
     cfg.vehicles.push(v);
     let f = mavdock_sitl::LocalFrame::new(cfg.origin);
-    let fleet = Fleet::start(cfg).await.unwrap();
-    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    let (fleet, mut g) = connect(cfg).await;
     let at = |e: f64, n: f64| f.to_geo([e, n, 0.0]);
     let (a, b, c) = (at(20.0, 0.0), at(20.0, 20.0), at(0.0, 20.0));
     let items = vec![
@@ -566,33 +561,23 @@ async fn mission_execution_reports_current_reached_and_complete() {
         g.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]).await,
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
-    let hb = g
-        .expect(WAIT, |m| match m {
-            MavMessage::HEARTBEAT(h) => Some(h.custom_mode),
-            _ => None,
-        })
-        .await;
-    assert_eq!(hb, Some(3), "MISSION_START switches to AUTO");
-    let reached = g
-        .expect(Duration::from_secs(5), |m| match m {
-            MavMessage::MISSION_ITEM_REACHED(r) => Some(r.seq),
-            _ => None,
-        })
-        .await;
-    assert_eq!(reached, Some(1));
+    assert_eq!(
+        heartbeat_mode(&g).await,
+        Some(3),
+        "MISSION_START switches to AUTO"
+    );
+    assert_eq!(reached(&g, Duration::from_secs(5)).await, Some(1));
     // A repeated MISSION_START (as after a lost ACK) is accepted and, as on
     // ArduCopter, does not restart the running mission: it goes on to item 2.
     assert_eq!(
         g.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]).await,
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
-    let next = g
-        .expect(Duration::from_secs(5), |m| match m {
-            MavMessage::MISSION_ITEM_REACHED(r) => Some(r.seq),
-            _ => None,
-        })
-        .await;
-    assert_eq!(next, Some(2), "not restarted from item 1");
+    assert_eq!(
+        reached(&g, Duration::from_secs(5)).await,
+        Some(2),
+        "not restarted from item 1"
+    );
     // Skip item 2.
     g.send(&MavMessage::MISSION_SET_CURRENT(MISSION_SET_CURRENT_DATA {
         seq: 3,
@@ -637,8 +622,7 @@ async fn mission_execution_reports_current_reached_and_complete() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_command_number_outside_the_dialect_is_acked_unsupported() {
     use mavlink::MessageData;
-    let fleet = Fleet::start(fleet_cfg(1, 20.0)).await.unwrap();
-    let g = Gcs::new(fleet.vehicles()[0].addr).await;
+    let (fleet, g) = connect(fleet_cfg(1, 20.0)).await;
     // COMMAND_LONG with command 31337, encoded by hand (the typed API cannot).
     let mut payload = vec![0u8; 28];
     payload.extend_from_slice(&31_337u16.to_le_bytes());
