@@ -4,6 +4,8 @@
 
 use std::path::Path;
 
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::exit::{self, Coded};
@@ -48,6 +50,32 @@ fn dense(spline: &Spline, per_step: usize) -> Vec<f64> {
         .collect()
 }
 
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A chart over time (steps, 0..`t_end` with a margin) with its mesh drawn.
+fn time_chart<'a, 'b>(
+    area: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    caption: &str,
+    t_end: f64,
+    y: std::ops::Range<f64>,
+    path: &Path,
+) -> Result<Chart<'a, 'b>, PlotError> {
+    let e = err(path);
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(40)
+        .build_cartesian_2d(-0.1..t_end + 0.1, y)
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_desc("t (steps)")
+        .draw()
+        .map_err(&e)?;
+    Ok(chart)
+}
+
 /// x(t) with the waypoints and their cell bounds ±(1/2 − ε), and ẋ(t).
 pub fn spline_1d_svg(
     path: &Path,
@@ -66,18 +94,7 @@ pub fn spline_1d_svg(
     let t_end = spline.end_time().max(1.0);
     let lo = waypoints.iter().copied().fold(f64::INFINITY, f64::min) - 0.6;
     let hi = waypoints.iter().copied().fold(f64::NEG_INFINITY, f64::max) + 0.6;
-    let mut chart = ChartBuilder::on(&top)
-        .caption("position x(t), cells", ("sans-serif", 18))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(40)
-        .build_cartesian_2d(-0.1..t_end + 0.1, lo..hi)
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .x_desc("t (steps)")
-        .draw()
-        .map_err(&e)?;
+    let mut chart = time_chart(&top, "position x(t), cells", t_end, lo..hi, path)?;
     chart
         .draw_series(
             waypoints
@@ -99,18 +116,13 @@ pub fn spline_1d_svg(
         .map_err(&e)?;
     let vmax = vs.iter().map(|p| p.1).fold(0.0, f64::max) + 0.2;
     let vmin = vs.iter().map(|p| p.1).fold(0.0, f64::min) - 0.2;
-    let mut chart = ChartBuilder::on(&bottom)
-        .caption("velocity dx/dt, cells/step", ("sans-serif", 18))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(40)
-        .build_cartesian_2d(-0.1..t_end + 0.1, vmin..vmax)
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .x_desc("t (steps)")
-        .draw()
-        .map_err(&e)?;
+    let mut chart = time_chart(
+        &bottom,
+        "velocity dx/dt, cells/step",
+        t_end,
+        vmin..vmax,
+        path,
+    )?;
     chart
         .draw_series(LineSeries::new(vs, PALETTE[1].stroke_width(2)))
         .map_err(&e)?;
