@@ -43,6 +43,10 @@ pub const SCENARIOS: &[(&str, &str)] = &[
         "random-large",
         include_str!("../config/scenarios/random-large.toml"),
     ),
+    (
+        "feasible-100",
+        include_str!("../config/scenarios/feasible-100.toml"),
+    ),
 ];
 
 /// A whole, validated configuration.
@@ -585,7 +589,7 @@ fn merge(base: &mut toml::Table, top: toml::Table) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hierarchy::discrete::fleets::random_fleet;
+    use crate::hierarchy::discrete::fleets::{assumption_fleet, random_fleet};
 
     const MIN: &str = r#"
 [terminal]
@@ -754,6 +758,17 @@ cell = [2, -1]
         // its header names the seed, count and radius.
         let c = Config::load(None, Some("random-large")).unwrap();
         let expect = random_fleet(2026, 200, 14);
+        assert_eq!(c.fleet().unwrap(), expect);
+    }
+
+    #[test]
+    fn feasible_100_scenario_is_the_seeded_fleet() {
+        // config/scenarios/feasible-100.toml was written from this generator
+        // (the header names seed, count and max level); 100 vehicles, so the
+        // generator's cap of two per level on average did not cut it.
+        let c = Config::load(None, Some("feasible-100")).unwrap();
+        let expect = assumption_fleet(2026, 100, 50);
+        assert_eq!(expect.len(), 100);
         assert_eq!(c.fleet().unwrap(), expect);
     }
 }

@@ -12,7 +12,7 @@ use std::time::Duration;
 use crate::config::Config;
 use crate::exit::{self, Coded};
 use crate::geo::LocalFrame;
-use crate::hierarchy::discrete::{self, DiscretePlan, Vehicle};
+use crate::hierarchy::discrete::{self, DiscretePlan, P2Report, Vehicle};
 use crate::hierarchy::grid::{self, TERMINAL};
 use crate::hierarchy::sample;
 use crate::hierarchy::spline::{FleetPlan, Problem, solve_fleet};
@@ -128,7 +128,87 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     }
     while rate_tasks.join_next().await.is_some() {}
 
-    let snap = snapshot(hub, &sysids, &frame, cfg)?;
+    let Uploaded {
+        snap,
+        plan,
+        p2,
+        problems,
+        level1,
+        jobs,
+    } = match plan_and_upload(cfg, hub, &sysids, &frame, opts).await? {
+        Planned::Stopped(outcome) => return Ok(*outcome),
+        Planned::Uploaded(up) => *up,
+    };
+    if cfg.mission.takeoff {
+        take_off(hub, &sysids_of(&jobs), &snap, cfg).await?;
+    }
+
+    // Subscribe before the start so the monitor sees every sample after it.
+    let inbound = hub.subscribe();
+    let starts = start_all(hub, &clocks, &sysids_of(&jobs)).await?;
+    let flight = monitor::monitor(
+        hub,
+        inbound,
+        cfg,
+        &frame,
+        &plan,
+        &level1,
+        &starts,
+        &clocks,
+        opts.progress,
+    )
+    .await;
+    let code = flight.exit_code();
+    let report = RunReport::new(
+        cfg,
+        &plan,
+        &p2,
+        Some(&(problems.clone(), level1.clone())),
+        Some(&flight),
+        None,
+    );
+    Ok(RunOutcome {
+        code,
+        report,
+        plan,
+        level1: Some((problems, level1)),
+        flight: Some(flight),
+    })
+}
+
+/// What [`plan_and_upload`] ends with.
+pub enum Planned {
+    /// Nothing uploaded: the fleet is blocked, a predicate failed or every
+    /// vehicle is docked already; the run's outcome says why.
+    Stopped(Box<RunOutcome>),
+    /// Every vehicle acknowledged its mission (MISSION_ACK accepted).
+    Uploaded(Box<Uploaded>),
+}
+
+/// The snapshot, the plan and the missions every vehicle accepted.
+#[derive(Debug, Clone)]
+pub struct Uploaded {
+    pub snap: Vec<Snapshot>,
+    pub plan: DiscretePlan,
+    pub p2: P2Report,
+    pub problems: Vec<Problem>,
+    pub level1: FleetPlan,
+    /// Per vehicle, the mission it accepted.
+    pub jobs: Vec<(u8, Mission)>,
+}
+
+/// From one snapshot of `sysids` to every mission acknowledged: Level 2 and
+/// P2, Level 1 and P1, the Level 0 missions (written to `opts.plan_dir` if
+/// set) and the concurrent upload. [`run`] flies what it returns; the bridge
+/// benchmark times it.
+pub async fn plan_and_upload(
+    cfg: &Config,
+    hub: &Hub,
+    sysids: &[u8],
+    frame: &LocalFrame,
+    opts: &RunOptions,
+) -> Result<Planned, BridgeError> {
+    let snap = snapshot(hub, sysids, frame, cfg)?;
     let fleet: Vec<Vehicle> = snap
         .iter()
         .map(|s| {
@@ -155,12 +235,14 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     if opts.progress {
         eprint!("{}", crate::cli::plan::render(&plan, &p2));
     }
-    let stop = |code: u8, level1: Option<(Vec<Problem>, FleetPlan)>, why: String| RunOutcome {
-        code,
-        report: RunReport::new(cfg, &plan, &p2, level1.as_ref(), None, Some(why)),
-        plan: plan.clone(),
-        level1,
-        flight: None,
+    let stop = |code: u8, level1: Option<(Vec<Problem>, FleetPlan)>, why: String| {
+        Planned::Stopped(Box::new(RunOutcome {
+            code,
+            report: RunReport::new(cfg, &plan, &p2, level1.as_ref(), None, Some(why)),
+            plan: plan.clone(),
+            level1,
+            flight: None,
+        }))
     };
     if !p2.violations.is_empty() {
         return Ok(stop(exit::UNSAFE, None, p2.verdict()));
@@ -239,7 +321,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         )?;
         jobs.push((
             path.sysid as u8,
-            mission_from_samples(&samples, &frame, policy),
+            mission_from_samples(&samples, frame, policy),
         ));
     }
     if let Some(dir) = &opts.plan_dir {
@@ -247,41 +329,14 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     }
 
     upload_all(hub, &jobs, cfg, opts.progress).await?;
-    if cfg.mission.takeoff {
-        take_off(hub, &sysids_of(&jobs), &snap, cfg).await?;
-    }
-
-    // Subscribe before the start so the monitor sees every sample after it.
-    let inbound = hub.subscribe();
-    let starts = start_all(hub, &clocks, &sysids_of(&jobs)).await?;
-    let flight = monitor::monitor(
-        hub,
-        inbound,
-        cfg,
-        &frame,
-        &plan,
-        &level1,
-        &starts,
-        &clocks,
-        opts.progress,
-    )
-    .await;
-    let code = flight.exit_code();
-    let report = RunReport::new(
-        cfg,
-        &plan,
-        &p2,
-        Some(&(problems.clone(), level1.clone())),
-        Some(&flight),
-        None,
-    );
-    Ok(RunOutcome {
-        code,
-        report,
+    Ok(Planned::Uploaded(Box::new(Uploaded {
+        snap,
         plan,
-        level1: Some((problems, level1)),
-        flight: Some(flight),
-    })
+        p2,
+        problems,
+        level1,
+        jobs,
+    })))
 }
 
 fn sysids_of(jobs: &[(u8, Mission)]) -> Vec<u8> {
