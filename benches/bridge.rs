@@ -153,8 +153,9 @@ fn upload_only(s: &Setup, jobs: &[Vec<(u8, Mission)>; 2]) {
         wait_vehicle_s: cfg.mission.wait_fleet_s,
         ..UploadOptions::default()
     };
+    // upload_fleet spawns its tasks: call it inside the runtime.
     let results =
-        s.rt.block_on(s.hub.upload_fleet(jobs.clone(), options).finish());
+        s.rt.block_on(async { s.hub.upload_fleet(jobs.clone(), options).finish().await });
     assert_eq!(results.len(), s.sysids.len());
     for (sysid, r) in results {
         r.unwrap_or_else(|e| panic!("upload to {sysid}: {e}"));
