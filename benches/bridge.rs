@@ -196,8 +196,9 @@ struct Mean {
 }
 
 impl Mean {
-    fn s(&self) -> f64 {
-        self.total.as_secs_f64() / self.iters.max(1) as f64
+    /// None if criterion's filter skipped it.
+    fn s(&self) -> Option<f64> {
+        (self.iters > 0).then(|| self.total.as_secs_f64() / self.iters as f64)
     }
 }
 
@@ -246,13 +247,12 @@ fn main() {
             g.finish();
         }
         check_stored(&s);
-        rows.push((
-            n,
-            items,
-            full.borrow().s(),
-            plan.borrow().s(),
-            upload.borrow().s(),
-        ));
+        // Ratios only from a complete set (a filter may skip some).
+        if let (Some(f), Some(p), Some(u)) =
+            (full.borrow().s(), plan.borrow().s(), upload.borrow().s())
+        {
+            rows.push((n, items, f, p, u));
+        }
         shutdown(s);
     }
     c.final_summary();
@@ -266,7 +266,7 @@ fn main() {
             plan + upload
         );
     }
-    if let [(_, _, t20, _, _), (_, _, t100, _, _)] = rows[..] {
+    if let [(20, _, t20, _, _), (100, _, t100, _, _)] = rows[..] {
         println!(
             "bridge, 100 vs 20 vehicles: {:.2}x; target 100 vehicles under 1 s: {}",
             t100 / t20,
