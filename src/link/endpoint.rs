@@ -279,7 +279,9 @@ pub async fn open(
                 .expect("literal address");
                 (any, Some(addr))
             };
-            let socket = Arc::new(UdpSocket::bind(bind).await.map_err(open_err)?);
+            let socket = UdpSocket::bind(bind).await.map_err(open_err)?;
+            enlarge_receive_buffer(&socket);
+            let socket = Arc::new(socket);
             let local_addr = socket.local_addr().ok();
             let rx_socket = socket.clone();
             tokio::spawn(async move {
@@ -432,9 +434,84 @@ mod serial {
     }
 }
 
+/// The receive buffer asked for on UDP endpoints.
+const UDP_RECEIVE_BUFFER_BYTES: i32 = 4 << 20;
+
+/// One `udpin` socket carries a whole fleet: 100 vehicles send ~3,500
+/// datagrams a second, and Linux's default receive buffer (208 KiB, counted
+/// in kernel bookkeeping of ~1 KiB per small datagram) holds well under a
+/// tenth of a second of that, so a moment of CPU contention drops telemetry
+/// and mission replies (seen in the bridge bench as `RcvbufErrors` and
+/// re-sent mission items). Ask for 4 MiB; the kernel caps the request at
+/// `net.core.rmem_max`, and a refusal only leaves the default in place.
+fn enlarge_receive_buffer(socket: &UdpSocket) {
+    #[cfg(unix)]
+    {
+        use std::os::fd::AsRawFd;
+        let bytes: libc::c_int = UDP_RECEIVE_BUFFER_BYTES;
+        // SAFETY: a valid open descriptor and a c_int option value of the
+        // size passed.
+        let rc = unsafe {
+            libc::setsockopt(
+                socket.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_RCVBUF,
+                (&bytes as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            )
+        };
+        if rc != 0 {
+            tracing::warn!(
+                "could not enlarge the UDP receive buffer: {}",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = socket;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The size the kernel reports for a socket's receive buffer.
+    fn receive_buffer_bytes(socket: &UdpSocket) -> i64 {
+        use std::os::fd::AsRawFd;
+        let mut bytes: libc::c_int = 0;
+        let mut len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+        // SAFETY: valid descriptor; out-pointers to a c_int and its length.
+        let rc = unsafe {
+            libc::getsockopt(
+                socket.as_raw_fd(),
+                libc::SOL_SOCKET,
+                libc::SO_RCVBUF,
+                (&mut bytes as *mut libc::c_int).cast(),
+                &mut len,
+            )
+        };
+        assert_eq!(rc, 0);
+        i64::from(bytes)
+    }
+
+    /// A fleet-wide udpin socket gets the large buffer, up to the kernel's
+    /// cap (Linux reports twice the granted size).
+    #[tokio::test]
+    async fn udp_endpoints_get_a_fleet_sized_receive_buffer() {
+        let plain = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let default = receive_buffer_bytes(&plain);
+        enlarge_receive_buffer(&plain);
+        let cap = std::fs::read_to_string("/proc/sys/net/core/rmem_max")
+            .ok()
+            .and_then(|s| s.trim().parse::<i64>().ok())
+            .unwrap_or(i64::from(UDP_RECEIVE_BUFFER_BYTES));
+        let want = cap.min(i64::from(UDP_RECEIVE_BUFFER_BYTES));
+        let got = receive_buffer_bytes(&plain);
+        assert!(
+            got >= want,
+            "receive buffer {got} B, want >= {want} B (default {default} B)"
+        );
+    }
 
     /// A pseudo-terminal stands in for a UART: the endpoint must put the
     /// line into raw mode at the requested baud rate and carry bytes both ways.
