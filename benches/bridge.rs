@@ -139,7 +139,9 @@ fn snapshot_to_acks(s: &Setup) {
 fn plan_only(s: &Setup) {
     let plan = discrete::plan(&s.cfg.fleet().unwrap(), s.cfg.plan.policy).unwrap();
     assert!(plan.unplanned.is_empty());
-    let (_, level1) = plan_level1(&s.cfg, &plan).unwrap().unwrap();
+    // Vehicles at rest in their cell centres, as `mavdock plan` assumes.
+    let at_rest = std::collections::HashMap::new();
+    let (_, level1) = plan_level1(&s.cfg, &plan, &at_rest).unwrap().unwrap();
     assert!(level1.p1.holds());
     std::hint::black_box(level1);
 }
