@@ -205,6 +205,13 @@ impl OneAxis {
     }
 
     fn via_solver(&self) -> Solution {
+        self.via(solve_with)
+    }
+
+    fn via(
+        &self,
+        f: fn(usize, &Problem, &Params, &Constraints) -> Result<Solution, SplineError>,
+    ) -> Solution {
         let problem = Problem {
             waypoints: self.xi.iter().map(|&x| [x, 0.0]).collect(),
             p0: [self.x0, 0.0],
@@ -215,7 +222,7 @@ impl OneAxis {
             epsilon: 0.5 - self.radius,
             end: self.end,
         };
-        solve(0, &problem, &params).expect("solvable")
+        f(0, &problem, &params, &Constraints::default()).expect("solvable")
     }
 }
 
@@ -231,12 +238,21 @@ fn paper(tau: f64, end: EndCondition) -> OneAxis {
 }
 
 fn assert_matches(case: &OneAxis, label: &str, tol: f64) -> (f64, f64, f64) {
-    let sol = case.via_solver();
+    assert_matches_via(case, label, tol, solve_with)
+}
+
+fn assert_matches_via(
+    case: &OneAxis,
+    label: &str,
+    tol: f64,
+    f: fn(usize, &Problem, &Params, &Constraints) -> Result<Solution, SplineError>,
+) -> (f64, f64, f64) {
+    let sol = case.via(f);
     let indep = case.minimise(case.start());
     let rel = (sol.objective - indep).abs() / indep.max(1e-12);
     eprintln!(
-        "{label}: solver {:.9} (one cubic per interval {:.9}, {} refinements, {:?}), independent {:.9}, rel diff {:.2e}",
-        sol.objective, sol.objective_one_cubic, sol.refinements, sol.refinement_status, indep, rel
+        "{label}: solver {:.9} ({:?}, one cubic per interval {:.9}, {} refinements, {:?}), independent {:.9}, rel diff {:.2e}",
+        sol.objective, sol.method, sol.objective_one_cubic, sol.refinements, sol.refinement_status, indep, rel
     );
     assert!(
         sol.objective >= indep * (1.0 - 1e-9) && rel <= tol,
@@ -252,28 +268,39 @@ fn assert_matches(case: &OneAxis, label: &str, tol: f64) -> (f64, f64, f64) {
     (sol.objective, sol.objective_one_cubic, indep)
 }
 
+type Via = fn(usize, &Problem, &Params, &Constraints) -> Result<Solution, SplineError>;
+
+/// The default path (certified fast path, clarabel fallback) and clarabel alone.
+const METHODS: [(&str, Via); 2] = [("default", solve_with), ("conic", solve_conic)];
+
 /// The bound: within 1e-6 relative of the continuous optimum.
 const REL_TOL: f64 = 1e-6;
 
 #[test]
 fn paper_case_dock_matches_the_independent_optimum() {
     for tau in [10.0, 100.0, 1000.0] {
-        assert_matches(
-            &paper(tau, EndCondition::Dock),
-            &format!("paper dock tau={tau}"),
-            REL_TOL,
-        );
+        for (how, f) in METHODS {
+            assert_matches_via(
+                &paper(tau, EndCondition::Dock),
+                &format!("paper dock tau={tau} {how}"),
+                REL_TOL,
+                f,
+            );
+        }
     }
 }
 
 #[test]
 fn paper_case_free_matches_the_independent_optimum() {
     for tau in [10.0, 100.0, 1000.0] {
-        assert_matches(
-            &paper(tau, EndCondition::Free),
-            &format!("paper free tau={tau}"),
-            REL_TOL,
-        );
+        for (how, f) in METHODS {
+            assert_matches_via(
+                &paper(tau, EndCondition::Free),
+                &format!("paper free tau={tau} {how}"),
+                REL_TOL,
+                f,
+            );
+        }
     }
 }
 

@@ -21,6 +21,7 @@
 //! [`solve`] refines: see [`solve`] for the method and why it converges to the
 //! optimum of the continuous problem.
 
+mod fast;
 mod fleet;
 pub(crate) mod poly;
 mod solve;
@@ -28,7 +29,7 @@ mod unconstrained;
 
 pub use fleet::{FleetError, FleetPlan, solve_fleet};
 
-pub use solve::{Constraints, Cut, KnotBound, solve, solve_with};
+pub use solve::{Constraints, Cut, KnotBound, solve, solve_conic, solve_with};
 pub use unconstrained::solve_unconstrained;
 
 use crate::exit::{self, Coded};
@@ -342,6 +343,21 @@ pub struct Solution {
     /// The objective of the first solve (one cubic per interval, plus any
     /// knot the initial speed needs), for comparison.
     pub objective_one_cubic: f64,
+    /// Which method produced it.
+    pub method: Method,
+}
+
+/// How a [`Solution`] was found; both are the optimum of the continuous
+/// problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// The structured Newton solve on the integer knots, certified by its
+    /// KKT conditions (see `fast.rs`); no conic solve.
+    Certified,
+    /// clarabel with refinement (separation constraints, active knot discs,
+    /// or a fast-path certificate that failed).
+    Conic,
 }
 
 impl Solution {

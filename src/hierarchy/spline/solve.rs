@@ -28,7 +28,9 @@
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
-use super::{EndCondition, Params, Piece, Problem, Solution, Spline, SplineError, rest_durations};
+use super::{
+    EndCondition, Method, Params, Piece, Problem, Solution, Spline, SplineError, rest_durations,
+};
 
 /// A half-plane at one time: nᵀp(t) ≥ bound. Position at t is linear in
 /// the end states of the piece holding t, so this is one linear row.
@@ -71,6 +73,27 @@ pub fn solve_with(
     params: &Params,
     extra: &Constraints,
 ) -> Result<Solution, SplineError> {
+    solve_inner(vehicle, problem, params, extra, true)
+}
+
+/// [`solve_with`] without the certified fast path: clarabel always (the
+/// solver of record; for tests and benchmarks).
+pub fn solve_conic(
+    vehicle: usize,
+    problem: &Problem,
+    params: &Params,
+    extra: &Constraints,
+) -> Result<Solution, SplineError> {
+    solve_inner(vehicle, problem, params, extra, false)
+}
+
+fn solve_inner(
+    vehicle: usize,
+    problem: &Problem,
+    params: &Params,
+    extra: &Constraints,
+    allow_fast: bool,
+) -> Result<Solution, SplineError> {
     let setup = Setup::new(vehicle, problem, params)?;
     let p = setup.p;
     let (cuts, bounds) = (extra.cuts.as_slice(), extra.bounds.as_slice());
@@ -95,6 +118,25 @@ pub fn solve_with(
                     problem.p0, b.axis, b.bound
                 ),
             });
+        }
+    }
+
+    // Without separation constraints the continuous problem is solved
+    // directly and certified (see [`super::fast`]); otherwise, or when the
+    // certificate fails, clarabel.
+    if allow_fast && cuts.is_empty() && bounds.is_empty() {
+        let fast = super::fast::solve(
+            problem,
+            params.tau,
+            params.end,
+            setup.dir,
+            setup.v0,
+            setup.radius,
+        );
+        if let Some(spline) = fast {
+            let mut sol = setup.solution(spline);
+            sol.method = Method::Certified;
+            return Ok(sol);
         }
     }
 
@@ -598,7 +640,12 @@ impl<'a> Setup<'a> {
                 v1,
             });
         }
-        let spline = Spline { pieces };
+        Ok(self.solution(Spline { pieces }))
+    }
+
+    /// The solution for a spline, its objective evaluated on it exactly.
+    fn solution(&self, spline: Spline) -> Solution {
+        let (p, tau) = (self.p, self.params.tau);
         let energy = spline.energy();
         let penalty: f64 = (0..=p)
             .map(|k| {
@@ -607,7 +654,7 @@ impl<'a> Setup<'a> {
                 tau * ((q[0] - w[0]).powi(2) + (q[1] - w[1]).powi(2))
             })
             .sum();
-        Ok(Solution {
+        Solution {
             spline,
             objective: energy + penalty,
             energy,
@@ -617,7 +664,8 @@ impl<'a> Setup<'a> {
             refinements: 0,
             refinement_status: None,
             objective_one_cubic: energy + penalty,
-        })
+            method: Method::Conic,
+        }
     }
 }
 
@@ -732,6 +780,7 @@ impl Builder {
             reduced_tol_ktratio: 1e-6,
             ..DefaultSettings::default()
         };
+        let t_setup = std::time::Instant::now();
         let mut solver =
             DefaultSolver::new(&p, &self.q, &a, &bv, &cones, settings).map_err(|e| {
                 SplineError::Solver {
@@ -740,7 +789,11 @@ impl Builder {
                     context: e.to_string(),
                 }
             })?;
+        let t_solve = std::time::Instant::now();
         solver.solve();
+        if std::env::var("L1PROF").is_ok() {
+            eprintln!("PROF n={n} rows={row} setup={:?} solve={:?} iters={} status={:?}", t_solve - t_setup, t_solve.elapsed(), solver.info.iterations, solver.solution.status);
+        }
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {

@@ -6,31 +6,31 @@
 
 use super::{EndCondition, Params, Piece, Problem, Spline};
 
-const BAND: usize = 3;
+pub(super) const BAND: usize = 3;
 
 /// Symmetric banded matrix (lower band) with Cholesky solve.
-struct Banded {
+pub(super) struct Banded {
     n: usize,
     // a[i][d] = H[i][i - d], d = 0..=BAND
     a: Vec<[f64; BAND + 1]>,
 }
 
 impl Banded {
-    fn new(n: usize) -> Self {
+    pub(super) fn new(n: usize) -> Self {
         Banded {
             n,
             a: vec![[0.0; BAND + 1]; n],
         }
     }
 
-    fn add(&mut self, i: usize, j: usize, v: f64) {
+    pub(super) fn add(&mut self, i: usize, j: usize, v: f64) {
         let (r, c) = if i >= j { (i, j) } else { (j, i) };
         debug_assert!(r - c <= BAND);
         self.a[r][r - c] += v;
     }
 
     /// Solves H z = b in place (Cholesky on the band); None if not positive.
-    fn solve(mut self, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    pub(super) fn solve(mut self, mut b: Vec<f64>) -> Option<Vec<f64>> {
         let n = self.n;
         for i in 0..n {
             for d in (0..=BAND.min(i)).rev() {

@@ -1,0 +1,638 @@
+//! The structured exact fast path for one vehicle without separation
+//! constraints: the continuous problem solved directly in the integer-knot
+//! states, with a certificate, falling back to the conic solve otherwise.
+//! Pure; depends on [`super`] only.
+#![allow(clippy::needless_range_loop)] // knot-indexed arrays read best as loops
+//!
+//! With the knot discs inactive the two axes decouple, and on one axis (in
+//! the toward-terminal coordinate y, velocity u) the continuous optimum is
+//! min F(z), F = Σ_k E*(Δ_k, u_k, u_{k+1}) + τ Σ_k (y_k − η_k)², E* the
+//! closed-form least-energy monotone transfer ([`super::monotone_transfer_energy`]),
+//! Δ_k = y_{k+1} − y_k. F is convex (a partial minimum of a convex problem),
+//! C¹ inside its domain and piecewise C², with the Hessian block-banded (each
+//! E* couples two neighbouring knots). We run Newton's method with a banded
+//! Cholesky on a primal active set — knot velocities fixed at u_k = 0 and
+//! whole intervals at rest (Δ_k = 0, both end velocities 0, where E* is
+//! positively homogeneous of degree 2 and so adds nothing to first order).
+//!
+//! Certificate (else `None`, and the caller runs clarabel): the Newton
+//! decrement on the free variables is below 1e-13·F (so F is within that of
+//! its minimum on the active face, F being convex); every fixed u_k = 0 has
+//! ∂F/∂u_k ≥ 0 and every run of rested intervals has non-negative
+//! multipliers (partial sums of ∂F/∂y), which with convexity are the
+//! optimality conditions of the continuous problem on the axis; and the
+//! knot discs hold strictly on the 2-D result (and a free end is not past
+//! the axis), so their multipliers are zero and the 2-D KKT conditions are
+//! the two axes' together. The path is then rebuilt exactly: per interval
+//! the Hermite cubic, or decelerate–rest–accelerate with the closed-form
+//! times ([`super::rest_durations`]), both axes split at the union of their
+//! breakpoints.
+
+use super::unconstrained::Banded;
+use super::{EndCondition, Piece, Problem, Spline, rest_durations};
+
+const NEWTON_ITERS: usize = 80;
+const OUTER_ITERS: usize = 40;
+const DECREMENT_REL: f64 = 1e-13;
+const SNAP_U: f64 = 1e-7;
+const SNAP_DELTA: f64 = 1e-8;
+
+/// E*(Δ, ua, ub) on a unit interval with its gradient and Hessian in
+/// (Δ, ua, ub); `None` outside the domain.
+fn transfer(delta: f64, ua: f64, ub: f64) -> Option<(f64, [f64; 3], [[f64; 3]; 3])> {
+    if delta < 0.0 || ua < 0.0 || ub < 0.0 || (delta == 0.0 && ua + ub > 0.0) {
+        return None;
+    }
+    if 3.0 * delta >= ua + ub - (ua * ub).sqrt() {
+        // Hermite: 12 m² + (ub − ua)², m = Δ − (ua + ub)/2.
+        let m = delta - 0.5 * (ua + ub);
+        let e = ub - ua;
+        let gm = [1.0, -0.5, -0.5];
+        let ge = [0.0, -1.0, 1.0];
+        let mut h = [[0.0; 3]; 3];
+        let mut g = [0.0; 3];
+        for i in 0..3 {
+            g[i] = 24.0 * m * gm[i] + 2.0 * e * ge[i];
+            for j in 0..3 {
+                h[i][j] = 24.0 * gm[i] * gm[j] + 2.0 * ge[i] * ge[j];
+            }
+        }
+        Some((12.0 * m * m + e * e, g, h))
+    } else {
+        // Rest: c s²/Δ, s = ua^1.5 + ub^1.5, c = 4/9.
+        let c = 4.0 / 9.0;
+        let (ra, rb) = (ua.sqrt(), ub.sqrt());
+        let s = ua * ra + ub * rb;
+        let ds = [0.0, 1.5 * ra, 1.5 * rb];
+        // s'' = 0.75/√u, capped where u = 0 (a fixed variable there).
+        let dds = [0.0, 0.75 / ra.max(1e-8), 0.75 / rb.max(1e-8)];
+        let f = c * s * s / delta;
+        let mut g = [0.0; 3];
+        let mut h = [[0.0; 3]; 3];
+        g[0] = -c * s * s / (delta * delta);
+        for i in 1..3 {
+            g[i] = 2.0 * c * s * ds[i] / delta;
+        }
+        h[0][0] = 2.0 * c * s * s / (delta * delta * delta);
+        for i in 1..3 {
+            h[0][i] = -2.0 * c * s * ds[i] / (delta * delta);
+            h[i][0] = h[0][i];
+            for j in 1..3 {
+                h[i][j] = 2.0 * c * ds[i] * ds[j] / delta;
+            }
+            h[i][i] += 2.0 * c * s * dds[i] / delta;
+        }
+        Some((f, g, h))
+    }
+}
+
+/// One axis in toward-terminal coordinates.
+struct Axis<'a> {
+    eta: &'a [f64],
+    tau: f64,
+    dock: bool,
+    y: Vec<f64>,
+    u: Vec<f64>,
+    /// u_k fixed (at the measured u_0, at the docked 0, or active at 0).
+    fix_u: Vec<bool>,
+    /// Interval k at rest: Δ_k = 0 (both end velocities fixed at 0).
+    rest: Vec<bool>,
+}
+
+/// Where each knot's y and u live in the reduced vector (None: fixed).
+struct Map {
+    y: Vec<Option<usize>>,
+    u: Vec<Option<usize>>,
+    n: usize,
+}
+
+impl Axis<'_> {
+    fn p(&self) -> usize {
+        self.eta.len() - 1
+    }
+
+    fn map(&self) -> Map {
+        let p = self.p();
+        // y groups: knots joined by rested intervals; a group holding a
+        // fixed knot (0, or p when docked) is fixed.
+        let mut group = vec![0usize; p + 1];
+        for k in 1..=p {
+            group[k] = if self.rest[k - 1] {
+                group[k - 1]
+            } else {
+                group[k - 1] + 1
+            };
+        }
+        let fixed_group = |g: usize| g == group[0] || (self.dock && g == group[p]);
+        let mut y = vec![None; p + 1];
+        let mut u = vec![None; p + 1];
+        let mut n = 0;
+        for k in 0..=p {
+            if !fixed_group(group[k]) {
+                if k > 0 && group[k] == group[k - 1] {
+                    y[k] = y[k - 1];
+                } else {
+                    y[k] = Some(n);
+                    n += 1;
+                }
+            }
+            if !self.fix_u[k] {
+                u[k] = Some(n);
+                n += 1;
+            }
+        }
+        Map { y, u, n }
+    }
+
+    /// F, and its gradient in the full (y, u) coordinates.
+    fn value(&self, y: &[f64], u: &[f64]) -> Option<f64> {
+        let mut f = 0.0;
+        for k in 0..self.p() {
+            f += transfer(y[k + 1] - y[k], u[k], u[k + 1])?.0;
+        }
+        for k in 0..=self.p() {
+            f += self.tau * (y[k] - self.eta[k]).powi(2);
+        }
+        Some(f)
+    }
+
+    /// F, the full gradient (∂/∂y_k, ∂/∂u_k) and the reduced banded Hessian
+    /// and gradient.
+    #[allow(clippy::type_complexity)]
+    fn assemble(&self, map: &Map) -> Option<(f64, Vec<f64>, Vec<f64>, Banded, Vec<f64>)> {
+        let p = self.p();
+        let mut gy = vec![0.0; p + 1];
+        let mut gu = vec![0.0; p + 1];
+        let mut h = Banded::new(map.n);
+        let mut f = 0.0;
+        for k in 0..p {
+            let (e, g3, h3) = transfer(self.y[k + 1] - self.y[k], self.u[k], self.u[k + 1])?;
+            f += e;
+            // Variables (y_k, u_k, y_{k+1}, u_{k+1}); Δ = y_{k+1} − y_k.
+            let jac: [[f64; 3]; 4] = [
+                [-1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ];
+            let idx = [map.y[k], map.u[k], map.y[k + 1], map.u[k + 1]];
+            let mut g4 = [0.0; 4];
+            for r in 0..4 {
+                g4[r] = (0..3).map(|i| jac[r][i] * g3[i]).sum();
+            }
+            gy[k] += g4[0];
+            gu[k] += g4[1];
+            gy[k + 1] += g4[2];
+            gu[k + 1] += g4[3];
+            for r in 0..4 {
+                for c in r..4 {
+                    let (Some(i), Some(j)) = (idx[r], idx[c]) else {
+                        continue;
+                    };
+                    let mut v = 0.0;
+                    for a in 0..3 {
+                        for b in 0..3 {
+                            v += jac[r][a] * h3[a][b] * jac[c][b];
+                        }
+                    }
+                    if i.abs_diff(j) > super::unconstrained::BAND {
+                        return None;
+                    }
+                    // Merged knots (same index) get both cross terms.
+                    let v = if i == j && r != c { 2.0 * v } else { v };
+                    h.add(i, j, v);
+                }
+            }
+        }
+        for k in 0..=p {
+            let r = self.y[k] - self.eta[k];
+            f += self.tau * r * r;
+            gy[k] += 2.0 * self.tau * r;
+            if let Some(i) = map.y[k] {
+                h.add(i, i, 2.0 * self.tau);
+            }
+        }
+        let mut g = vec![0.0; map.n];
+        for k in 0..=p {
+            if let Some(i) = map.y[k] {
+                g[i] += gy[k];
+            }
+            if let Some(i) = map.u[k] {
+                g[i] += gu[k];
+            }
+        }
+        Some((f, gy, gu, h, g))
+    }
+
+    fn apply(&self, map: &Map, d: &[f64], alpha: f64) -> (Vec<f64>, Vec<f64>) {
+        let mut y = self.y.clone();
+        let mut u = self.u.clone();
+        for k in 0..y.len() {
+            if let Some(i) = map.y[k] {
+                y[k] += alpha * d[i];
+            }
+            if let Some(i) = map.u[k] {
+                u[k] += alpha * d[i];
+            }
+        }
+        (y, u)
+    }
+
+    /// Newton on the current active face. Returns whether it converged.
+    fn newton(&mut self) -> Option<bool> {
+        let map = self.map();
+        for _ in 0..NEWTON_ITERS {
+            let (f, _, _, h, g) = self.assemble(&map)?;
+            if map.n == 0 {
+                return Some(true);
+            }
+            let neg: Vec<f64> = g.iter().map(|x| -x).collect();
+            let d = h.solve(neg)?;
+            let dec: f64 = -g.iter().zip(&d).map(|(a, b)| a * b).sum::<f64>();
+            if !dec.is_finite() {
+                return None;
+            }
+            if dec <= DECREMENT_REL * f.max(1e-12) {
+                return Some(true);
+            }
+            let mut alpha = 1.0;
+            let mut moved = false;
+            for _ in 0..60 {
+                let (y, u) = self.apply(&map, &d, alpha);
+                if let Some(ft) = self.value(&y, &u)
+                    && ft <= f - 1e-4 * alpha * dec
+                {
+                    self.y = y;
+                    self.u = u;
+                    moved = true;
+                    break;
+                }
+                alpha *= 0.5;
+            }
+            if !moved {
+                return Some(false);
+            }
+        }
+        Some(false)
+    }
+
+    /// Moves variables that reached a bound onto it (and the face).
+    fn snap(&mut self) -> bool {
+        let p = self.p();
+        let mut changed = false;
+        for k in 0..=p {
+            if !self.fix_u[k] && self.u[k] <= SNAP_U {
+                self.fix_u[k] = true;
+                self.u[k] = 0.0;
+                changed = true;
+            }
+        }
+        for k in 0..p {
+            if !self.rest[k]
+                && self.fix_u[k]
+                && self.fix_u[k + 1]
+                && self.u[k] == 0.0
+                && self.u[k + 1] == 0.0
+                && self.y[k + 1] - self.y[k] <= SNAP_DELTA
+            {
+                self.rest[k] = true;
+                changed = true;
+            }
+        }
+        if changed {
+            self.join_rests();
+        }
+        changed
+    }
+
+    /// Makes every run of rested intervals one position (its fixed knot's,
+    /// if it has one, else its first).
+    fn join_rests(&mut self) {
+        let p = self.p();
+        let mut k = 0;
+        while k < p {
+            if !self.rest[k] {
+                k += 1;
+                continue;
+            }
+            let start = k;
+            while k < p && self.rest[k] {
+                k += 1;
+            }
+            let value = if self.dock && k == p {
+                self.y[p]
+            } else {
+                self.y[start]
+            };
+            for j in start..=k {
+                self.y[j] = value;
+            }
+        }
+    }
+
+    /// Checks the multipliers of the active bounds; frees the wrong ones.
+    /// Returns true if the point is optimal.
+    fn certify_or_release(&mut self, measured_u0: bool) -> Option<bool> {
+        let map = self.map();
+        let (f, gy, gu, _, _) = self.assemble(&map)?;
+        let tol = 1e-7 * (1.0 + f.abs());
+        let p = self.p();
+        let mut ok = true;
+        for k in 0..=p {
+            let structural = (k == 0 && measured_u0) || (k == p && self.dock);
+            let in_rest = (k > 0 && self.rest[k - 1]) || (k < p && self.rest[k]);
+            if self.fix_u[k] && !structural && !in_rest && gu[k] < -tol {
+                ok = false;
+                // Free it only where both neighbouring intervals have room
+                // (Δ > 0), so the point stays in F's domain.
+                let room = (k == 0 || self.y[k] > self.y[k - 1])
+                    && (k == p || self.y[k + 1] > self.y[k]);
+                if room {
+                    self.fix_u[k] = false;
+                    self.u[k] = 1e-6;
+                }
+            }
+        }
+        // Runs of rest (knots lo..=hi at one position): the constraints
+        // y_{l+1} − y_l ≥ 0 have multipliers μ_l from ∂F/∂y_m − μ_{m−1} + μ_m
+        // = 0 at each free knot of the run, μ = 0 outside it; a fixed knot
+        // has no such equation. Each must be ≥ 0.
+        let mut k = 0;
+        while k < p {
+            if !self.rest[k] {
+                k += 1;
+                continue;
+            }
+            let lo = k;
+            while k < p && self.rest[k] {
+                k += 1;
+            }
+            let hi = k;
+            let fixed_lo = lo == 0;
+            let fixed_hi = self.dock && hi == p;
+            if fixed_lo && fixed_hi {
+                continue;
+            }
+            let mut acc = 0.0;
+            if fixed_lo {
+                for l in (lo..hi).rev() {
+                    acc += gy[l + 1];
+                    if acc < -tol {
+                        self.rest[l] = false;
+                        ok = false;
+                    }
+                }
+            } else {
+                for l in lo..hi {
+                    acc -= gy[l];
+                    if acc < -tol {
+                        self.rest[l] = false;
+                        ok = false;
+                    }
+                }
+            }
+        }
+        Some(ok)
+    }
+}
+
+/// Rest breakpoints of interval k on one axis (absolute times), if it rests.
+fn rest_window(k: usize, y: &[f64], u: &[f64]) -> Option<(f64, f64)> {
+    let (delta, ua, ub) = (y[k + 1] - y[k], u[k], u[k + 1]);
+    if 3.0 * delta >= ua + ub - (ua * ub).sqrt() {
+        return None;
+    }
+    let (t1, t2) = rest_durations(delta, ua, ub);
+    Some((k as f64 + t1, k as f64 + 1.0 - t2))
+}
+
+/// The exact one-axis path at time t inside interval k.
+fn axis_state(k: usize, t: f64, y: &[f64], u: &[f64]) -> (f64, f64) {
+    let s = (t - k as f64).clamp(0.0, 1.0);
+    let (ya, yb, ua, ub) = (y[k], y[k + 1], u[k], u[k + 1]);
+    let delta = yb - ya;
+    if 3.0 * delta >= ua + ub - (ua * ub).sqrt() {
+        let c2 = 3.0 * delta - 2.0 * ua - ub;
+        let c3 = -2.0 * delta + ua + ub;
+        return (
+            ya + s * (ua + s * (c2 + s * c3)),
+            ua + s * (2.0 * c2 + 3.0 * s * c3),
+        );
+    }
+    let (t1, t2) = rest_durations(delta, ua, ub);
+    if t1 > 0.0 && s <= t1 {
+        let r = s / t1;
+        return (ya + ua * t1 * (r - r * r + r * r * r / 3.0), ua * (1.0 - r).powi(2));
+    }
+    if t2 > 0.0 && s >= 1.0 - t2 {
+        let w = (s - (1.0 - t2)) / t2;
+        return (yb - ub * t2 / 3.0 * (1.0 - w * w * w), ub * w * w);
+    }
+    (ya + ua * t1 / 3.0, 0.0)
+}
+
+/// Solves one axis; `None` if the certificate fails.
+fn solve_axis(eta: &[f64], y0: f64, u0: f64, tau: f64, dock: bool) -> Option<(Vec<f64>, Vec<f64>)> {
+    let p = eta.len() - 1;
+    let mut fix_u = vec![false; p + 1];
+    fix_u[0] = true;
+    if dock {
+        fix_u[p] = true;
+    }
+    // Start: every hold of the waypoints rests (unless the vehicle is moving
+    // at t = 0 there); the multipliers free what should move.
+    let mut rest = vec![false; p];
+    for k in 0..p {
+        if eta[k + 1] == eta[k] && !(k == 0 && u0 > 0.0) {
+            rest[k] = true;
+            fix_u[k] = true;
+            fix_u[k + 1] = true;
+        }
+    }
+    let mut y = vec![0.0; p + 1];
+    y[0] = y0;
+    for k in 1..=p {
+        y[k] = if rest[k - 1] {
+            y[k - 1]
+        } else {
+            eta[k].max(y[k - 1] + 0.05)
+        };
+    }
+    if dock {
+        y[p] = 0.0;
+        for k in (0..p).rev() {
+            if rest[k] {
+                y[k] = y[k + 1];
+            } else if y[k] >= y[k + 1] {
+                if k == 0 {
+                    return None;
+                }
+                y[k] = y[k + 1] - 0.05;
+            }
+        }
+        if y[0] != y0 {
+            return None;
+        }
+    }
+    let mut u = vec![0.0; p + 1];
+    u[0] = u0;
+    for k in 1..=p {
+        if !fix_u[k] {
+            let right = if k < p { y[k + 1] - y[k] } else { 0.0 };
+            u[k] = (0.5 * (y[k] - y[k - 1] + right)).max(1e-3);
+        }
+    }
+    let mut axis = Axis {
+        eta,
+        tau,
+        dock,
+        y,
+        u,
+        fix_u,
+        rest,
+    };
+    axis.join_rests();
+    axis.value(&axis.y, &axis.u)?;
+    for _ in 0..OUTER_ITERS {
+        let converged = axis.newton()?;
+        if axis.snap() {
+            continue;
+        }
+        if !converged {
+            return None;
+        }
+        if axis.certify_or_release(true)? {
+            return Some((axis.y, axis.u));
+        }
+    }
+    None
+}
+
+/// The certified optimum of one vehicle without separation constraints, or
+/// `None` when the certificate fails (then the conic solve decides).
+pub(super) fn solve(
+    problem: &Problem,
+    tau: f64,
+    end: EndCondition,
+    dir: [f64; 2],
+    v0: [f64; 2],
+    radius: f64,
+) -> Option<Spline> {
+    let w = &problem.waypoints;
+    let p = w.len() - 1;
+    let dock = end == EndCondition::Dock;
+    let mut states: [(Vec<f64>, Vec<f64>); 2] = Default::default();
+    for a in 0..2 {
+        let d = dir[a];
+        if d == 0.0 {
+            states[a] = (vec![0.0; p + 1], vec![0.0; p + 1]);
+            continue;
+        }
+        let eta: Vec<f64> = w.iter().map(|c| d * c[a]).collect();
+        let (y, u) = solve_axis(&eta, d * problem.p0[a], d * v0[a], tau, dock)?;
+        if !dock && y[p] > 0.0 {
+            return None;
+        }
+        states[a] = (y, u);
+    }
+    // Knot discs strictly inside: their multipliers are zero.
+    for k in 1..=p {
+        let dx = dir[0] * states[0].0[k] - w[k][0];
+        let dy = dir[1] * states[1].0[k] - w[k][1];
+        if dx.hypot(dy) > radius - 1e-9 {
+            return None;
+        }
+    }
+    let mut pieces = Vec::with_capacity(2 * p);
+    for k in 0..p {
+        let mut times = vec![k as f64, k as f64 + 1.0];
+        for a in 0..2 {
+            if dir[a] != 0.0
+                && let Some((ta, tb)) = rest_window(k, &states[a].0, &states[a].1)
+            {
+                times.push(ta);
+                times.push(tb);
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        let mut kept: Vec<f64> = Vec::with_capacity(times.len());
+        for t in times {
+            if kept.last().is_none_or(|&l| t - l > 1e-9) {
+                kept.push(t);
+            }
+        }
+        *kept.last_mut().expect("two times") = k as f64 + 1.0;
+        let at = |t: f64| {
+            let mut pos = [0.0; 2];
+            let mut vel = [0.0; 2];
+            for a in 0..2 {
+                if dir[a] != 0.0 {
+                    let (y, u) = if t == k as f64 + 1.0 {
+                        (states[a].0[k + 1], states[a].1[k + 1])
+                    } else if t == k as f64 {
+                        (states[a].0[k], states[a].1[k])
+                    } else {
+                        axis_state(k, t, &states[a].0, &states[a].1)
+                    };
+                    pos[a] = dir[a] * y;
+                    vel[a] = dir[a] * u;
+                }
+            }
+            (pos, vel)
+        };
+        for win in kept.windows(2) {
+            let (p0, v0) = at(win[0]);
+            let (p1, v1) = at(win[1]);
+            pieces.push(Piece {
+                t0: win[0],
+                t1: win[1],
+                p0,
+                v0,
+                p1,
+                v1,
+            });
+        }
+    }
+    Some(Spline { pieces })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn transfer_is_c1_at_the_branch_switch() {
+        let (va, vb): (f64, f64) = (1.3, 0.4);
+        let delta = (va + vb - (va * vb).sqrt()) / 3.0;
+        let (_, ga, _) = transfer(delta * (1.0 + 1e-9), va, vb).unwrap();
+        let (_, gb, _) = transfer(delta * (1.0 - 1e-9), va, vb).unwrap();
+        for i in 0..3 {
+            assert!((ga[i] - gb[i]).abs() < 1e-6 * (1.0 + ga[i].abs()), "{ga:?} {gb:?}");
+        }
+    }
+
+    #[test]
+    fn transfer_gradient_matches_differences() {
+        for (d, va, vb) in [(0.2, 1.0, 0.5), (0.9, 0.3, 1.1), (0.05, 0.4, 0.0)] {
+            let (_, g, h) = transfer(d, va, vb).unwrap();
+            let x = [d, va, vb];
+            for i in 0..3 {
+                let e = 1e-6;
+                let mut xp = x;
+                let mut xm = x;
+                xp[i] += e;
+                xm[i] -= e;
+                if xm[i] < 0.0 {
+                    continue;
+                }
+                let (fp, gp, _) = transfer(xp[0], xp[1], xp[2]).unwrap();
+                let (fm, gm, _) = transfer(xm[0], xm[1], xm[2]).unwrap();
+                assert!((fp - fm) / (2.0 * e) - g[i] < 1e-5 * (1.0 + g[i].abs()));
+                for j in 0..3 {
+                    let num = (gp[j] - gm[j]) / (2.0 * e);
+                    assert!((num - h[j][i]).abs() < 1e-4 * (1.0 + num.abs()), "{i}{j}: {num} {}", h[j][i]);
+                }
+            }
+        }
+    }
+}
