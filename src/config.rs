@@ -20,6 +20,7 @@ use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
 use crate::geo::{Geo, LocalFrame};
 use crate::hierarchy::discrete::{Policy, Vehicle};
 use crate::hierarchy::grid::{Cell, MAX_COORD_CELLS, z_enu};
+use crate::hierarchy::spline::EndCondition;
 
 /// `config/default.toml`, embedded so `mavdock plan` works from anywhere.
 pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
@@ -119,17 +120,6 @@ pub struct PlanSection {
     pub policy: Policy,
 }
 
-/// How a Level 1 spline ends.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SplineEnd {
-    /// At rest in the terminal at the dock step.
-    #[default]
-    Dock,
-    /// In the terminal at the dock step, end velocity free.
-    Free,
-}
-
 /// `[spline]`: Level 1 options (consumed by the Level 1 planner).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -140,7 +130,7 @@ pub struct SplineSection {
     pub tau: f64,
     /// `"dock"` (default) or `"free"`.
     #[serde(default)]
-    pub end: SplineEnd,
+    pub end: EndCondition,
     /// Samples per step used to sample and check splines (integer ≥ 1,
     /// default 4).
     #[serde(default = "default_samples_per_step")]
@@ -159,7 +149,7 @@ impl Default for SplineSection {
     fn default() -> Self {
         SplineSection {
             tau: default_tau(),
-            end: SplineEnd::default(),
+            end: EndCondition::default(),
             samples_per_step: default_samples_per_step(),
         }
     }
@@ -619,7 +609,7 @@ cell = [2, -1]
             c.spline,
             SplineSection {
                 tau: 100.0,
-                end: SplineEnd::Dock,
+                end: EndCondition::Dock,
                 samples_per_step: 4
             }
         );

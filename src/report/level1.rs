@@ -4,12 +4,12 @@
 
 use std::collections::HashMap;
 
-use crate::config::{Config, Position, SplineEnd};
+use crate::config::{Config, Position};
 use crate::geo::LocalFrame;
 use crate::hierarchy::discrete::DiscretePlan;
 use crate::hierarchy::separation::PairMin;
 use crate::hierarchy::spline::{
-    EndCondition, FleetError, FleetPlan, Params, Piece, Problem, solve_fleet,
+    FleetError, FleetPlan, Params, Piece, Problem, solve_fleet,
 };
 use crate::report::plan::PlanJson;
 
@@ -18,10 +18,7 @@ pub fn params(cfg: &Config) -> Params {
     Params {
         tau: cfg.spline.tau,
         epsilon: cfg.safety.epsilon_cells,
-        end: match cfg.spline.end {
-            SplineEnd::Dock => EndCondition::Dock,
-            SplineEnd::Free => EndCondition::Free,
-        },
+        end: cfg.spline.end,
     }
 }
 

@@ -32,7 +32,7 @@ use super::unconstrained::Banded;
 use super::{EndCondition, Piece, Problem, Spline, rest_durations};
 
 const NEWTON_ITERS: usize = 80;
-const OUTER_ITERS: usize = 40;
+const OUTER_ITERS: usize = 400;
 const DECREMENT_REL: f64 = 1e-13;
 const SNAP_U: f64 = 1e-7;
 const SNAP_DELTA: f64 = 1e-8;
@@ -64,8 +64,11 @@ fn transfer(delta: f64, ua: f64, ub: f64) -> Option<(f64, [f64; 3], [[f64; 3]; 3
         let (ra, rb) = (ua.sqrt(), ub.sqrt());
         let s = ua * ra + ub * rb;
         let ds = [0.0, 1.5 * ra, 1.5 * rb];
-        // s'' = 0.75/√u, capped where u = 0 (a fixed variable there).
-        let dds = [0.0, 0.75 / ra.max(1e-8), 0.75 / rb.max(1e-8)];
+        // s'' = 0.75/√u, capped below u = 1e-4: the curvature is infinite at
+        // u = 0, which would freeze a velocity there; an underestimate only
+        // damps Newton (the line search keeps it a descent) and makes the
+        // decrement test more conservative.
+        let dds = [0.0, 0.75 / ra.max(1e-2), 0.75 / rb.max(1e-2)];
         let f = c * s * s / delta;
         let mut g = [0.0; 3];
         let mut h = [[0.0; 3]; 3];
@@ -97,6 +100,20 @@ struct Axis<'a> {
     fix_u: Vec<bool>,
     /// Interval k at rest: Δ_k = 0 (both end velocities fixed at 0).
     rest: Vec<bool>,
+    /// Bounds on y_k (the knot disc, when it is one-dimensional; a free
+    /// end's y_p ≤ 0, never past the axis).
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    /// y_k held at its bound: +1 at hi, −1 at lo, 0 free.
+    at_bound: Vec<i8>,
+}
+
+/// An active bound to let go of.
+#[derive(Clone, Copy)]
+enum Release {
+    U(usize),
+    Rest(usize),
+    Bound(usize, usize),
 }
 
 /// Where each knot's y and u live in the reduced vector (None: fixed).
@@ -111,6 +128,11 @@ impl Axis<'_> {
         self.eta.len() - 1
     }
 
+    /// y_k fixed: the start, the docked end, or held at a bound.
+    fn pinned(&self, k: usize) -> bool {
+        k == 0 || (self.dock && k == self.p()) || self.at_bound[k] != 0
+    }
+
     fn map(&self) -> Map {
         let p = self.p();
         // y groups: knots joined by rested intervals; a group holding a
@@ -123,7 +145,11 @@ impl Axis<'_> {
                 group[k - 1] + 1
             };
         }
-        let fixed_group = |g: usize| g == group[0] || (self.dock && g == group[p]);
+        let mut fixed = vec![false; group[p] + 1];
+        for k in 0..=p {
+            fixed[group[k]] |= self.pinned(k);
+        }
+        let fixed_group = |g: usize| fixed[g];
         let mut y = vec![None; p + 1];
         let mut u = vec![None; p + 1];
         let mut n = 0;
@@ -255,10 +281,27 @@ impl Axis<'_> {
             if dec <= DECREMENT_REL * f.max(1e-12) {
                 return Some(true);
             }
-            let mut alpha = 1.0;
+            // Stay within the bounds: the longest step that does.
+            let mut alpha: f64 = 1.0;
+            for k in 0..=self.p() {
+                if let Some(i) = map.y[k] {
+                    if d[i] > 0.0 {
+                        alpha = alpha.min((self.hi[k] - self.y[k]) / d[i]);
+                    } else if d[i] < 0.0 {
+                        alpha = alpha.min((self.lo[k] - self.y[k]) / d[i]);
+                    }
+                }
+            }
+            let alpha_bound = alpha;
             let mut moved = false;
             for _ in 0..60 {
-                let (y, u) = self.apply(&map, &d, alpha);
+                let (mut y, u) = self.apply(&map, &d, alpha);
+                if alpha == alpha_bound && alpha < 1.0 {
+                    // Land exactly on the blocking bound(s).
+                    for k in 0..y.len() {
+                        y[k] = y[k].clamp(self.lo[k], self.hi[k]);
+                    }
+                }
                 if let Some(ft) = self.value(&y, &u)
                     && ft <= f - 1e-4 * alpha * dec
                 {
@@ -299,6 +342,20 @@ impl Axis<'_> {
                 changed = true;
             }
         }
+        for k in 1..=p {
+            if self.pinned(k) {
+                continue;
+            }
+            if self.y[k] >= self.hi[k] - SNAP_DELTA {
+                self.at_bound[k] = 1;
+                self.y[k] = self.hi[k];
+                changed = true;
+            } else if self.y[k] <= self.lo[k] + SNAP_DELTA {
+                self.at_bound[k] = -1;
+                self.y[k] = self.lo[k];
+                changed = true;
+            }
+        }
         if changed {
             self.join_rests();
         }
@@ -319,11 +376,9 @@ impl Axis<'_> {
             while k < p && self.rest[k] {
                 k += 1;
             }
-            let value = if self.dock && k == p {
-                self.y[p]
-            } else {
-                self.y[start]
-            };
+            let value = (start..=k)
+                .find(|&j| self.pinned(j))
+                .map_or(self.y[start], |j| self.y[j]);
             for j in start..=k {
                 self.y[j] = value;
             }
@@ -337,62 +392,105 @@ impl Axis<'_> {
         let (f, gy, gu, _, _) = self.assemble(&map)?;
         let tol = 1e-7 * (1.0 + f.abs());
         let p = self.p();
-        let mut ok = true;
+        // Only the most violated bound is released per round (the usual
+        // active-set rule: the Newton direction on the larger face then
+        // stays feasible from the corner).
+        let mut worst: Option<(f64, Release)> = None;
+        let consider = |w: &mut Option<(f64, Release)>, m: f64, r: Release| {
+            if w.is_none_or(|(v, _)| m < v) {
+                *w = Some((m, r));
+            }
+        };
         for k in 0..=p {
             let structural = (k == 0 && measured_u0) || (k == p && self.dock);
-            let in_rest = (k > 0 && self.rest[k - 1]) || (k < p && self.rest[k]);
-            if self.fix_u[k] && !structural && !in_rest && gu[k] < -tol {
-                ok = false;
-                // Free it only where both neighbouring intervals have room
-                // (Δ > 0), so the point stays in F's domain.
-                let room = (k == 0 || self.y[k] > self.y[k - 1])
-                    && (k == p || self.y[k + 1] > self.y[k]);
-                if room {
-                    self.fix_u[k] = false;
-                    self.u[k] = 1e-6;
-                }
+            // Also at the edge of a rest: the direction that starts the
+            // knot moving (and opens the rested interval) changes F to first
+            // order by ∂F/∂u_k alone, the rested interval's E* being of
+            // second order there.
+            if self.fix_u[k] && !structural && gu[k] < -tol {
+                consider(&mut worst, gu[k], Release::U(k));
             }
         }
-        // Runs of rest (knots lo..=hi at one position): the constraints
-        // y_{l+1} − y_l ≥ 0 have multipliers μ_l from ∂F/∂y_m − μ_{m−1} + μ_m
-        // = 0 at each free knot of the run, μ = 0 outside it; a fixed knot
-        // has no such equation. Each must be ≥ 0.
+        // Each run of knots lo..=hi joined by rests shares one position. The
+        // constraints y_{l+1} − y_l ≥ 0 have multipliers μ_l ≥ 0, a bound its
+        // λ ≥ 0, from ∂F/∂y_m = μ_{m−1} − μ_m − λ_hi,m + λ_lo,m at every knot
+        // (μ = 0 outside the run); the start and the docked end have free
+        // multipliers, so only the parts outside the first and last such pin
+        // are determined.
         let mut k = 0;
-        while k < p {
-            if !self.rest[k] {
-                k += 1;
-                continue;
-            }
+        while k <= p {
             let lo = k;
             while k < p && self.rest[k] {
                 k += 1;
             }
             let hi = k;
-            let fixed_lo = lo == 0;
-            let fixed_hi = self.dock && hi == p;
-            if fixed_lo && fixed_hi {
+            k += 1;
+            let mut pins: Vec<usize> = (lo..=hi).filter(|&j| self.pinned(j)).collect();
+            let bound_pins = pins.iter().filter(|&&j| self.at_bound[j] != 0).count();
+            if bound_pins > 0 && bound_pins < pins.len() {
+                return None; // a bound and a fixed end in one run: let clarabel decide
+            }
+            // Several knots of the run at the bound: the multipliers that
+            // put all of λ on the first one (the others' λ = 0) certify.
+            pins.truncate(1);
+            let bound_pins = bound_pins.min(1);
+            let (first, last) = match (pins.first(), pins.last()) {
+                (Some(&a), Some(&b)) => (a, b),
+                _ => (hi + 1, hi + 1),
+            };
+            let mut acc = 0.0;
+            for l in lo..first.min(hi) {
+                acc -= gy[l];
+                if acc < -tol {
+                    consider(&mut worst, acc, Release::Rest(l));
+                }
+            }
+            if pins.is_empty() {
                 continue;
             }
-            let mut acc = 0.0;
-            if fixed_lo {
-                for l in (lo..hi).rev() {
-                    acc += gy[l + 1];
-                    if acc < -tol {
-                        self.rest[l] = false;
-                        ok = false;
-                    }
+            let mut acc_r = 0.0;
+            for l in (last..hi).rev() {
+                acc_r += gy[l + 1];
+                if acc_r < -tol {
+                    consider(&mut worst, acc_r, Release::Rest(l));
                 }
-            } else {
-                for l in lo..hi {
-                    acc -= gy[l];
-                    if acc < -tol {
-                        self.rest[l] = false;
-                        ok = false;
-                    }
+            }
+            if bound_pins == 1 {
+                let total: f64 = (lo..=hi).map(|j| gy[j]).sum();
+                let lambda = if self.at_bound[first] > 0 {
+                    -total
+                } else {
+                    total
+                };
+                if lambda < -tol {
+                    consider(&mut worst, lambda, Release::Bound(lo, hi));
                 }
             }
         }
-        Some(ok)
+        match worst {
+            None => Some(true),
+            Some((_, Release::U(k))) => {
+                self.fix_u[k] = false;
+                self.u[k] = 0.0;
+                if k > 0 {
+                    self.rest[k - 1] = false;
+                }
+                if k < p {
+                    self.rest[k] = false;
+                }
+                Some(false)
+            }
+            Some((_, Release::Rest(l))) => {
+                self.rest[l] = false;
+                Some(false)
+            }
+            Some((_, Release::Bound(lo, hi))) => {
+                for j in lo..=hi {
+                    self.at_bound[j] = 0;
+                }
+                Some(false)
+            }
+        }
     }
 }
 
@@ -432,8 +530,26 @@ fn axis_state(k: usize, t: f64, y: &[f64], u: &[f64]) -> (f64, f64) {
 }
 
 /// Solves one axis; `None` if the certificate fails.
-fn solve_axis(eta: &[f64], y0: f64, u0: f64, tau: f64, dock: bool) -> Option<(Vec<f64>, Vec<f64>)> {
+fn solve_axis(
+    eta: &[f64],
+    y0: f64,
+    u0: f64,
+    tau: f64,
+    dock: bool,
+    half_width: Option<&[f64]>,
+) -> Option<(Vec<f64>, Vec<f64>)> {
     let p = eta.len() - 1;
+    let mut lo = vec![f64::NEG_INFINITY; p + 1];
+    let mut hi = vec![f64::INFINITY; p + 1];
+    if let Some(w) = half_width {
+        for k in 1..=p {
+            lo[k] = eta[k] - w[k];
+            hi[k] = eta[k] + w[k];
+        }
+    }
+    if !dock {
+        hi[p] = hi[p].min(0.0);
+    }
     let mut fix_u = vec![false; p + 1];
     fix_u[0] = true;
     if dock {
@@ -455,7 +571,7 @@ fn solve_axis(eta: &[f64], y0: f64, u0: f64, tau: f64, dock: bool) -> Option<(Ve
         y[k] = if rest[k - 1] {
             y[k - 1]
         } else {
-            eta[k].max(y[k - 1] + 0.05)
+            eta[k].max(y[k - 1] + 0.05).clamp(lo[k], hi[k])
         };
     }
     if dock {
@@ -490,9 +606,15 @@ fn solve_axis(eta: &[f64], y0: f64, u0: f64, tau: f64, dock: bool) -> Option<(Ve
         u,
         fix_u,
         rest,
+        lo,
+        hi,
+        at_bound: vec![0; p + 1],
     };
     axis.join_rests();
     axis.value(&axis.y, &axis.u)?;
+    if (0..=p).any(|k| !(axis.lo[k] <= axis.y[k] && axis.y[k] <= axis.hi[k])) {
+        return None;
+    }
     for _ in 0..OUTER_ITERS {
         let converged = axis.newton()?;
         if axis.snap() {
@@ -529,17 +651,33 @@ pub(super) fn solve(
             continue;
         }
         let eta: Vec<f64> = w.iter().map(|c| d * c[a]).collect();
-        let (y, u) = solve_axis(&eta, d * problem.p0[a], d * v0[a], tau, dock)?;
+        // With the other axis fixed at 0 the knot disc is a bound on this one.
+        let half: Option<Vec<f64>> = (dir[1 - a] == 0.0).then(|| {
+            w.iter()
+                .map(|c| (radius * radius - c[1 - a] * c[1 - a]).max(0.0).sqrt())
+                .collect()
+        });
+        let (y, u) = solve_axis(
+            &eta,
+            d * problem.p0[a],
+            d * v0[a],
+            tau,
+            dock,
+            half.as_deref(),
+        )?;
         if !dock && y[p] > 0.0 {
-            return None;
+            return None; // not reached: the bound is kept
         }
         states[a] = (y, u);
     }
-    // Knot discs strictly inside: their multipliers are zero.
+    // Knot discs: strictly inside when both axes move (their multipliers
+    // are then zero); on one moving axis they were bounds of its solve.
+    let one_axis = dir[0] == 0.0 || dir[1] == 0.0;
     for k in 1..=p {
         let dx = dir[0] * states[0].0[k] - w[k][0];
         let dy = dir[1] * states[1].0[k] - w[k][1];
-        if dx.hypot(dy) > radius - 1e-9 {
+        let slack = if one_axis { 1e-12 } else { -1e-9 };
+        if dx.hypot(dy) > radius + slack {
             return None;
         }
     }

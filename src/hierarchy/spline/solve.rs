@@ -780,7 +780,6 @@ impl Builder {
             reduced_tol_ktratio: 1e-6,
             ..DefaultSettings::default()
         };
-        let t_setup = std::time::Instant::now();
         let mut solver =
             DefaultSolver::new(&p, &self.q, &a, &bv, &cones, settings).map_err(|e| {
                 SplineError::Solver {
@@ -789,11 +788,7 @@ impl Builder {
                     context: e.to_string(),
                 }
             })?;
-        let t_solve = std::time::Instant::now();
         solver.solve();
-        if std::env::var("L1PROF").is_ok() {
-            eprintln!("PROF n={n} rows={row} setup={:?} solve={:?} iters={} status={:?}", t_solve - t_setup, t_solve.elapsed(), solver.info.iterations, solver.solution.status);
-        }
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
