@@ -1,14 +1,21 @@
-//! Level 1 benchmarks: one vehicle (exact monotone solve vs the unconstrained
-//! banded smoothing spline of the same data, measured in the same run) and
-//! whole fleets end to end (Level 2 + Level 1 + P1).
+//! Level 1 benchmarks: one vehicle (the exact monotone solve — the default
+//! certified fast path, and clarabel alone — vs the unconstrained banded
+//! smoothing spline of the same data, measured in the same run) and whole
+//! fleets end to end (Level 2 + Level 1 + P1).
+//!
+//! Fleets: n distinct random cells within radius r of the terminal
+//! (`fleets::random_fleet`, seeded), Level 2 under `hold`: 100 vehicles in
+//! radius 20 and 1,000 in radius 60 (as Level 2's bench (c)). Docking 1,000
+//! vehicles at four per step takes ≥ 250 steps, so long held paths are
+//! inherent, not an artefact of the generator.
 //!
 //!     cargo bench -p mavdock --bench level1
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use mavdock::hierarchy::discrete::{self, Policy, Vehicle};
-use mavdock::hierarchy::grid::Cell;
+use mavdock::hierarchy::discrete::{self, Policy, Vehicle, fleets};
 use mavdock::hierarchy::spline::{
-    EndCondition, Params, Problem, solve, solve_fleet, solve_unconstrained,
+    Constraints, EndCondition, Method, Params, Problem, solve, solve_conic, solve_fleet,
+    solve_unconstrained,
 };
 use rand::{RngExt, SeedableRng};
 
@@ -67,8 +74,18 @@ fn one_vehicle(c: &mut Criterion) {
     g.sample_size(20);
     for n in [10usize, 25, 50, 100] {
         let problem = path(n, n as u64);
+        let fast = solve(0, &problem, &params()).unwrap();
+        let conic = solve_conic(0, &problem, &params(), &Constraints::default()).unwrap();
+        eprintln!(
+            "{n} waypoints: default path {:?}, objective {:.9}; clarabel alone {:.9} ({} refinements)",
+            fast.method, fast.objective, conic.objective, conic.refinements
+        );
+        assert_eq!(fast.method, Method::Certified);
         g.bench_with_input(BenchmarkId::new("exact_monotone", n), &problem, |b, p| {
             b.iter(|| solve(0, p, &params()).unwrap())
+        });
+        g.bench_with_input(BenchmarkId::new("exact_conic", n), &problem, |b, p| {
+            b.iter(|| solve_conic(0, p, &params(), &Constraints::default()).unwrap())
         });
         g.bench_with_input(
             BenchmarkId::new("unconstrained_banded", n),
@@ -79,39 +96,13 @@ fn one_vehicle(c: &mut Criterion) {
     g.finish();
 }
 
-/// `n` vehicles, four per level (one strictly inside each quadrant), so
-/// Assumption 3.1 holds on every level.
-fn fleet(n: usize, seed: u64) -> Vec<Vehicle> {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut out = Vec::with_capacity(n);
-    let mut level = 2;
-    while out.len() < n {
-        for (sx, sy) in [(1, 1), (-1, 1), (-1, -1), (1, -1)] {
-            if out.len() == n {
-                break;
-            }
-            let a = rng.random_range(1..level);
-            out.push(Vehicle {
-                sysid: out.len() as u32 + 1,
-                cell: Cell {
-                    x: sx * a,
-                    y: sy * (level - a),
-                },
-            });
-        }
-        level += 1;
-    }
-    out
-}
-
 fn fleet_end_to_end(c: &mut Criterion) {
     let mut g = c.benchmark_group("fleet_end_to_end");
     g.sample_size(10);
-    for n in [100usize, 1000] {
-        let vehicles = fleet(n, 7);
-        g.bench_with_input(BenchmarkId::from_parameter(n), &vehicles, |b, vs| {
-            b.iter(|| {
-                let plan = discrete::plan(vs, Policy::Refuse).unwrap();
+    for (n, radius) in [(100usize, 20), (1000, 60)] {
+        let vehicles: Vec<Vehicle> = fleets::random_fleet(7, n, radius);
+        let run = |vs: &[Vehicle]| {
+                let plan = discrete::plan(vs, Policy::Hold).unwrap();
                 let problems: Vec<Problem> = plan
                     .paths
                     .iter()
@@ -125,7 +116,21 @@ fn fleet_end_to_end(c: &mut Criterion) {
                     })
                     .collect();
                 solve_fleet(&problems, &params(), 0.2).unwrap()
-            })
+        };
+        let once = run(&vehicles);
+        let certified = once
+            .solutions
+            .iter()
+            .filter(|s| s.method == Method::Certified)
+            .count();
+        let steps: usize = once.solutions.iter().map(|s| s.knot_states().len() - 1).sum();
+        eprintln!(
+            "fleet {n} (radius {radius}, hold): {steps} steps in all, {certified} of {n} certified fast, \
+             {} separation rounds, {} cuts, min separation {:?}",
+            once.separation_rounds, once.cuts, once.p1.min_separation
+        );
+        g.bench_with_input(BenchmarkId::from_parameter(n), &vehicles, |b, vs| {
+            b.iter(|| run(vs))
         });
     }
     g.finish();

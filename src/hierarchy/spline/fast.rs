@@ -387,7 +387,7 @@ impl Axis<'_> {
 
     /// Checks the multipliers of the active bounds; frees the wrong ones.
     /// Returns true if the point is optimal.
-    fn certify_or_release(&mut self, measured_u0: bool) -> Option<bool> {
+    fn certify_or_release(&mut self, measured_u0: bool, bulk: bool) -> Option<bool> {
         let map = self.map();
         let (f, gy, gu, _, _) = self.assemble(&map)?;
         let tol = 1e-7 * (1.0 + f.abs());
@@ -396,7 +396,9 @@ impl Axis<'_> {
         // active-set rule: the Newton direction on the larger face then
         // stays feasible from the corner).
         let mut worst: Option<(f64, Release)> = None;
-        let consider = |w: &mut Option<(f64, Release)>, m: f64, r: Release| {
+        let mut all: Vec<Release> = Vec::new();
+        let mut consider = |w: &mut Option<(f64, Release)>, m: f64, r: Release| {
+            all.push(r);
             if w.is_none_or(|(v, _)| m < v) {
                 *w = Some((m, r));
             }
@@ -467,9 +469,20 @@ impl Axis<'_> {
                 }
             }
         }
-        match worst {
-            None => Some(true),
-            Some((_, Release::U(k))) => {
+        let Some((_, one)) = worst else {
+            return Some(true);
+        };
+        let chosen = if bulk { all } else { vec![one] };
+        for r in chosen {
+            self.release(r);
+        }
+        Some(false)
+    }
+
+    fn release(&mut self, r: Release) {
+        let p = self.p();
+        match r {
+            Release::U(k) => {
                 self.fix_u[k] = false;
                 self.u[k] = 0.0;
                 if k > 0 {
@@ -478,17 +491,12 @@ impl Axis<'_> {
                 if k < p {
                     self.rest[k] = false;
                 }
-                Some(false)
             }
-            Some((_, Release::Rest(l))) => {
-                self.rest[l] = false;
-                Some(false)
-            }
-            Some((_, Release::Bound(lo, hi))) => {
+            Release::Rest(l) => self.rest[l] = false,
+            Release::Bound(lo, hi) => {
                 for j in lo..=hi {
                     self.at_bound[j] = 0;
                 }
-                Some(false)
             }
         }
     }
@@ -615,15 +623,21 @@ fn solve_axis(
     if (0..=p).any(|k| !(axis.lo[k] <= axis.y[k] && axis.y[k] <= axis.hi[k])) {
         return None;
     }
+    // Release every wrong bound at once while that works; once a Newton
+    // solve stalls, one at a time (the most violated).
+    let mut bulk = true;
     for _ in 0..OUTER_ITERS {
         let converged = axis.newton()?;
+        if !converged {
+            bulk = false;
+        }
         if axis.snap() {
             continue;
         }
         if !converged {
             return None;
         }
-        if axis.certify_or_release(true)? {
+        if axis.certify_or_release(true, bulk)? {
             return Some((axis.y, axis.u));
         }
     }
@@ -737,6 +751,49 @@ pub(super) fn solve(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::hierarchy::separation::check_p1;
+    use crate::hierarchy::spline::{Constraints, Method, Params, solve_conic, solve_with};
+
+    #[test]
+    fn staircases_are_feasible_and_no_worse_than_clarabel() {
+        // 2-D paths (both axes move, holds on each axis while the other
+        // moves): the certified result passes the independent P1 checker and
+        // its objective is at most clarabel's (which it must be, being the
+        // optimum; clarabel's refinement can stall above it).
+        let paths: [&[[f64; 2]]; 3] = [
+            &[[-3.0, -2.0], [-2.0, -2.0], [-2.0, -1.0], [-1.0, -1.0], [-1.0, 0.0], [0.0, 0.0]],
+            &[[2.0, 3.0], [2.0, 2.0], [2.0, 2.0], [1.0, 2.0], [0.0, 2.0], [0.0, 1.0], [0.0, 0.0]],
+            &[[-1.0, 4.0], [-1.0, 3.0], [-1.0, 2.0], [-1.0, 1.0], [0.0, 1.0], [0.0, 0.0]],
+        ];
+        for (i, w) in paths.iter().enumerate() {
+            let problem = Problem {
+                waypoints: w.to_vec(),
+                p0: w[0],
+                v0: [0.0, 0.0],
+            };
+            for tau in [10.0, 100.0, 1000.0] {
+                let params = Params {
+                    tau,
+                    epsilon: 0.1,
+                    end: EndCondition::Dock,
+                };
+                let sol = solve_with(i, &problem, &params, &Constraints::default()).unwrap();
+                let conic = solve_conic(i, &problem, &params, &Constraints::default()).unwrap();
+                let report = check_p1(&[w], &[&sol.spline], params.epsilon, 0.0);
+                assert!(report.holds(), "path {i} tau {tau}: {:?}", report.violations);
+                assert!(
+                    sol.objective <= conic.objective * (1.0 + 1e-9),
+                    "path {i} tau {tau}: {:?} {} vs clarabel {}",
+                    sol.method,
+                    sol.objective,
+                    conic.objective
+                );
+                if sol.method == Method::Certified {
+                    eprintln!("path {i} tau {tau}: certified {:.9}, clarabel {:.9}", sol.objective, conic.objective);
+                }
+            }
+        }
+    }
 
     #[test]
     fn transfer_is_c1_at_the_branch_switch() {

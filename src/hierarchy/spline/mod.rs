@@ -17,9 +17,13 @@
 //! DESIGN.md), the interior-passage disc |p(k) − ξ_k| ≤ 1/2 − ε at knots
 //! k = 1..p (knot 0 is the measured state, not planned), the initial state
 //! given and the end docked at rest (or free). The true optimum may rest
-//! inside an interval, which one cubic per interval cannot represent, so
-//! [`solve`] refines: see [`solve`] for the method and why it converges to the
-//! optimum of the continuous problem.
+//! inside an interval, which one cubic per interval cannot represent. [`solve`]
+//! first solves the continuous problem directly in the integer-knot states
+//! with the closed-form transfer and certifies it by its KKT conditions
+//! (`fast.rs`, [`Method::Certified`]); where that does not certify (separation
+//! cuts, a knot disc active with both axes moving, an active set it cannot
+//! settle) clarabel solves the conic program and refines (`solve.rs`, which
+//! says what that refinement guarantees).
 
 mod fast;
 mod fleet;

@@ -1,4 +1,6 @@
-//! The per-vehicle convex program and its refinement.
+//! The per-vehicle solve: the certified fast path first ([`super::fast`],
+//! only without separation constraints), else the convex program below,
+//! solved by clarabel (the solver of record) with refinement.
 #![allow(clippy::needless_range_loop)] // index maps shared by several arrays read best as loops
 //!
 //! Decision variables on a knot set K ⊇ {0, 1, .., p}: position and velocity
@@ -10,20 +12,26 @@
 //! states, the waypoint penalty is quadratic, the knot disc is one SOC₃ per
 //! knot: clarabel solves the whole thing to optimality.
 //!
-//! Why refinement reaches the optimum of the continuous problem. Let
-//! F(z) = Σ_k E*(interval k; z) + penalty(z) be the true least objective with
-//! the states z at the integer knots fixed, E* the closed-form least-energy
-//! monotone transfer ([`super::monotone_transfer_energy`]); the continuous
-//! optimum is min F. The optimal path through z is, per interval, the Hermite
-//! cubic if that is monotone, else decelerate–rest–accelerate, which is
-//! piecewise cubic with two extra knots a, b whose times are known in closed
-//! form ([`super::rest_durations`]). So after each solve we set the inner
-//! knots of every interval whose cubic is at the monotonicity boundary to the
-//! a, b of the current z, and solve again. The new knot set contains the
-//! optimal path through the current z, so the objective never increases; at a
-//! fixed point the restricted objective touches F from above at z and is
-//! minimal there, so z satisfies F's optimality conditions: the optimum. We
-//! stop when a round improves by less than 1e-9 relative.
+//! What the refinement guarantees. Let F(z) = Σ_k E*(interval k; z) +
+//! penalty(z) be the true least objective with the states z at the integer
+//! knots fixed, E* the closed-form least-energy monotone transfer
+//! ([`super::monotone_transfer_energy`]); the continuous optimum is min F.
+//! The optimal path through z is, per interval, the Hermite cubic if that is
+//! monotone, else decelerate–rest–accelerate, piecewise cubic with two extra
+//! knots a, b known in closed form ([`super::rest_durations`]). After each
+//! solve we put the inner knots of every interval at the monotonicity
+//! boundary at the a, b of the current z and solve again. The new knot set
+//! contains the optimal path through the current z, so the objective never
+//! increases, and every returned path is feasible (it is a clarabel solution
+//! on its knot set). If the rounds reach a fixed point, the restricted
+//! objective touches F from above at z and is minimal there, so z meets F's
+//! optimality conditions: the optimum. They need not reach it: a round can
+//! stop with a solver status other than Solved on a refined knot set (then
+//! `refinement_status` says so), and where a rest spans several integer
+//! knots next to the start or a knot disc the rounds have been seen to stall
+//! up to 1.5e-2 above the optimum (exact_tests' `random_paths_known_gap`).
+//! The fast path, where it certifies, has no such gap; it is tried first.
+//! We stop when a round improves by less than 1e-8 relative.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
