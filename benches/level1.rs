@@ -102,20 +102,20 @@ fn fleet_end_to_end(c: &mut Criterion) {
     for (n, radius) in [(100usize, 20), (1000, 60)] {
         let vehicles: Vec<Vehicle> = fleets::random_fleet(7, n, radius);
         let run = |vs: &[Vehicle]| {
-                let plan = discrete::plan(vs, Policy::Hold).unwrap();
-                let problems: Vec<Problem> = plan
-                    .paths
-                    .iter()
-                    .map(|p| {
-                        let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
-                        Problem {
-                            p0: w[0],
-                            v0: [0.0, 0.0],
-                            waypoints: w,
-                        }
-                    })
-                    .collect();
-                solve_fleet(&problems, &params(), 0.2).unwrap()
+            let plan = discrete::plan(vs, Policy::Hold).unwrap();
+            let problems: Vec<Problem> = plan
+                .paths
+                .iter()
+                .map(|p| {
+                    let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
+                    Problem {
+                        p0: w[0],
+                        v0: [0.0, 0.0],
+                        waypoints: w,
+                    }
+                })
+                .collect();
+            solve_fleet(&problems, &params(), 0.2).unwrap()
         };
         let once = run(&vehicles);
         let certified = once
@@ -123,7 +123,11 @@ fn fleet_end_to_end(c: &mut Criterion) {
             .iter()
             .filter(|s| s.method == Method::Certified)
             .count();
-        let steps: usize = once.solutions.iter().map(|s| s.knot_states().len() - 1).sum();
+        let steps: usize = once
+            .solutions
+            .iter()
+            .map(|s| s.knot_states().len() - 1)
+            .sum();
         eprintln!(
             "fleet {n} (radius {radius}, hold): {steps} steps in all, {certified} of {n} certified fast, \
              {} separation rounds, {} cuts, min separation {:?}",

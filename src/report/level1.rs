@@ -8,9 +8,7 @@ use crate::config::{Config, Position};
 use crate::geo::LocalFrame;
 use crate::hierarchy::discrete::DiscretePlan;
 use crate::hierarchy::separation::PairMin;
-use crate::hierarchy::spline::{
-    FleetError, FleetPlan, Params, Piece, Problem, solve_fleet,
-};
+use crate::hierarchy::spline::{FleetError, FleetPlan, Params, Piece, Problem, solve_fleet};
 use crate::report::plan::PlanJson;
 
 /// Level 1 parameters from the config.

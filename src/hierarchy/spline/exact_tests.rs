@@ -260,13 +260,17 @@ fn assert_matches_via(
         let vs = ks[1..=nk].iter().map(|s| s.2[0].max(0.0));
         xs.chain(vs).collect()
     };
-    let indep = case
-        .minimise(case.start())
-        .min(case.minimise(from_solver));
+    let indep = case.minimise(case.start()).min(case.minimise(from_solver));
     let rel = (sol.objective - indep).abs() / indep.max(1e-12);
     eprintln!(
         "{label}: solver {:.9} ({:?}, one cubic per interval {:.9}, {} refinements, {:?}), independent {:.9}, rel diff {:.2e}",
-        sol.objective, sol.method, sol.objective_one_cubic, sol.refinements, sol.refinement_status, indep, rel
+        sol.objective,
+        sol.method,
+        sol.objective_one_cubic,
+        sol.refinements,
+        sol.refinement_status,
+        indep,
+        rel
     );
     assert!(
         sol.objective >= indep * (1.0 - 1e-9) && rel <= tol,

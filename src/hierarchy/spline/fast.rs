@@ -528,7 +528,10 @@ fn axis_state(k: usize, t: f64, y: &[f64], u: &[f64]) -> (f64, f64) {
     let (t1, t2) = rest_durations(delta, ua, ub);
     if t1 > 0.0 && s <= t1 {
         let r = s / t1;
-        return (ya + ua * t1 * (r - r * r + r * r * r / 3.0), ua * (1.0 - r).powi(2));
+        return (
+            ya + ua * t1 * (r - r * r + r * r * r / 3.0),
+            ua * (1.0 - r).powi(2),
+        );
     }
     if t2 > 0.0 && s >= 1.0 - t2 {
         let w = (s - (1.0 - t2)) / t2;
@@ -761,9 +764,31 @@ mod tests {
         // its objective is at most clarabel's (which it must be, being the
         // optimum; clarabel's refinement can stall above it).
         let paths: [&[[f64; 2]]; 3] = [
-            &[[-3.0, -2.0], [-2.0, -2.0], [-2.0, -1.0], [-1.0, -1.0], [-1.0, 0.0], [0.0, 0.0]],
-            &[[2.0, 3.0], [2.0, 2.0], [2.0, 2.0], [1.0, 2.0], [0.0, 2.0], [0.0, 1.0], [0.0, 0.0]],
-            &[[-1.0, 4.0], [-1.0, 3.0], [-1.0, 2.0], [-1.0, 1.0], [0.0, 1.0], [0.0, 0.0]],
+            &[
+                [-3.0, -2.0],
+                [-2.0, -2.0],
+                [-2.0, -1.0],
+                [-1.0, -1.0],
+                [-1.0, 0.0],
+                [0.0, 0.0],
+            ],
+            &[
+                [2.0, 3.0],
+                [2.0, 2.0],
+                [2.0, 2.0],
+                [1.0, 2.0],
+                [0.0, 2.0],
+                [0.0, 1.0],
+                [0.0, 0.0],
+            ],
+            &[
+                [-1.0, 4.0],
+                [-1.0, 3.0],
+                [-1.0, 2.0],
+                [-1.0, 1.0],
+                [0.0, 1.0],
+                [0.0, 0.0],
+            ],
         ];
         for (i, w) in paths.iter().enumerate() {
             let problem = Problem {
@@ -780,7 +805,11 @@ mod tests {
                 let sol = solve_with(i, &problem, &params, &Constraints::default()).unwrap();
                 let conic = solve_conic(i, &problem, &params, &Constraints::default()).unwrap();
                 let report = check_p1(&[w], &[&sol.spline], params.epsilon, 0.0);
-                assert!(report.holds(), "path {i} tau {tau}: {:?}", report.violations);
+                assert!(
+                    report.holds(),
+                    "path {i} tau {tau}: {:?}",
+                    report.violations
+                );
                 assert!(
                     sol.objective <= conic.objective * (1.0 + 1e-9),
                     "path {i} tau {tau}: {:?} {} vs clarabel {}",
@@ -789,7 +818,10 @@ mod tests {
                     conic.objective
                 );
                 if sol.method == Method::Certified {
-                    eprintln!("path {i} tau {tau}: certified {:.9}, clarabel {:.9}", sol.objective, conic.objective);
+                    eprintln!(
+                        "path {i} tau {tau}: certified {:.9}, clarabel {:.9}",
+                        sol.objective, conic.objective
+                    );
                 }
             }
         }
@@ -802,7 +834,10 @@ mod tests {
         let (_, ga, _) = transfer(delta * (1.0 + 1e-9), va, vb).unwrap();
         let (_, gb, _) = transfer(delta * (1.0 - 1e-9), va, vb).unwrap();
         for i in 0..3 {
-            assert!((ga[i] - gb[i]).abs() < 1e-6 * (1.0 + ga[i].abs()), "{ga:?} {gb:?}");
+            assert!(
+                (ga[i] - gb[i]).abs() < 1e-6 * (1.0 + ga[i].abs()),
+                "{ga:?} {gb:?}"
+            );
         }
     }
 
@@ -825,7 +860,11 @@ mod tests {
                 assert!((fp - fm) / (2.0 * e) - g[i] < 1e-5 * (1.0 + g[i].abs()));
                 for j in 0..3 {
                     let num = (gp[j] - gm[j]) / (2.0 * e);
-                    assert!((num - h[j][i]).abs() < 1e-4 * (1.0 + num.abs()), "{i}{j}: {num} {}", h[j][i]);
+                    assert!(
+                        (num - h[j][i]).abs() < 1e-4 * (1.0 + num.abs()),
+                        "{i}{j}: {num} {}",
+                        h[j][i]
+                    );
                 }
             }
         }
