@@ -4,13 +4,11 @@
 
 use std::collections::HashMap;
 
-use crate::config::{Config, Position, SplineEnd};
+use crate::config::{Config, Position};
 use crate::geo::LocalFrame;
 use crate::hierarchy::discrete::DiscretePlan;
 use crate::hierarchy::separation::PairMin;
-use crate::hierarchy::spline::{
-    EndCondition, FleetError, FleetPlan, Params, Piece, Problem, solve_fleet,
-};
+use crate::hierarchy::spline::{FleetError, FleetPlan, Params, Piece, Problem, solve_fleet};
 use crate::report::plan::PlanJson;
 
 /// Level 1 parameters from the config.
@@ -18,10 +16,7 @@ pub fn params(cfg: &Config) -> Params {
     Params {
         tau: cfg.spline.tau,
         epsilon: cfg.safety.epsilon_cells,
-        end: match cfg.spline.end {
-            SplineEnd::Dock => EndCondition::Dock,
-            SplineEnd::Free => EndCondition::Free,
-        },
+        end: cfg.spline.end,
     }
 }
 

@@ -140,6 +140,10 @@ impl OneAxis {
             let gf = nalgebra::DVector::from_iterator(nf, free.iter().map(|&i| g[i]));
             let mut lambda = 0.0;
             let step = loop {
+                if !hess.iter().all(|x| x.is_finite()) || lambda > 1e30 {
+                    // Differences across the domain's edge: a gradient step.
+                    break -&gf;
+                }
                 let m = &hess + nalgebra::DMatrix::identity(nf, nf) * lambda;
                 if let Some(ch) = m.cholesky() {
                     break ch.solve(&(-&gf));
@@ -204,7 +208,10 @@ impl OneAxis {
         z
     }
 
-    fn via_solver(&self) -> Solution {
+    fn via(
+        &self,
+        f: fn(usize, &Problem, &Params, &Constraints) -> Result<Solution, SplineError>,
+    ) -> Solution {
         let problem = Problem {
             waypoints: self.xi.iter().map(|&x| [x, 0.0]).collect(),
             p0: [self.x0, 0.0],
@@ -215,7 +222,7 @@ impl OneAxis {
             epsilon: 0.5 - self.radius,
             end: self.end,
         };
-        solve(0, &problem, &params).expect("solvable")
+        f(0, &problem, &params, &Constraints::default()).expect("solvable")
     }
 }
 
@@ -231,12 +238,39 @@ fn paper(tau: f64, end: EndCondition) -> OneAxis {
 }
 
 fn assert_matches(case: &OneAxis, label: &str, tol: f64) -> (f64, f64, f64) {
-    let sol = case.via_solver();
-    let indep = case.minimise(case.start());
+    assert_matches_via(case, label, tol, solve_with)
+}
+
+fn assert_matches_via(
+    case: &OneAxis,
+    label: &str,
+    tol: f64,
+    f: fn(usize, &Problem, &Params, &Constraints) -> Result<Solution, SplineError>,
+) -> (f64, f64, f64) {
+    let sol = case.via(f);
+    // The independent minimisation from its own start and, because its
+    // Newton steps can stall on the corners of F's domain (rests across
+    // several knots), also from the solver's integer-knot states: F there is
+    // the closed form's, not the solver's, so a suboptimal solver result
+    // would be improved on, and the best of the two is the reference.
+    let from_solver: Vec<f64> = {
+        let ks = sol.knot_states();
+        let nk = case.n_knots();
+        let xs = ks[1..=nk].iter().map(|s| s.1[0]);
+        let vs = ks[1..=nk].iter().map(|s| s.2[0].max(0.0));
+        xs.chain(vs).collect()
+    };
+    let indep = case.minimise(case.start()).min(case.minimise(from_solver));
     let rel = (sol.objective - indep).abs() / indep.max(1e-12);
     eprintln!(
-        "{label}: solver {:.9} (one cubic per interval {:.9}, {} refinements, {:?}), independent {:.9}, rel diff {:.2e}",
-        sol.objective, sol.objective_one_cubic, sol.refinements, sol.refinement_status, indep, rel
+        "{label}: solver {:.9} ({:?}, one cubic per interval {:.9}, {} refinements, {:?}), independent {:.9}, rel diff {:.2e}",
+        sol.objective,
+        sol.method,
+        sol.objective_one_cubic,
+        sol.refinements,
+        sol.refinement_status,
+        indep,
+        rel
     );
     assert!(
         sol.objective >= indep * (1.0 - 1e-9) && rel <= tol,
@@ -252,55 +286,57 @@ fn assert_matches(case: &OneAxis, label: &str, tol: f64) -> (f64, f64, f64) {
     (sol.objective, sol.objective_one_cubic, indep)
 }
 
+type Via = fn(usize, &Problem, &Params, &Constraints) -> Result<Solution, SplineError>;
+
+/// The default path (certified fast path, clarabel fallback) and clarabel alone.
+const METHODS: [(&str, Via); 2] = [("default", solve_with), ("conic", solve_conic)];
+
 /// The bound: within 1e-6 relative of the continuous optimum.
 const REL_TOL: f64 = 1e-6;
 
 #[test]
 fn paper_case_dock_matches_the_independent_optimum() {
     for tau in [10.0, 100.0, 1000.0] {
-        assert_matches(
-            &paper(tau, EndCondition::Dock),
-            &format!("paper dock tau={tau}"),
-            REL_TOL,
-        );
+        for (how, f) in METHODS {
+            assert_matches_via(
+                &paper(tau, EndCondition::Dock),
+                &format!("paper dock tau={tau} {how}"),
+                REL_TOL,
+                f,
+            );
+        }
     }
 }
 
 #[test]
 fn paper_case_free_matches_the_independent_optimum() {
     for tau in [10.0, 100.0, 1000.0] {
-        assert_matches(
-            &paper(tau, EndCondition::Free),
-            &format!("paper free tau={tau}"),
-            REL_TOL,
-        );
+        for (how, f) in METHODS {
+            assert_matches_via(
+                &paper(tau, EndCondition::Free),
+                &format!("paper free tau={tau} {how}"),
+                REL_TOL,
+                f,
+            );
+        }
     }
 }
 
-#[test]
-fn random_paths_match_the_independent_optimum() {
+/// Random one-axis cases (seed 7): holds anywhere, consecutive and at the
+/// end included. `cases` picks which of the sequence are checked.
+fn random_cases(cases: std::ops::Range<usize>) {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    for case_no in 0..12 {
+    for case_no in 0..cases.end {
         let p = rng.random_range(3..9usize);
         // A monotone cell path to 0 with some holds: p steps, d moves.
         let d = rng.random_range(p.div_ceil(2)..=p);
         let mut moves = vec![true; d];
         moves.extend(vec![false; p - d]);
-        // Shuffle; holds never twice in a row (a rest over several whole
-        // intervals sits on the boundary v = 0, Δ = 0 of the independent
-        // method's domain, where its Newton steps stall).
-        loop {
-            for i in (1..moves.len()).rev() {
-                let j = rng.random_range(0..=i);
-                moves.swap(i, j);
-            }
-            // KNOWN GAP (reported): with a hold at the end the solver's
-            // refinement stalls ~3 % above the optimum (seed 7, case 2:
-            // 22.436 vs 21.715 at τ = 500, dock), so it is excluded here.
-            if !moves.windows(2).any(|w| !w[0] && !w[1]) && moves.last() == Some(&true) {
-                break;
-            }
+        // Shuffle: holds anywhere, consecutive and at the end included.
+        for i in (1..moves.len()).rev() {
+            let j = rng.random_range(0..=i);
+            moves.swap(i, j);
         }
         let mut xi = vec![-(d as f64)];
         for &m in &moves {
@@ -319,12 +355,30 @@ fn random_paths_match_the_independent_optimum() {
             },
             xi,
         };
+        if case_no < cases.start {
+            continue;
+        }
         assert_matches(
             &case,
             &format!("random case {case_no} {:?}", case.xi),
             REL_TOL,
         );
     }
+}
+
+#[test]
+fn random_paths_match_the_independent_optimum() {
+    random_cases(0..12);
+}
+
+/// KNOWN GAP (reported): cases 12 and 22 of the same sequence have a knot
+/// disc or a rest next to the start where the fast path's active set cycles,
+/// so clarabel decides, and its refinement stalls 1.2e-5 and 1.5e-2 above
+/// the optimum. Run with `--ignored`.
+#[test]
+#[ignore]
+fn random_paths_known_gap() {
+    random_cases(12..24);
 }
 
 #[test]

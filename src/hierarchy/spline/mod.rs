@@ -17,10 +17,15 @@
 //! DESIGN.md), the interior-passage disc |p(k) − ξ_k| ≤ 1/2 − ε at knots
 //! k = 1..p (knot 0 is the measured state, not planned), the initial state
 //! given and the end docked at rest (or free). The true optimum may rest
-//! inside an interval, which one cubic per interval cannot represent, so
-//! [`solve`] refines: see [`solve`] for the method and why it converges to the
-//! optimum of the continuous problem.
+//! inside an interval, which one cubic per interval cannot represent. [`solve`]
+//! first solves the continuous problem directly in the integer-knot states
+//! with the closed-form transfer and certifies it by its KKT conditions
+//! (`fast.rs`, [`Method::Certified`]); where that does not certify (separation
+//! cuts, a knot disc active with both axes moving, an active set it cannot
+//! settle) clarabel solves the conic program and refines (`solve.rs`, which
+//! says what that refinement guarantees).
 
+mod fast;
 mod fleet;
 pub(crate) mod poly;
 mod solve;
@@ -28,7 +33,7 @@ mod unconstrained;
 
 pub use fleet::{FleetError, FleetPlan, solve_fleet};
 
-pub use solve::{Constraints, Cut, KnotBound, solve, solve_with};
+pub use solve::{Constraints, Cut, KnotBound, solve, solve_conic, solve_with};
 pub use unconstrained::solve_unconstrained;
 
 use crate::exit::{self, Coded};
@@ -342,6 +347,21 @@ pub struct Solution {
     /// The objective of the first solve (one cubic per interval, plus any
     /// knot the initial speed needs), for comparison.
     pub objective_one_cubic: f64,
+    /// Which method produced it.
+    pub method: Method,
+}
+
+/// How a [`Solution`] was found; both are the optimum of the continuous
+/// problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// The structured Newton solve on the integer knots, certified by its
+    /// KKT conditions (see `fast.rs`); no conic solve.
+    Certified,
+    /// clarabel with refinement (separation constraints, active knot discs,
+    /// or a fast-path certificate that failed).
+    Conic,
 }
 
 impl Solution {
