@@ -79,7 +79,6 @@ struct SimVehicle {
 pub struct World {
     time_us: u64,
     step_us: u64,
-    epoch_unix_us: u64,
     vehicles: Vec<SimVehicle>,
     truth_every: u64,
     steps: u64,
@@ -181,14 +180,9 @@ pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, b
 
 impl SimVehicle {
     /// Encodes the outbox into the downlink and sends whatever is due.
-    fn flush(&mut self, now_us: u64, epoch_unix_us: u64) {
+    fn flush(&mut self, now_us: u64) {
         let sysid = self.v.sysid();
-        let mut msgs: Vec<MavMessage> = self.v.drain_outbox().collect();
-        for m in &mut msgs {
-            if let MavMessage::SYSTEM_TIME(t) = m {
-                t.time_unix_usec = epoch_unix_us + now_us;
-            }
-        }
+        let msgs: Vec<MavMessage> = self.v.drain_outbox().collect();
         if !self.silent {
             for m in &msgs {
                 let mut buf = Vec::with_capacity(64);
@@ -286,7 +280,7 @@ impl World {
         let sv = &mut self.vehicles[idx];
         sv.uplink.send(now, dgram);
         sv.deliver(now);
-        sv.flush(now, self.epoch_unix_us);
+        sv.flush(now);
     }
 
     fn step(&mut self) {
@@ -304,7 +298,7 @@ impl World {
             }
             sv.deliver(now);
             sv.v.step(now, dt);
-            sv.flush(now, self.epoch_unix_us);
+            sv.flush(now);
             if record {
                 let t = sv.v.truth(now);
                 if let Some(sink) = &mut self.sink
@@ -394,8 +388,17 @@ impl Fleet {
         } else {
             0
         };
+        // The simulated UTC: the wall clock at start, then simulation time
+        // (SYSTEM_TIME and NAV_DELAY's absolute form both read it).
+        let epoch_unix_us = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
         let vehicles = build_vehicles(&cfg)
             .into_iter()
+            .map(|mut v| {
+                v.set_utc_epoch_us(epoch_unix_us);
+                v
+            })
             .zip(cfg.vehicles.iter())
             .zip(sockets.iter())
             .map(|((v, vc), s)| SimVehicle {
@@ -417,14 +420,10 @@ impl Fleet {
             })?),
             None => None,
         };
-        let epoch_unix_us = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.as_micros() as u64);
         let shared = Arc::new(Shared {
             world: Mutex::new(World {
                 time_us: 0,
                 step_us,
-                epoch_unix_us,
                 vehicles,
                 truth_every,
                 steps: 0,

@@ -208,6 +208,10 @@ pub struct Vehicle {
     landed_armed_since_us: Option<u64>,
     streams: Vec<Stream>,
     out: Vec<MavMessage>,
+    /// UTC (µs since the Unix epoch) at simulation time 0: the vehicle's
+    /// simulated real-time clock is this plus its boot time, so it runs at
+    /// the speed-up like everything else it does.
+    utc_epoch_us: u64,
 }
 
 fn norm2(v: [f64; 2]) -> f64 {
@@ -230,6 +234,49 @@ fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
         id: 0,
         chunk_seq: 0,
     })
+}
+
+/// Milliseconds from UTC `now_utc_ms` (since the Unix epoch) to the next
+/// time of day `hour:min:sec` (whole second), as ArduPilot's
+/// `AP_RTC::get_time_utc` with ms = 0: matching starts at the first field
+/// that is not -1 (hour = -1 and min = 10 means "10 minutes past the next
+/// hour"), a time already past wraps to its next occurrence, and all three
+/// -1 means no wait.
+pub fn ms_until_utc(now_utc_ms: u64, hour: i32, min: i32, sec: i32) -> u64 {
+    let largest = if hour != -1 {
+        4
+    } else if min != -1 {
+        3
+    } else if sec != -1 {
+        2
+    } else {
+        return 0;
+    };
+    let day_ms = now_utc_ms % 86_400_000;
+    let (cur_h, cur_m, cur_s, cur_ms) = (
+        (day_ms / 3_600_000) as i64,
+        (day_ms / 60_000 % 60) as i64,
+        (day_ms / 1000 % 60) as i64,
+        (day_ms % 1000) as i64,
+    );
+    let mut total = -cur_ms; // target ms = 0
+    total += (i64::from(sec) - cur_s) * 1000;
+    if largest == 2 && total < 0 {
+        return (total + 60_000) as u64;
+    }
+    if largest >= 3 {
+        total += (i64::from(min) - cur_m) * 60_000;
+    }
+    if largest == 3 && total < 0 {
+        return (total + 3_600_000) as u64;
+    }
+    if largest == 4 {
+        total += (i64::from(hour) - cur_h) * 3_600_000;
+        if total < 0 {
+            return (total + 86_400_000) as u64;
+        }
+    }
+    total.max(0) as u64
 }
 
 impl Vehicle {
@@ -288,6 +335,7 @@ impl Vehicle {
             landed_armed_since_us: None,
             streams,
             out: Vec::new(),
+            utc_epoch_us: 0,
         };
         if hovering {
             // A vehicle configured in the air already has its fix and home.
@@ -299,6 +347,16 @@ impl Vehicle {
 
     pub fn sysid(&self) -> u8 {
         self.p.sysid
+    }
+
+    /// Sets the UTC at simulation time 0 (µs since the Unix epoch).
+    pub fn set_utc_epoch_us(&mut self, utc_epoch_us: u64) {
+        self.utc_epoch_us = utc_epoch_us;
+    }
+
+    /// The vehicle's UTC at simulation time `now_us`, µs since the Unix epoch.
+    pub fn utc_us(&self, now_us: u64) -> u64 {
+        self.utc_epoch_us.saturating_add(now_us)
     }
 
     pub fn mode(&self) -> Mode {
@@ -963,9 +1021,18 @@ impl Vehicle {
                     } else {
                         Nav::Hold(here)
                     };
+                    // As ArduPilot's do_nav_delay: param1 > 0 is a delay in
+                    // seconds; otherwise param2..4 are the UTC hour, minute
+                    // and second to wait for (-1 = any), computed once, here.
+                    let delay_us = if it.params[0] > 0.0 {
+                        (f64::from(it.params[0]) * 1e6) as u64
+                    } else {
+                        let [_, h, m, s] =
+                            it.params.map(|p| if p.is_finite() { p as i32 } else { -1 });
+                        ms_until_utc(self.utc_us(now_us) / 1000, h, m, s) * 1000
+                    };
                     self.phase = ItemPhase::Holding {
-                        until_us: now_us
-                            .saturating_add((f64::from(it.params[0]).max(0.0) * 1e6) as u64),
+                        until_us: now_us.saturating_add(delay_us),
                     };
                     return;
                 }
@@ -1417,7 +1484,7 @@ impl Vehicle {
                 })
             }
             2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
-                time_unix_usec: 0, // filled in by the fleet, which owns the wall-clock epoch
+                time_unix_usec: self.utc_us(now_us),
                 time_boot_ms,
             }),
             24 => MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
@@ -1526,4 +1593,31 @@ pub(crate) fn target_of(msg: &MavMessage) -> Option<u8> {
         MavMessage::PARAM_SET(m) => m.target_system,
         _ => return None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ms_until_utc;
+
+    /// 2026-12-15 04:30:15.250 UTC, ms since the Unix epoch.
+    const NOW_MS: u64 = 1_797_309_015_250;
+
+    #[test]
+    fn utc_time_of_day_waits_like_ardupilot_get_time_utc() {
+        assert_eq!(NOW_MS % 86_400_000, ((4 * 60 + 30) * 60 + 15) * 1000 + 250);
+        // 04:30:20 is 4.75 s ahead.
+        assert_eq!(ms_until_utc(NOW_MS, 4, 30, 20), 4_750);
+        // A time just past wraps to tomorrow.
+        assert_eq!(ms_until_utc(NOW_MS, 4, 30, 15), 86_400_000 - 250);
+        // Hour unset: the next 31:00 past an hour; minute unset too: the
+        // next :10 second.
+        assert_eq!(ms_until_utc(NOW_MS, -1, 31, 0), 44_750);
+        assert_eq!(ms_until_utc(NOW_MS, -1, 29, 0), 3_600_000 - 75_250);
+        assert_eq!(ms_until_utc(NOW_MS, -1, -1, 10), 54_750);
+        // Nothing set: no wait.
+        assert_eq!(ms_until_utc(NOW_MS, -1, -1, -1), 0);
+        // Crossing midnight.
+        let late = NOW_MS - NOW_MS % 86_400_000 + 86_399_500; // 23:59:59.500
+        assert_eq!(ms_until_utc(late, 0, 0, 1), 1_500);
+    }
 }

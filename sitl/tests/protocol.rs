@@ -634,6 +634,86 @@ async fn mission_execution_reports_current_reached_and_complete() {
     fleet.shutdown().await.unwrap();
 }
 
+/// NAV_DELAY's absolute form (param1 = -1, param2..4 = UTC hour, minute,
+/// second), on the vehicle's simulated UTC as its SYSTEM_TIME reports it:
+/// the mission holds until that second, then goes on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn nav_delay_waits_for_a_utc_time_of_day() {
+    let mut cfg = FleetConfig {
+        speedup: 20.0,
+        truth_hz: 50.0,
+        ..FleetConfig::default()
+    };
+    let mut v = mavdock_sitl::VehicleConfig::at_enu(1, 0.0, 0.0);
+    v.start_alt_m = 10.0;
+    cfg.vehicles.push(v);
+    let f = mavdock_sitl::LocalFrame::new(cfg.origin);
+    let fleet = Fleet::start(cfg).await.unwrap();
+    let mut g = Gcs::new(fleet.vehicles()[0].addr).await;
+    g.heartbeat().await; // the vehicle streams to whoever it hears from
+    let (unix_us, boot_ms) = g
+        .expect(WAIT, |m| match m {
+            MavMessage::SYSTEM_TIME(t) => Some((t.time_unix_usec, t.time_boot_ms)),
+            _ => None,
+        })
+        .await
+        .unwrap();
+    // At least 4 s of vehicle time ahead, on a whole UTC second.
+    let t_ms = (unix_us / 1000 + 4_000).div_ceil(1000) * 1000;
+    let tod_s = t_ms / 1000 % 86_400;
+    let hms = [
+        (tod_s / 3600) as f32,
+        (tod_s / 60 % 60) as f32,
+        (tod_s % 60) as f32,
+    ];
+    let a = f.to_geo([20.0, 0.0, 0.0]);
+    let items = vec![
+        wp(0, 0.0, 0.0, 0.0),
+        item_int(
+            1,
+            MavCmd::MAV_CMD_NAV_DELAY,
+            MavFrame::MAV_FRAME_MISSION,
+            [-1.0, hms[0], hms[1], hms[2]],
+            0,
+            0,
+            0.0,
+        ),
+        wp(2, a.lat_deg, a.lon_deg, 10.0),
+    ];
+    assert_eq!(
+        upload(&mut g, &items).await,
+        Some(MavMissionResult::MAV_MISSION_ACCEPTED)
+    );
+    assert_eq!(
+        g.command(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]).await,
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    let reached = g
+        .expect(Duration::from_secs(5), |m| match m {
+            MavMessage::MISSION_ITEM_REACHED(r) => Some(r.seq),
+            _ => None,
+        })
+        .await;
+    assert_eq!(reached, Some(1));
+    fleet.wait_until(fleet.sim_time_s() + 0.5).await;
+    // On the truth: item 1 held (in place) until the vehicle's UTC reached
+    // T, i.e. boot time boot_ms + (T - its UTC then), and item 2 from there.
+    let t_boot_s = (boot_ms as f64 + (t_ms as f64 - unix_us as f64 / 1000.0)) / 1000.0;
+    let h = fleet.truth_history();
+    let moved_on = h.iter().find(|r| r.mission_seq == 2).unwrap().time_s;
+    assert!(
+        (moved_on - t_boot_s).abs() <= 0.03,
+        "item 2 began at {moved_on} s, T is at {t_boot_s} s"
+    );
+    assert!(
+        h.iter()
+            .filter(|r| r.mission_seq == 1)
+            .all(|r| r.pos_enu_m[0].abs() < 0.1 && r.time_s < t_boot_s + 0.03),
+        "held in place until T"
+    );
+    fleet.shutdown().await.unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_command_number_outside_the_dialect_is_acked_unsupported() {
     use mavlink::MessageData;
