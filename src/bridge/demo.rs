@@ -112,6 +112,15 @@ pub async fn demo(
         stale_after_s: (3.0 / opts.speedup).max(0.5),
         ..cfg.link.clone()
     };
+    // The ground station's timeouts are wall clock, sized for vehicles in
+    // real time; the SITL's vehicles answer `speedup` times faster (and time
+    // out their own side of a transfer as fast: 8 s of simulated time), so a
+    // lost frame is noticed after as much *vehicle* time as in real life.
+    // Floors keep a loaded machine from causing spurious re-sends.
+    let scaled = |s: f64, floor_s: f64| (s / opts.speedup).max(floor_s).min(s);
+    cfg.link.command.ack_timeout_s = scaled(cfg.link.command.ack_timeout_s, 0.15);
+    cfg.link.mission.ack_timeout_s = scaled(cfg.link.mission.ack_timeout_s, 0.2);
+    cfg.link.mission.item_timeout_s = scaled(cfg.link.mission.item_timeout_s, 0.1);
     // Lossy simulated links: more command re-sends before giving up (at 20 %
     // loss each way an exchange fails ~36 % of the time).
     if opts.loss > 0.0 {

@@ -1,4 +1,6 @@
-//! Level 0's map from a sampled Level 1 spline to a MAVLink mission: one
+//! Level 0's map from a sampled Level 1 spline to a MAVLink mission: first
+//! a NAV_DELAY (absolute form) that waits for the fleet's shared start, a
+//! whole UTC second (plan time 0; see [`super::sync`]), then one
 //! NAV_WAYPOINT per sample (ENU → geodetic through [`crate::geo`]), a
 //! MAV_CMD_DO_CHANGE_SPEED before each leg whose planned speed differs from
 //! the last one sent, NAV_LOITER_TIME where the plan rests (a hold), and a
@@ -16,6 +18,8 @@ use crate::mission::{
 
 /// MAV_CMD_NAV_LOITER_TIME.
 pub const CMD_NAV_LOITER_TIME: u16 = 19;
+/// MAV_CMD_NAV_DELAY.
+pub const CMD_NAV_DELAY: u16 = 93;
 /// MAV_FRAME_MISSION, for do-commands.
 const FRAME_MISSION: u8 = 2;
 /// A leg shorter than this (metres) is a rest, not a move: flown as a hold.
@@ -30,14 +34,34 @@ pub struct MissionPolicy {
     pub accept_radius_m: f64,
 }
 
+/// MAV_CMD_NAV_DELAY in its absolute form: param1 = -1, param2/3/4 = the
+/// UTC hour, minute and second of `utc_ms` (ms since the Unix epoch; the
+/// milliseconds are dropped: ArduPilot waits for a whole second). The
+/// vehicle holds where it is until then.
+pub fn nav_delay_until_utc(utc_ms: u64) -> MissionItem {
+    let [h, m, s] = super::sync::utc_time_of_day(utc_ms);
+    MissionItem {
+        command: CMD_NAV_DELAY,
+        frame: FRAME_MISSION,
+        params: [-1.0, f32::from(h), f32::from(m), f32::from(s)],
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+        autocontinue: true,
+    }
+}
+
 /// The mission of one vehicle from its samples (the first sample is its
-/// start, where it already is, so it is not a waypoint).
+/// start, where it already is, so it is not a waypoint), waiting first for
+/// the shared start `start_utc_ms` (a whole UTC second).
 pub fn mission_from_samples(
     samples: &[EnuSample],
     frame: &LocalFrame,
     policy: MissionPolicy,
+    start_utc_ms: u64,
 ) -> Mission {
-    let mut items = Vec::with_capacity(2 * samples.len() + 1);
+    let mut items = Vec::with_capacity(2 * samples.len() + 2);
+    items.push(nav_delay_until_utc(start_utc_ms));
     let alt = policy.alt_rel_m as f32;
     let point = |enu_m: [f64; 2]| {
         let g = frame.to_geo(Enu {
@@ -120,6 +144,9 @@ mod tests {
         }
     }
 
+    /// 2026-12-15 04:30:16 UTC.
+    const START_MS: u64 = 1_797_309_016_000;
+
     const POLICY: MissionPolicy = MissionPolicy {
         alt_rel_m: 20.0,
         accept_radius_m: 0.5,
@@ -135,7 +162,11 @@ mod tests {
             s(4.0, 10.0, 0.0, 0.0),
             s(6.0, 0.0, 0.0, 5.0),
         ];
-        let m = mission_from_samples(&samples, &frame(), POLICY);
+        let mut m = mission_from_samples(&samples, &frame(), POLICY, START_MS);
+        // First it waits for the shared start: NAV_DELAY until 04:30:16 UTC.
+        let delay = m.items.remove(0);
+        assert_eq!(delay.command, CMD_NAV_DELAY);
+        assert_eq!(delay.params, [-1.0, 4.0, 30.0, 16.0]);
         let cmds: Vec<u16> = m.items.iter().map(|i| i.command).collect();
         assert_eq!(
             cmds,
@@ -165,6 +196,11 @@ mod tests {
                 .iter()
                 .all(|i| i.command == CMD_DO_CHANGE_SPEED || i.z == 20.0)
         );
+        // Sub-second start times keep their whole second.
+        assert_eq!(
+            nav_delay_until_utc(START_MS + 999).params,
+            [-1.0, 4.0, 30.0, 16.0]
+        );
     }
 
     #[test]
@@ -175,7 +211,7 @@ mod tests {
             s(2.0, 0.0, 24.0, 4.0),
             s(3.0, 0.0, 20.0, 4.0),
         ];
-        let m = mission_from_samples(&samples, &frame(), POLICY);
+        let m = mission_from_samples(&samples, &frame(), POLICY, START_MS);
         let speeds: Vec<f32> = m
             .items
             .iter()

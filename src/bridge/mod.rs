@@ -4,6 +4,8 @@
 //! - [`mission`]: Level 0's map spline samples → MAVLink mission (pure).
 //! - [`run`]: wait for the fleet, snapshot, plan (Level 2 → Level 1 → P2/P1),
 //!   upload concurrently, take off, start every mission together.
+//! - [`sync`]: the shared start T, a whole UTC second, on every vehicle's
+//!   clock (pure).
 //! - [`monitor`]: follow the flight on the vehicles' own clocks, tracking
 //!   error and P0 live, speed corrections, holds; the final P0 verdict.
 //! - [`report`]: the final table and the `--report` JSON.
@@ -17,5 +19,6 @@ pub mod mission;
 pub mod monitor;
 pub mod report;
 pub mod run;
+pub mod sync;
 
 pub use run::{BridgeError, RunOptions, RunOutcome, run};

@@ -25,12 +25,15 @@ use crate::link::command::change_speed;
 use crate::link::{Hub, Inbound, Msg};
 
 use super::run::{Start, in_terminal};
+use super::sync::UtcFix;
 
 /// Per vehicle, its telemetry clock against the hub's: the first and the
-/// latest (hub time s, time_boot_ms) pair.
+/// latest (hub time s, time_boot_ms) pair; and its latest SYSTEM_TIME with
+/// a UTC, which maps UTC to its time_boot_ms.
 #[derive(Clone, Default)]
 pub struct Clocks {
     inner: Arc<Mutex<HashMap<u8, [ClockPair; 2]>>>,
+    utc: Arc<Mutex<HashMap<u8, UtcFix>>>,
 }
 
 /// (hub time s, vehicle time_boot_ms).
@@ -64,6 +67,17 @@ impl Clocks {
         let Ok(sysid) = u8::try_from(ib.header.system_id) else {
             return;
         };
+        if let Msg::SYSTEM_TIME(d) = &ib.msg
+            && d.time_unix_usec != 0
+        {
+            self.utc.lock().expect("clocks lock").insert(
+                sysid,
+                UtcFix {
+                    unix_us: d.time_unix_usec,
+                    boot_ms: d.time_boot_ms,
+                },
+            );
+        }
         let at = ib.at.as_secs_f64();
         let mut m = self.inner.lock().expect("clocks lock");
         let e = m.entry(sysid).or_insert([(at, f64::from(tb)); 2]);
@@ -75,6 +89,19 @@ impl Clocks {
             return;
         }
         e[1] = (at, f64::from(tb));
+    }
+
+    /// The vehicle's latest UTC fix (SYSTEM_TIME with a UTC), if any.
+    pub fn utc_fix(&self, sysid: u8) -> Option<UtcFix> {
+        self.utc.lock().expect("clocks lock").get(&sysid).copied()
+    }
+
+    /// The vehicle's clock rate (its milliseconds per hub second), once it
+    /// has been followed for at least `min_span_s` of hub time.
+    pub fn rate_ms_per_s(&self, sysid: u8, min_span_s: f64) -> Option<f64> {
+        let m = self.inner.lock().expect("clocks lock");
+        let [(a0, t0), (a1, t1)] = *m.get(&sysid)?;
+        (a1 - a0 >= min_span_s && a1 > a0).then(|| (t1 - t0) / (a1 - a0))
     }
 
     /// The vehicle's time_boot_ms at hub time `at`, from its clock rate.

@@ -2,8 +2,9 @@
 //! vehicles (their HEARTBEAT and a GPS position), takes one snapshot, plans
 //! Level 2 → Level 1 and checks P2 and P1 (a plan that fails a predicate is
 //! never uploaded), maps each spline to a mission, uploads all missions
-//! concurrently, takes off where needed, starts every mission at the same
-//! moment and hands over to [`super::monitor`].
+//! concurrently, takes off where needed, and starts every mission at one
+//! pre-agreed UTC second T (each mission waits for it in a NAV_DELAY; see
+//! [`super::sync`]), then hands over to [`super::monitor`].
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -23,6 +24,7 @@ use crate::mission::Mission;
 use super::mission::{MissionPolicy, mission_from_samples};
 use super::monitor::{self, FlightResult};
 use super::report::RunReport;
+use super::sync::{self, UtcFix};
 
 /// What the bridge could not do.
 #[derive(Debug, thiserror::Error)]
@@ -52,6 +54,20 @@ pub enum BridgeError {
     },
     #[error("vehicles {0:?} did not reach the flight altitude in time")]
     Takeoff(Vec<u8>),
+    #[error(
+        "vehicles {missing:?} sent no SYSTEM_TIME with a UTC (and a clock rate) within {waited_s} s: no shared start can be agreed"
+    )]
+    NoUtc { missing: Vec<u8>, waited_s: f64 },
+    #[error(
+        "the shared start could not be placed far enough ahead after {rounds} uploads (upload and takeoff kept using up the {need_s:.1} s start window)"
+    )]
+    StartWindow { rounds: u32, need_s: f64 },
+    #[error(
+        "MISSION_START did not get through to vehicles {missed:?} before the shared start; \
+         every vehicle was told to hold (BRAKE) before it{}",
+        if unheld.is_empty() { String::new() } else { format!(", but vehicles {unheld:?} did not confirm") }
+    )]
+    StartMissed { missed: Vec<u8>, unheld: Vec<u8> },
     #[error(transparent)]
     Hub(#[from] HubError),
     #[error(transparent)]
@@ -67,7 +83,11 @@ pub enum BridgeError {
 impl Coded for BridgeError {
     fn exit_code(&self) -> u8 {
         match self {
-            BridgeError::FleetMissing { .. } | BridgeError::Takeoff(_) => exit::LINK,
+            BridgeError::FleetMissing { .. }
+            | BridgeError::Takeoff(_)
+            | BridgeError::NoUtc { .. }
+            | BridgeError::StartWindow { .. }
+            | BridgeError::StartMissed { .. } => exit::LINK,
             BridgeError::Vehicle { .. } => exit::BAD_INPUT,
             BridgeError::Upload { source, .. } => source.exit_code(),
             BridgeError::Command { source, .. } => source.exit_code(),
@@ -224,12 +244,12 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         return Ok(stop(exit::UNSAFE, Some((problems, level1)), why));
     }
 
-    // Level 0: missions.
+    // Level 0: missions, sampled now; they get the shared start below.
     let policy = MissionPolicy {
         alt_rel_m: cfg.mission.alt_m,
         accept_radius_m: cfg.mission.accept_radius_m,
     };
-    let mut jobs: Vec<(u8, Mission)> = Vec::new();
+    let mut sampled: Vec<(u8, Vec<sample::EnuSample>)> = Vec::new();
     for (path, sol) in plan.paths.iter().zip(&level1.solutions) {
         let samples = sample::sample(
             &sol.spline,
@@ -237,23 +257,24 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
             cfg.grid.cell_m,
             cfg.grid.step_s,
         )?;
-        jobs.push((
-            path.sysid as u8,
-            mission_from_samples(&samples, &frame, policy),
-        ));
+        sampled.push((path.sysid as u8, samples));
     }
-    if let Some(dir) = &opts.plan_dir {
-        write_plans(dir, &jobs)?;
-    }
-
-    upload_all(hub, &jobs, cfg, opts.progress).await?;
-    if cfg.mission.takeoff {
-        take_off(hub, &sysids_of(&jobs), &snap, cfg).await?;
-    }
-
-    // Subscribe before the start so the monitor sees every sample after it.
+    let build = |start_utc_ms: u64| -> Vec<(u8, Mission)> {
+        sampled
+            .iter()
+            .map(|(sysid, samples)| {
+                (
+                    *sysid,
+                    mission_from_samples(samples, &frame, policy, start_utc_ms),
+                )
+            })
+            .collect()
+    };
+    let flying: Vec<u8> = sampled.iter().map(|j| j.0).collect();
+    let start_utc_ms = upload_and_take_off(hub, &clocks, &flying, &build, &snap, cfg, opts).await?;
+    let starts = start_all(hub, &clocks, &flying, start_utc_ms, cfg).await?;
+    // Subscribed before T: the monitor sees every sample from plan time 0.
     let inbound = hub.subscribe();
-    let starts = start_all(hub, &clocks, &sysids_of(&jobs)).await?;
     let flight = monitor::monitor(
         hub,
         inbound,
@@ -282,10 +303,6 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         level1: Some((problems, level1)),
         flight: Some(flight),
     })
-}
-
-fn sysids_of(jobs: &[(u8, Mission)]) -> Vec<u8> {
-    jobs.iter().map(|j| j.0).collect()
 }
 
 /// A vehicle is ready once it has sent a HEARTBEAT and a GPS position
@@ -514,25 +531,164 @@ async fn take_off(
     }
 }
 
-/// The moment each vehicle started its mission, on its own clock.
+/// Wall-clock slack in the start window for task scheduling on a loaded
+/// machine (the hub, the SITL and the monitor share its cores).
+const START_SLACK_S: f64 = 0.5;
+/// How long the vehicles' clocks are followed before their rate is trusted.
+const RATE_SPAN_S: f64 = 0.5;
+/// ArduCopter's default climb speed (WPNAV_SPEED_UP), m/s of vehicle time:
+/// only a first guess of how long the takeoff takes.
+const CLIMB_GUESS_MPS: f64 = 2.5;
+/// How many times T is re-chosen (and the missions re-uploaded) when
+/// upload and takeoff used up the start window.
+const START_ROUNDS: u32 = 3;
+
+/// Every vehicle's UTC fix and clock rate (waiting for them up to the
+/// fleet wait), and the latest vehicle UTC now, ms since the Unix epoch.
+async fn vehicle_clocks(
+    hub: &Hub,
+    clocks: &monitor::Clocks,
+    sysids: &[u8],
+    wait_s: f64,
+) -> Result<(Vec<(u8, UtcFix, f64)>, f64), BridgeError> {
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(wait_s);
+    loop {
+        let now = hub.now();
+        let mut got = Vec::new();
+        let mut missing = Vec::new();
+        let mut now_utc_ms = f64::MIN;
+        for &s in sysids {
+            match (
+                clocks.utc_fix(s),
+                clocks.rate_ms_per_s(s, RATE_SPAN_S),
+                clocks.vehicle_time_ms(s, now),
+            ) {
+                (Some(fix), Some(rate), Some(boot_now)) if rate > 0.0 => {
+                    now_utc_ms = now_utc_ms.max(fix.utc_ms_at(boot_now));
+                    got.push((s, fix, rate));
+                }
+                _ => missing.push(s),
+            }
+        }
+        if missing.is_empty() {
+            return Ok((got, now_utc_ms));
+        }
+        if tokio::time::Instant::now() >= deadline {
+            return Err(BridgeError::NoUtc {
+                missing,
+                waited_s: wait_s,
+            });
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// The least wall-clock time left until UTC `t_utc_ms` over the vehicles.
+fn wall_s_left(
+    hub: &Hub,
+    clocks: &monitor::Clocks,
+    vc: &[(u8, UtcFix, f64)],
+    t_utc_ms: u64,
+) -> f64 {
+    let now = hub.now();
+    vc.iter()
+        .map(|(s, fix, rate)| {
+            let boot_now = clocks.vehicle_time_ms(*s, now).unwrap_or(f64::INFINITY);
+            sync::wall_s_until(fix, t_utc_ms, boot_now, *rate)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Chooses the shared start T, uploads the missions that wait for it, takes
+/// off where needed, and checks that the start window (MISSION_START with
+/// re-sends, then a possible abort) still fits before T; when upload and
+/// takeoff used it up, T is chosen again and the missions re-uploaded.
+/// Upload comes before takeoff so that a failed upload leaves the fleet on
+/// the ground. Returns T (UTC ms since the Unix epoch).
+async fn upload_and_take_off(
+    hub: &Hub,
+    clocks: &monitor::Clocks,
+    sysids: &[u8],
+    build: &dyn Fn(u64) -> Vec<(u8, Mission)>,
+    snap: &[Snapshot],
+    cfg: &Config,
+    opts: &RunOptions,
+) -> Result<u64, BridgeError> {
+    let need_s = sync::start_window_s(&cfg.link.command, START_SLACK_S);
+    let climbing = cfg.mission.takeoff
+        && snap
+            .iter()
+            .any(|v| sysids.contains(&v.sysid) && v.alt_rel_m < cfg.mission.alt_m - 1.0);
+    // First guess of what comes before the start: the upload (one round of
+    // mission re-sends) and the climb (in vehicle time, converted below).
+    let m = &cfg.link.mission;
+    let mut before_s = f64::from(m.retries + 1) * m.ack_timeout_s;
+    let mut climb_vehicle_s = if climbing {
+        1.5 * cfg.mission.alt_m / CLIMB_GUESS_MPS + 2.0
+    } else {
+        0.0
+    };
+    for round in 1..=START_ROUNDS {
+        let (vc, now_utc_ms) =
+            vehicle_clocks(hub, clocks, sysids, cfg.mission.wait_fleet_s).await?;
+        let rate = vc.iter().map(|v| v.2).fold(0.0, f64::max);
+        let ahead_s = need_s + before_s + climb_vehicle_s * 1000.0 / rate;
+        let t_utc_ms = sync::choose_start_utc_ms(now_utc_ms, rate, ahead_s);
+        let jobs = build(t_utc_ms);
+        if let Some(dir) = &opts.plan_dir {
+            write_plans(dir, &jobs)?;
+        }
+        let began = hub.now();
+        upload_all(hub, &jobs, cfg, opts.progress).await?;
+        let upload_s = (hub.now() - began).as_secs_f64();
+        if round == 1 && cfg.mission.takeoff {
+            take_off(hub, sysids, snap, cfg).await?;
+        }
+        let left_s = wall_s_left(hub, clocks, &vc, t_utc_ms);
+        if left_s >= need_s {
+            tracing::info!("shared start at UTC {t_utc_ms} ms, {left_s:.2} s ahead");
+            return Ok(t_utc_ms);
+        }
+        tracing::warn!(
+            "start window missed ({left_s:.2} s left, {need_s:.2} s needed): choosing T again"
+        );
+        before_s = 1.2 * upload_s + START_SLACK_S;
+        climb_vehicle_s = 0.0;
+    }
+    Err(BridgeError::StartWindow {
+        rounds: START_ROUNDS,
+        need_s,
+    })
+}
+
+/// The moment each vehicle starts its mission, on its own clock.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Start {
     pub sysid: u8,
-    /// The vehicle's time_boot_ms at the start (plan time 0), estimated from
-    /// its telemetry clock at the moment its COMMAND_ACK came back.
+    /// The vehicle's time_boot_ms at the shared start T (plan time 0), from
+    /// its SYSTEM_TIME's UTC ↔ boot time mapping.
     pub t0_ms: f64,
     /// The vehicle's last position report before the start command went out
     /// (time_boot_ms, lat, lon in degrees): the track's sample before time 0.
     pub before: Option<(u32, f64, f64)>,
 }
 
-/// Sends MISSION_START to every vehicle at once and estimates, on each
-/// vehicle's own clock, when it started.
+/// Sends MISSION_START to every vehicle at once; each then waits in its
+/// NAV_DELAY for the shared start `t_utc_ms`, so re-sends after a lost ACK
+/// are harmless. A vehicle whose start never got through (no ACK after
+/// every re-send, and its HEARTBEAT not in AUTO), or got through too late,
+/// would miss T: then, still before T, every vehicle is told to hold
+/// (BRAKE), and the run stops with [`BridgeError::StartMissed`] — the others
+/// are not started blindly, since the plan's safety assumes all of them fly.
 async fn start_all(
     hub: &Hub,
     clocks: &monitor::Clocks,
     sysids: &[u8],
+    t_utc_ms: u64,
+    cfg: &Config,
 ) -> Result<Vec<Start>, BridgeError> {
+    let (vc, _) = vehicle_clocks(hub, clocks, sysids, cfg.mission.wait_fleet_s).await?;
+    let abort_s = sync::command_budget_s(&cfg.link.command) + START_SLACK_S / 2.0;
     let mut tasks = tokio::task::JoinSet::new();
     for &sysid in sysids {
         let hub = hub.clone();
@@ -541,35 +697,52 @@ async fn start_all(
                 .vehicle(sysid)
                 .and_then(|v| v.global)
                 .map(|g| (g.time_boot_ms, g.lat_deg, g.lon_deg));
-            let sent = hub.now();
             let r = hub.command(sysid, mission_start()).await;
-            let acked = hub.now();
-            (sysid, sent, acked, r, before)
+            // A lost ACK on every re-send: its HEARTBEAT says whether it
+            // took the command (MISSION_START switches to AUTO).
+            let in_auto = hub
+                .vehicle(sysid)
+                .and_then(|v| v.heartbeat)
+                .is_some_and(|h| h.mode() == "AUTO");
+            (sysid, r.is_ok() || in_auto, before)
         });
     }
     let mut out = Vec::new();
+    let mut missed = Vec::new();
     while let Some(r) = tasks.join_next().await {
-        let (sysid, sent, acked, r, before) = r.map_err(|e| BridgeError::Write {
+        let (sysid, ok, before) = r.map_err(|e| BridgeError::Write {
             what: "start task".into(),
             reason: e.to_string(),
         })?;
-        r.map_err(|source| BridgeError::Command {
-            sysid,
-            step: "MISSION_START",
-            source,
-        })?;
-        let at = (sent + acked) / 2;
-        let t0_ms = clocks
-            .vehicle_time_ms(sysid, at)
-            .ok_or(BridgeError::Vehicle {
-                sysid,
-                what: "no telemetry clock".into(),
-            })?;
+        let Some(&(_, fix, _)) = vc.iter().find(|v| v.0 == sysid) else {
+            continue;
+        };
+        // Started, but so late that holding everyone might not make it.
+        let late = wall_s_left(hub, clocks, &vc, t_utc_ms) < abort_s;
+        if !ok || late {
+            missed.push(sysid);
+        }
         out.push(Start {
             sysid,
-            t0_ms,
+            t0_ms: fix.boot_ms_at(t_utc_ms as f64),
             before,
         });
+    }
+    if !missed.is_empty() {
+        missed.sort_unstable();
+        let mut holds = tokio::task::JoinSet::new();
+        for &sysid in sysids {
+            let hub = hub.clone();
+            holds.spawn(async move { (sysid, hub.set_mode(sysid, "BRAKE").await.is_ok()) });
+        }
+        let mut unheld = Vec::new();
+        while let Some(r) = holds.join_next().await {
+            if let Ok((sysid, false)) = r {
+                unheld.push(sysid);
+            }
+        }
+        unheld.sort_unstable();
+        return Err(BridgeError::StartMissed { missed, unheld });
     }
     out.sort_by_key(|s| s.sysid);
     Ok(out)
