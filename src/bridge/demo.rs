@@ -21,7 +21,9 @@ pub struct DemoOptions {
     /// Packet loss on every link, both directions (0..1).
     pub loss: f64,
     pub seed: u64,
-    /// Stop vehicle `sysid` from talking at this simulation time, s.
+    /// Stop vehicle `sysid` from talking this long (simulated s) after it
+    /// began its mission (left the start NAV_DELAY at the shared start):
+    /// mid-flight, whenever the start falls. It keeps flying its mission.
     pub silent: Option<(u8, f64)>,
     /// Write the SITL's ground truth here (CSV or JSON) at the end.
     pub truth_path: Option<PathBuf>,
@@ -56,13 +58,7 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
                 .get(&u32::from(v.sysid))
                 .copied()
                 .unwrap_or([0.0, 0.0]);
-            let mut vc = mavdock_sitl::VehicleConfig::at_enu(v.sysid, p[0] * cell_m, p[1] * cell_m);
-            if let Some((s, t)) = opts.silent
-                && s == v.sysid
-            {
-                vc.silent_at_s = Some(t);
-            }
-            vc
+            mavdock_sitl::VehicleConfig::at_enu(v.sysid, p[0] * cell_m, p[1] * cell_m)
         })
         .collect();
     let mut fc = mavdock_sitl::FleetConfig {
@@ -139,7 +135,31 @@ pub async fn demo(
             what: "SITL".into(),
             reason: e.to_string(),
         })?;
-    let outcome = run(&cfg, &hub, run_opts).await;
+    let run_fut = run(&cfg, &hub, run_opts);
+    tokio::pin!(run_fut);
+    let mut silence = opts.silent;
+    let mut began_s: Option<f64> = None;
+    let outcome = loop {
+        tokio::select! {
+            r = &mut run_fut => break r,
+            _ = tokio::time::sleep(std::time::Duration::from_millis(5)), if silence.is_some() => {
+                let Some((sysid, after_s)) = silence else { continue };
+                let now_s = fleet.sim_time_s();
+                // Item 1 is the start NAV_DELAY: past it, the mission flies.
+                if began_s.is_none()
+                    && fleet.truth().iter().any(|t| {
+                        t.sysid == sysid && t.mode == mavdock_sitl::Mode::Auto && t.mission_seq >= 2
+                    })
+                {
+                    began_s = Some(now_s);
+                }
+                if began_s.is_some_and(|b| now_s >= b + after_s) {
+                    let _ = fleet.set_silent(sysid, true);
+                    silence = None;
+                }
+            }
+        }
+    };
     let truth = fleet.truth_history();
     hub.stop_tlog()?;
     let _ = fleet.shutdown().await;

@@ -449,7 +449,17 @@ async fn hold(hub: &Hub, w: &mut [Watch<'_>], first: Vec<(usize, String)>, r: f6
                 let _ = hub.set_mode(sysid, "BRAKE").await;
             });
         }
-        let t = w[i].now_t();
+        // A lost vehicle is presumed to fly on along its plan: what is left
+        // of it starts at the fleet's plan time now (less a quarter step of
+        // slack for lag), not at its last report, which may be steps old —
+        // the part it has flown since would keep vehicles from holding
+        // where it no longer is.
+        let fleet_t = w.iter().map(Watch::now_t).fold(f64::MIN, f64::max);
+        let t = if lost {
+            (fleet_t - 0.25).max(w[i].now_t())
+        } else {
+            w[i].now_t()
+        };
         let Some(at) = w[i].last_pos() else { continue };
         let spline = w[i].spline;
         for j in 0..w.len() {

@@ -22,9 +22,8 @@ pub fn exclusive_flight() -> std::sync::MutexGuard<'static, ()> {
 /// minimum separation in metres.
 pub fn assert_docked_on_plan(cfg: &Config, d: &DemoRun) -> f64 {
     let flight = d.outcome.flight.as_ref().expect("flown");
-    let cell_m = cfg.grid.cell_m;
     let step_s = cfg.grid.step_s;
-    let rho_m = cfg.safety.rho_cells * cell_m;
+    let rho_m = cfg.safety.rho_cells * cfg.grid.cell_m;
     // The plan has one time 0 for the whole fleet: every vehicle must have
     // started within a small fraction of a step of the others (the SITL's
     // vehicles share one simulation clock), or the per-vehicle checks below
@@ -37,53 +36,7 @@ pub fn assert_docked_on_plan(cfg: &Config, d: &DemoRun) -> f64 {
         "mission starts spread over {skew_s:.3} s of vehicle time (step {step_s} s): {t0s:?}"
     );
     for path in &d.outcome.plan.paths {
-        let sysid = path.sysid as u8;
-        // Plan time 0 on the vehicle's clock; the SITL's time_boot_ms is
-        // its simulation time, the clock of its truth.
-        let t0_s = flight
-            .vehicles
-            .iter()
-            .find(|v| v.sysid == sysid)
-            .unwrap()
-            .t0_ms
-            / 1000.0;
-        let truth: Vec<_> = d.truth.iter().filter(|r| r.sysid == sysid).collect();
-        let at = |t_s: f64| {
-            let r = truth
-                .iter()
-                .min_by(|a, b| (a.time_s - t_s).abs().total_cmp(&(b.time_s - t_s).abs()))
-                .unwrap();
-            assert!((r.time_s - t_s).abs() < 0.05, "truth sample near {t_s}");
-            [r.pos_enu_m[0] / cell_m, r.pos_enu_m[1] / cell_m]
-        };
-        let holds = path.hold_steps();
-        let mut level = path.start.level();
-        for k in 0..=path.dock_step() {
-            let cell = z_cells(at(t0_s + f64::from(k) * step_s)).unwrap();
-            assert_eq!(cell, path.cell_at(k), "vehicle {sysid} at step {k}");
-            if k > 0 && !holds.contains(&k) {
-                level -= 1;
-            }
-            assert_eq!(
-                cell.level(),
-                level,
-                "vehicle {sysid}: one cell closer at step {k}"
-            );
-        }
-        assert_eq!(
-            z_cells(at(t0_s + f64::from(path.dock_step()) * step_s)),
-            Some(TERMINAL),
-            "vehicle {sysid} docked at its step"
-        );
-        let last = truth.last().unwrap();
-        assert!(
-            !last.armed && last.landed,
-            "vehicle {sysid} landed and disarmed"
-        );
-        assert_eq!(
-            z_cells([last.pos_enu_m[0] / cell_m, last.pos_enu_m[1] / cell_m]),
-            Some(TERMINAL)
-        );
+        assert_path_on_plan(cfg, d, path.sysid as u8);
     }
     let min_m = true_min_separation_m(cfg, d);
     assert!(
@@ -91,6 +44,68 @@ pub fn assert_docked_on_plan(cfg: &Config, d: &DemoRun) -> f64 {
         "true min separation {min_m} m <= rho {rho_m} m"
     );
     min_m
+}
+
+/// Vehicle `sysid` was in its planned cell at every step (one cell closer
+/// per step except at its planned holds), in the terminal cell at its dock
+/// step, and landed and disarmed there at the end — by ground truth.
+pub fn assert_path_on_plan(cfg: &Config, d: &DemoRun, sysid: u8) {
+    let flight = d.outcome.flight.as_ref().expect("flown");
+    let cell_m = cfg.grid.cell_m;
+    let step_s = cfg.grid.step_s;
+    let path = d
+        .outcome
+        .plan
+        .paths
+        .iter()
+        .find(|p| p.sysid == u32::from(sysid))
+        .expect("planned");
+    // Plan time 0 on the vehicle's clock; the SITL's time_boot_ms is
+    // its simulation time, the clock of its truth.
+    let t0_s = flight
+        .vehicles
+        .iter()
+        .find(|v| v.sysid == sysid)
+        .unwrap()
+        .t0_ms
+        / 1000.0;
+    let truth: Vec<_> = d.truth.iter().filter(|r| r.sysid == sysid).collect();
+    let at = |t_s: f64| {
+        let r = truth
+            .iter()
+            .min_by(|a, b| (a.time_s - t_s).abs().total_cmp(&(b.time_s - t_s).abs()))
+            .unwrap();
+        assert!((r.time_s - t_s).abs() < 0.05, "truth sample near {t_s}");
+        [r.pos_enu_m[0] / cell_m, r.pos_enu_m[1] / cell_m]
+    };
+    let holds = path.hold_steps();
+    let mut level = path.start.level();
+    for k in 0..=path.dock_step() {
+        let cell = z_cells(at(t0_s + f64::from(k) * step_s)).unwrap();
+        assert_eq!(cell, path.cell_at(k), "vehicle {sysid} at step {k}");
+        if k > 0 && !holds.contains(&k) {
+            level -= 1;
+        }
+        assert_eq!(
+            cell.level(),
+            level,
+            "vehicle {sysid}: one cell closer at step {k}"
+        );
+    }
+    assert_eq!(
+        z_cells(at(t0_s + f64::from(path.dock_step()) * step_s)),
+        Some(TERMINAL),
+        "vehicle {sysid} docked at its step"
+    );
+    let last = truth.last().unwrap();
+    assert!(
+        !last.armed && last.landed,
+        "vehicle {sysid} landed and disarmed"
+    );
+    assert_eq!(
+        z_cells([last.pos_enu_m[0] / cell_m, last.pos_enu_m[1] / cell_m]),
+        Some(TERMINAL)
+    );
 }
 
 /// The smallest true distance between two vehicles at the same truth

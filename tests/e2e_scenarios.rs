@@ -1,0 +1,116 @@
+//! End to end beyond the default fleet: a vehicle that goes silent
+//! mid-flight, a blocked scenario flown with holds, and the dense feasible
+//! scenario. The SITL and the bridge over loopback UDP at a speed-up;
+//! assertions from the SITL's ground truth.
+
+mod e2e_common;
+
+use mavdock::bridge::RunOptions;
+use mavdock::bridge::demo::{DemoOptions, DemoRun, demo};
+use mavdock::bridge::monitor::Status;
+use mavdock::config::Config;
+
+fn fly(cfg: &Config, opts: DemoOptions) -> DemoRun {
+    let _one_at_a_time = e2e_common::exclusive_flight();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let began = std::time::Instant::now();
+    let d = rt
+        .block_on(demo(cfg, &opts, &RunOptions::default(), None))
+        .expect("demo runs");
+    eprintln!("flight took {:.1} s wall", began.elapsed().as_secs_f64());
+    d
+}
+
+fn opts() -> DemoOptions {
+    DemoOptions {
+        speedup: 10.0,
+        truth_hz: 50.0,
+        ..DemoOptions::default()
+    }
+}
+
+#[test]
+fn a_vehicle_silent_mid_flight_is_lost_its_dependents_held_and_nobody_collides() {
+    let cfg = Config::load(None, None).unwrap();
+    // Vehicle 8 flies (3, 1) → (3, 0) → (1, 0) → (0, 0), docking at step 4,
+    // with vehicles 11 and 16 behind it in the same corridor; it stops
+    // talking half a step into its mission and keeps flying it.
+    let d = fly(
+        &cfg,
+        DemoOptions {
+            silent: Some((8, 1.0)),
+            ..opts()
+        },
+    );
+    let flight = d.outcome.flight.as_ref().expect("flown");
+    let table = d.outcome.report.table();
+    let status = |s: u8| {
+        flight
+            .vehicles
+            .iter()
+            .find(|v| v.sysid == s)
+            .unwrap()
+            .status
+    };
+    assert_eq!(status(8), Status::Lost, "{table}");
+    assert_eq!(d.outcome.code, 5, "exit code says lost:\n{table}");
+    // Held vehicles were held because of vehicle 8 (or of a vehicle held
+    // because of it), and at least one was: those whose plan passes near it.
+    let held: Vec<_> = flight
+        .vehicles
+        .iter()
+        .filter(|v| v.status == Status::Held)
+        .collect();
+    let events: Vec<_> = flight
+        .vehicles
+        .iter()
+        .map(|v| (v.sysid, &v.events))
+        .collect();
+    assert!(!held.is_empty(), "{table}\n{events:?}");
+    for v in &held {
+        assert!(
+            v.events.iter().any(|e| e.contains("passes near vehicle")),
+            "vehicle {} held for {:?}",
+            v.sysid,
+            v.events
+        );
+    }
+    // Everyone else docked on plan, by ground truth.
+    for v in flight
+        .vehicles
+        .iter()
+        .filter(|v| v.status == Status::Docked)
+    {
+        e2e_common::assert_path_on_plan(&cfg, &d, v.sysid);
+    }
+    // True separation among all, the silent vehicle's true track included.
+    let min_m = e2e_common::true_min_separation_m(&cfg, &d);
+    let rho_m = cfg.safety.rho_cells * cfg.grid.cell_m;
+    assert!(min_m > rho_m, "true min separation {min_m} m <= {rho_m} m");
+}
+
+#[test]
+fn a_blocked_scenario_flown_under_hold_docks_every_vehicle_at_its_held_step() {
+    let mut cfg = Config::load(None, Some("fig1a-quadrant")).unwrap();
+    cfg.plan.policy = mavdock::hierarchy::discrete::Policy::Hold;
+    let d = fly(&cfg, opts());
+    assert!(
+        d.outcome
+            .plan
+            .paths
+            .iter()
+            .any(|p| !p.hold_steps().is_empty()),
+        "the scenario needs holds"
+    );
+    e2e_common::assert_docked_on_plan(&cfg, &d);
+    assert_eq!(d.outcome.code, 0, "{}", d.outcome.report.table());
+}
+
+#[test]
+fn the_dense_scenario_docks_on_plan() {
+    let cfg = Config::load(None, Some("dense")).unwrap();
+    let d = fly(&cfg, opts());
+    assert_eq!(d.outcome.plan.paths.len(), 48);
+    e2e_common::assert_docked_on_plan(&cfg, &d);
+    assert_eq!(d.outcome.code, 0, "{}", d.outcome.report.table());
+}
