@@ -90,9 +90,6 @@ fn a_vehicle_silent_mid_flight_is_lost_its_dependents_held_and_nobody_collides()
 }
 
 #[test]
-#[ignore = "known failure (issue 6, item 2): under hold, fig1a's vehicle 3 leaves its \
-            short rest early, a speed correction slows it to 0.2 m/s and the next one comes \
-            too late: held at t = 2.3 steps, (0, 2) at step 3, planned (0, 1)"]
 fn a_blocked_scenario_flown_under_hold_docks_every_vehicle_at_its_held_step() {
     let mut cfg = Config::load(None, Some("fig1a-quadrant")).unwrap();
     cfg.plan.policy = mavdock::hierarchy::discrete::Policy::Hold;
@@ -112,7 +109,15 @@ fn a_blocked_scenario_flown_under_hold_docks_every_vehicle_at_its_held_step() {
 #[test]
 fn the_dense_scenario_docks_on_plan() {
     let cfg = Config::load(None, Some("dense")).unwrap();
-    let d = fly(&cfg, opts());
+    // 48 vehicles at 10x on a loaded 2-core machine fell behind (vehicles
+    // unheard within the fleet wait, late vehicles held): 5x keeps pace.
+    let d = fly(
+        &cfg,
+        DemoOptions {
+            speedup: 5.0,
+            ..opts()
+        },
+    );
     assert_eq!(d.outcome.plan.paths.len(), 48);
     e2e_common::assert_docked_on_plan(&cfg, &d);
     assert_eq!(d.outcome.code, 0, "{}", d.outcome.report.table());

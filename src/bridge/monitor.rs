@@ -180,6 +180,9 @@ struct Watch<'a> {
     holds: u32,
     corrections: u32,
     last_correction_t: f64,
+    /// The corrected speed last sent, m/s, while one is in force (the
+    /// mission's own speeds resume at its next DO_CHANGE_SPEED).
+    correcting_mps: Option<f64>,
     next_step: u32,
     events: Vec<String>,
 }
@@ -252,6 +255,7 @@ pub async fn monitor(
             holds: 0,
             corrections: 0,
             last_correction_t: f64::NEG_INFINITY,
+            correcting_mps: None,
             next_step: 1,
             events: Vec::new(),
         })
@@ -320,16 +324,35 @@ pub async fn monitor(
                         }
                         if err > hold_err && !in_terminal(pos) {
                             to_hold.push((i, format!("tracking error {err:.3} cells > {hold_err} at t = {t:.2} steps")));
-                        } else if err > 0.6 * hold_err && t - v.last_correction_t > 0.25 && t < v.spline.end_time() {
+                        } else if (err > 0.6 * hold_err || v.correcting_mps.is_some())
+                            && t - v.last_correction_t > 0.25
+                            && t < v.spline.end_time()
+                        {
                             // Speed correction toward the schedule: planned
                             // speed plus the along-track error over one second.
+                            // A correction stays in force until the mission's
+                            // next speed item, which may be long after the plan
+                            // changes pace (leaving a hold it accelerates from
+                            // rest): so once correcting, it is re-aimed every
+                            // quarter step, and ends with the planned speed
+                            // when back on schedule.
                             let vel = v.spline.velocity(t);
                             let speed = vel[0].hypot(vel[1]);
-                            if speed > 1e-6 {
+                            let planned_mps = speed * cell_m / step_s;
+                            let mps = if err < 0.3 * hold_err {
+                                planned_mps
+                            } else if speed > 1e-6 {
                                 let along = ((planned[0] - pos[0]) * vel[0] + (planned[1] - pos[1]) * vel[1]) / speed;
-                                let mps = (speed * cell_m / step_s + along * cell_m).clamp(0.2, 2.0 * speed * cell_m / step_s + 0.5);
+                                planned_mps + along * cell_m
+                            } else {
+                                planned_mps
+                            }
+                            .clamp(0.2, 2.0 * planned_mps + 0.5);
+                            let back = err < 0.3 * hold_err;
+                            if v.correcting_mps.is_none_or(|c| (c - mps).abs() > 0.05) || back {
                                 v.last_correction_t = t;
                                 v.corrections += 1;
+                                v.correcting_mps = (!back).then_some(mps);
                                 let hub = hub.clone();
                                 let sysid = v.sysid;
                                 tokio::spawn(async move {
