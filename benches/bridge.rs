@@ -25,6 +25,7 @@ use std::time::{Duration, Instant};
 
 use criterion::{Criterion, SamplingMode};
 use mavdock::bridge::demo::{DemoOptions, sitl_config};
+use mavdock::bridge::monitor::Clocks;
 use mavdock::bridge::run::{Planned, RunOptions, plan_and_upload};
 use mavdock::config::Config;
 use mavdock::geo::LocalFrame;
@@ -40,6 +41,8 @@ const ALTS_M: [f64; 2] = [20.0, 20.5];
 struct Setup {
     rt: tokio::runtime::Runtime,
     hub: Hub,
+    /// The vehicles' telemetry clocks (the shared start T is chosen on them).
+    clocks: Clocks,
     fleet: Option<Fleet>,
     cfg: Config,
     frame: LocalFrame,
@@ -59,6 +62,8 @@ fn config(n: usize) -> Config {
         endpoints: vec!["udpin:127.0.0.1:0".into()],
         ..cfg.link.clone()
     };
+    // Snapshot to acknowledged missions: the vehicles stay on the ground.
+    cfg.mission.takeoff = false;
     cfg
 }
 
@@ -70,8 +75,9 @@ fn setup(n: usize) -> Setup {
         .unwrap();
     let cfg = config(n);
     let sysids: Vec<u8> = cfg.vehicles.iter().map(|v| v.sysid).collect();
-    let (hub, fleet) = rt.block_on(async {
+    let (hub, clocks, fleet) = rt.block_on(async {
         let hub = Hub::open(cfg.link.clone()).await.unwrap();
+        let clocks = Clocks::spawn(&hub);
         // Real time: the fleet's telemetry load is what a real one sends.
         let opts = DemoOptions {
             speedup: 1.0,
@@ -90,12 +96,13 @@ fn setup(n: usize) -> Setup {
                 tokio::time::sleep(Duration::from_millis(50)).await;
             }
         }
-        (hub, fleet)
+        (hub, clocks, fleet)
     });
     let frame = LocalFrame::new(cfg.terminal.geo()).unwrap();
     Setup {
         rt,
         hub,
+        clocks,
         fleet: Some(fleet),
         cfg,
         frame,
@@ -121,6 +128,7 @@ fn snapshot_to_acks(s: &Setup) {
         s.rt.block_on(plan_and_upload(
             &cfg,
             &s.hub,
+            &s.clocks,
             &s.sysids,
             &s.frame,
             &RunOptions::default(),

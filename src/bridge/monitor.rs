@@ -25,12 +25,15 @@ use crate::link::command::change_speed;
 use crate::link::{Hub, Inbound, Msg};
 
 use super::run::{Start, in_terminal};
+use super::sync::UtcFix;
 
 /// Per vehicle, its telemetry clock against the hub's: the first and the
-/// latest (hub time s, time_boot_ms) pair.
+/// latest (hub time s, time_boot_ms) pair; and its latest SYSTEM_TIME with
+/// a UTC, which maps UTC to its time_boot_ms.
 #[derive(Clone, Default)]
 pub struct Clocks {
     inner: Arc<Mutex<HashMap<u8, [ClockPair; 2]>>>,
+    utc: Arc<Mutex<HashMap<u8, UtcFix>>>,
 }
 
 /// (hub time s, vehicle time_boot_ms).
@@ -64,6 +67,17 @@ impl Clocks {
         let Ok(sysid) = u8::try_from(ib.header.system_id) else {
             return;
         };
+        if let Msg::SYSTEM_TIME(d) = &ib.msg
+            && d.time_unix_usec != 0
+        {
+            self.utc.lock().expect("clocks lock").insert(
+                sysid,
+                UtcFix {
+                    unix_us: d.time_unix_usec,
+                    boot_ms: d.time_boot_ms,
+                },
+            );
+        }
         let at = ib.at.as_secs_f64();
         let mut m = self.inner.lock().expect("clocks lock");
         let e = m.entry(sysid).or_insert([(at, f64::from(tb)); 2]);
@@ -75,6 +89,19 @@ impl Clocks {
             return;
         }
         e[1] = (at, f64::from(tb));
+    }
+
+    /// The vehicle's latest UTC fix (SYSTEM_TIME with a UTC), if any.
+    pub fn utc_fix(&self, sysid: u8) -> Option<UtcFix> {
+        self.utc.lock().expect("clocks lock").get(&sysid).copied()
+    }
+
+    /// The vehicle's clock rate (its milliseconds per hub second), once it
+    /// has been followed for at least `min_span_s` of hub time.
+    pub fn rate_ms_per_s(&self, sysid: u8, min_span_s: f64) -> Option<f64> {
+        let m = self.inner.lock().expect("clocks lock");
+        let [(a0, t0), (a1, t1)] = *m.get(&sysid)?;
+        (a1 - a0 >= min_span_s && a1 > a0).then(|| (t1 - t0) / (a1 - a0))
     }
 
     /// The vehicle's time_boot_ms at hub time `at`, from its clock rate.
@@ -153,6 +180,9 @@ struct Watch<'a> {
     holds: u32,
     corrections: u32,
     last_correction_t: f64,
+    /// The corrected speed last sent, m/s, while one is in force (the
+    /// mission's own speeds resume at its next DO_CHANGE_SPEED).
+    correcting_mps: Option<f64>,
     next_step: u32,
     events: Vec<String>,
 }
@@ -225,6 +255,7 @@ pub async fn monitor(
             holds: 0,
             corrections: 0,
             last_correction_t: f64::NEG_INFINITY,
+            correcting_mps: None,
             next_step: 1,
             events: Vec::new(),
         })
@@ -293,16 +324,35 @@ pub async fn monitor(
                         }
                         if err > hold_err && !in_terminal(pos) {
                             to_hold.push((i, format!("tracking error {err:.3} cells > {hold_err} at t = {t:.2} steps")));
-                        } else if err > 0.6 * hold_err && t - v.last_correction_t > 0.25 && t < v.spline.end_time() {
+                        } else if (err > 0.6 * hold_err || v.correcting_mps.is_some())
+                            && t - v.last_correction_t > 0.25
+                            && t < v.spline.end_time()
+                        {
                             // Speed correction toward the schedule: planned
                             // speed plus the along-track error over one second.
+                            // A correction stays in force until the mission's
+                            // next speed item, which may be long after the plan
+                            // changes pace (leaving a hold it accelerates from
+                            // rest): so once correcting, it is re-aimed every
+                            // quarter step, and ends with the planned speed
+                            // when back on schedule.
                             let vel = v.spline.velocity(t);
                             let speed = vel[0].hypot(vel[1]);
-                            if speed > 1e-6 {
+                            let planned_mps = speed * cell_m / step_s;
+                            let mps = if err < 0.3 * hold_err {
+                                planned_mps
+                            } else if speed > 1e-6 {
                                 let along = ((planned[0] - pos[0]) * vel[0] + (planned[1] - pos[1]) * vel[1]) / speed;
-                                let mps = (speed * cell_m / step_s + along * cell_m).clamp(0.2, 2.0 * speed * cell_m / step_s + 0.5);
+                                planned_mps + along * cell_m
+                            } else {
+                                planned_mps
+                            }
+                            .clamp(0.2, 2.0 * planned_mps + 0.5);
+                            let back = err < 0.3 * hold_err;
+                            if v.correcting_mps.is_none_or(|c| (c - mps).abs() > 0.05) || back {
                                 v.last_correction_t = t;
                                 v.corrections += 1;
+                                v.correcting_mps = (!back).then_some(mps);
                                 let hub = hub.clone();
                                 let sysid = v.sysid;
                                 tokio::spawn(async move {
@@ -422,7 +472,17 @@ async fn hold(hub: &Hub, w: &mut [Watch<'_>], first: Vec<(usize, String)>, r: f6
                 let _ = hub.set_mode(sysid, "BRAKE").await;
             });
         }
-        let t = w[i].now_t();
+        // A lost vehicle is presumed to fly on along its plan: what is left
+        // of it starts at the fleet's plan time now (less a quarter step of
+        // slack for lag), not at its last report, which may be steps old —
+        // the part it has flown since would keep vehicles from holding
+        // where it no longer is.
+        let fleet_t = w.iter().map(Watch::now_t).fold(f64::MIN, f64::max);
+        let t = if lost {
+            (fleet_t - 0.25).max(w[i].now_t())
+        } else {
+            w[i].now_t()
+        };
         let Some(at) = w[i].last_pos() else { continue };
         let spline = w[i].spline;
         for j in 0..w.len() {
