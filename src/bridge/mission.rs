@@ -1,6 +1,9 @@
 //! Level 0's map from a sampled Level 1 spline to a MAVLink mission: first
-//! a NAV_DELAY (absolute form) that waits for the fleet's shared start, a
-//! whole UTC second (plan time 0; see [`super::sync`]), then one
+//! a NAV_WAYPOINT with a short hold at the plan's start point (take-off and
+//! gusts leave a vehicle up to a metre from where it was planned from, most
+//! of ε before it has moved), then a NAV_DELAY (absolute form) that waits
+//! there for the fleet's shared start, a whole UTC second (plan time 0; see
+//! [`super::sync`]), then one
 //! NAV_WAYPOINT per sample (ENU → geodetic through [`crate::geo`]), a
 //! MAV_CMD_DO_CHANGE_SPEED before each leg whose planned speed differs from
 //! the last one sent, NAV_LOITER_TIME where the plan rests (a hold), and a
@@ -22,6 +25,10 @@ pub const CMD_NAV_LOITER_TIME: u16 = 19;
 pub const CMD_NAV_DELAY: u16 = 93;
 /// MAV_FRAME_MISSION, for do-commands.
 const FRAME_MISSION: u8 = 2;
+/// Hold time at the start point (vehicle seconds) before the NAV_DELAY:
+/// the vehicle settles on the point itself, so the delay holds it there
+/// rather than wherever it was when it came within the acceptance radius.
+pub const START_HOLD_S: f32 = 1.0;
 /// A leg shorter than this (metres) is a rest, not a move: flown as a hold.
 pub const REST_M: f64 = 0.002;
 /// Speeds closer than this (m/s) are not worth a new DO_CHANGE_SPEED.
@@ -51,17 +58,16 @@ pub fn nav_delay_until_utc(utc_ms: u64) -> MissionItem {
     }
 }
 
-/// The mission of one vehicle from its samples (the first sample is its
-/// start, where it already is, so it is not a waypoint), waiting first for
-/// the shared start `start_utc_ms` (a whole UTC second).
+/// The mission of one vehicle from its samples: to the first sample (the
+/// plan's start) and hold there, wait for the shared start `start_utc_ms`
+/// (a whole UTC second), then fly the samples.
 pub fn mission_from_samples(
     samples: &[EnuSample],
     frame: &LocalFrame,
     policy: MissionPolicy,
     start_utc_ms: u64,
 ) -> Mission {
-    let mut items = Vec::with_capacity(2 * samples.len() + 2);
-    items.push(nav_delay_until_utc(start_utc_ms));
+    let mut items = Vec::with_capacity(2 * samples.len() + 3);
     let alt = policy.alt_rel_m as f32;
     let point = |enu_m: [f64; 2]| {
         let g = frame.to_geo(Enu {
@@ -80,6 +86,15 @@ pub fn mission_from_samples(
         z: alt,
         autocontinue: true,
     };
+    if let Some(start) = samples.first() {
+        items.push(nav(
+            CMD_NAV_WAYPOINT,
+            START_HOLD_S,
+            policy.accept_radius_m as f32,
+            point(start.enu_m),
+        ));
+    }
+    items.push(nav_delay_until_utc(start_utc_ms));
     let mut last_speed: Option<f64> = None;
     let mut rest_s = 0.0;
     let mut here = samples.first().map(|s| s.enu_m);
@@ -163,7 +178,16 @@ mod tests {
             s(6.0, 0.0, 0.0, 5.0),
         ];
         let mut m = mission_from_samples(&samples, &frame(), POLICY, START_MS);
-        // First it waits for the shared start: NAV_DELAY until 04:30:16 UTC.
+        // First to the start point, held there…
+        let start = m.items.remove(0);
+        assert_eq!(start.command, CMD_NAV_WAYPOINT);
+        assert_eq!(start.params[0], START_HOLD_S);
+        let back = frame().horizontal_enu_m(start.x, start.y);
+        assert!(
+            (back[0] - 20.0).abs() < 1e-6 && back[1].abs() < 1e-6,
+            "{back:?}"
+        );
+        // …then it waits for the shared start: NAV_DELAY until 04:30:16 UTC.
         let delay = m.items.remove(0);
         assert_eq!(delay.command, CMD_NAV_DELAY);
         assert_eq!(delay.params, [-1.0, 4.0, 30.0, 16.0]);

@@ -601,6 +601,10 @@ async fn take_off(
 /// Wall-clock slack in the start window for task scheduling on a loaded
 /// machine (the hub, the SITL and the monitor share its cores).
 const START_SLACK_S: f64 = 0.5;
+/// Vehicle seconds from MISSION_START to waiting in the NAV_DELAY: the leg
+/// to the plan's start point (take-off drift, a metre or two) and the
+/// mission's hold there ([`super::mission::START_HOLD_S`]).
+const POSITIONING_VEHICLE_S: f64 = 4.0;
 /// How long the vehicles' clocks are followed before their rate is trusted.
 const RATE_SPAN_S: f64 = 0.5;
 /// ArduCopter's default climb speed (WPNAV_SPEED_UP), m/s of vehicle time:
@@ -681,7 +685,8 @@ async fn upload_and_take_off(
     cfg: &Config,
     opts: &RunOptions,
 ) -> Result<u64, BridgeError> {
-    let need_s = sync::start_window_s(&cfg.link.command, START_SLACK_S);
+    let start_s = sync::start_window_s(&cfg.link.command, START_SLACK_S);
+    let mut need_s = start_s;
     let climbing = cfg.mission.takeoff
         && snap
             .iter()
@@ -699,6 +704,9 @@ async fn upload_and_take_off(
         let (vc, now_utc_ms) =
             vehicle_clocks(hub, clocks, sysids, cfg.mission.wait_fleet_s).await?;
         let rate = vc.iter().map(|v| v.2).fold(0.0, f64::max);
+        // After MISSION_START each vehicle still goes to its start point and
+        // holds there before the NAV_DELAY: vehicle time, so scale it.
+        need_s = start_s + POSITIONING_VEHICLE_S * 1000.0 / rate.max(1.0);
         let ahead_s = need_s + before_s + climb_vehicle_s * 1000.0 / rate;
         let t_utc_ms = sync::choose_start_utc_ms(now_utc_ms, rate, ahead_s);
         let jobs = build(t_utc_ms);
