@@ -139,8 +139,15 @@ fn box_distance(a: &Segment, b: &Segment) -> f64 {
 
 fn pair_min(i: usize, j: usize, a: &[Segment], b: &[Segment], within: f64) -> Option<PairMin> {
     let mut best: Option<PairMin> = None;
+    // Each path's segments are in time order and do not overlap, so the ones
+    // of `b` meeting `sa` (closed intervals) are a run whose start only moves
+    // forward: the same segment pairs as the full double loop, in the same order.
+    let mut first = 0;
     for sa in a {
-        for sb in b {
+        while first < b.len() && b[first].t1 < sa.t0 {
+            first += 1;
+        }
+        for sb in b[first..].iter().take_while(|sb| sb.t0 <= sa.t1) {
             let (t0, t1) = (sa.t0.max(sb.t0), sa.t1.min(sb.t1));
             if t1 < t0 {
                 continue;
@@ -172,24 +179,99 @@ fn pair_min(i: usize, j: usize, a: &[Segment], b: &[Segment], within: f64) -> Op
     best
 }
 
+/// The fleet's order on closest approaches: nearest first, ties to the
+/// lowest (i, j), so the reported pair does not depend on thread timing.
+fn closer(a: &PairMin, b: &PairMin) -> std::cmp::Ordering {
+    a.distance
+        .total_cmp(&b.distance)
+        .then((a.i, a.j).cmp(&(b.i, b.j)))
+}
+
+/// Slack on the pruning tests (cells), so rounding in `hypot` can never
+/// drop a pair the segment-level test would keep.
+const PRUNE_SLACK: f64 = 1e-9;
+
+/// The pairs (i < j) that may have two time-overlapping segments whose boxes
+/// are nearer than `within`; every other pair is certified ≥ `within`.
+///
+/// Why it is sound: each vehicle gets one box per unit time bucket
+/// b(t) = ⌊t⌋ (clamped to the horizon), the union of the boxes of its
+/// segments [t0, t1] over buckets b(t0)..=b(t1) (a segment's box bounds it
+/// exactly: per-axis extrema of the cubic). Two segments overlapping at time
+/// t both cover bucket b(t), so that bucket's boxes contain theirs and are no
+/// farther apart (the segment test skips them too). A sweep along x per bucket
+/// finds the bucket-box pairs nearer than `within`.
+fn candidate_pairs(segments: &[Vec<Segment>], horizon: f64, within: f64) -> Vec<(usize, usize)> {
+    let buckets = (horizon.ceil() as usize).max(1);
+    let last = buckets - 1;
+    let bucket = |t: f64| (t.floor().max(0.0) as usize).min(last);
+    // Per bucket: (vehicle, lo, hi), vehicles in increasing order.
+    let mut per_bucket: Vec<Vec<(usize, [f64; 2], [f64; 2])>> = vec![Vec::new(); buckets];
+    for (v, segs) in segments.iter().enumerate() {
+        let mut boxes: Vec<(usize, [f64; 2], [f64; 2])> = Vec::new();
+        for sg in segs {
+            for k in bucket(sg.t0)..=bucket(sg.t1) {
+                match boxes.iter_mut().rev().find(|b| b.0 == k) {
+                    Some(b) => {
+                        for ax in 0..2 {
+                            b.1[ax] = b.1[ax].min(sg.lo[ax]);
+                            b.2[ax] = b.2[ax].max(sg.hi[ax]);
+                        }
+                    }
+                    None => boxes.push((k, sg.lo, sg.hi)),
+                }
+            }
+        }
+        for (k, lo, hi) in boxes {
+            per_bucket[k].push((v, lo, hi));
+        }
+    }
+    let reach = within + PRUNE_SLACK;
+    let mut pairs: Vec<(usize, usize)> = per_bucket
+        .par_iter_mut()
+        .flat_map_iter(|entries| {
+            entries.sort_by(|a, b| a.1[0].total_cmp(&b.1[0]));
+            let mut found = Vec::new();
+            for (p, a) in entries.iter().enumerate() {
+                for b in &entries[p + 1..] {
+                    if b.1[0] - a.2[0] >= reach {
+                        break; // sorted by lo x: every later box is farther in x
+                    }
+                    let dx = (b.1[0] - a.2[0]).max(a.1[0] - b.2[0]).max(0.0);
+                    let dy = (b.1[1] - a.2[1]).max(a.1[1] - b.2[1]).max(0.0);
+                    if dx.hypot(dy) < reach {
+                        found.push((a.0.min(b.0), a.0.max(b.0)));
+                    }
+                }
+            }
+            found
+        })
+        .collect();
+    pairs.par_sort_unstable();
+    pairs.dedup();
+    pairs
+}
+
+/// Every path's segments outside the terminal cell, up to the fleet's horizon.
+fn fleet_segments(splines: &[&Spline]) -> (Vec<Vec<Segment>>, f64) {
+    let horizon = splines.iter().map(|s| s.end_time()).fold(0.0, f64::max);
+    let segments = splines
+        .par_iter()
+        .map(|s| outside_segments(s, horizon))
+        .collect();
+    (segments, horizon)
+}
+
 /// The exact closest approach over all pairs of paths, counting only times
 /// when both vehicles are outside the terminal cell. Pairs that never come
 /// within `within_cells` of each other are skipped (their distance is
 /// certified ≥ `within_cells` by bounding boxes); `None` if no pair does.
 pub fn min_separation(splines: &[&Spline], within_cells: f64) -> Option<PairMin> {
-    let horizon = splines.iter().map(|s| s.end_time()).fold(0.0, f64::max);
-    let segments: Vec<Vec<Segment>> = splines
-        .par_iter()
-        .map(|s| outside_segments(s, horizon))
-        .collect();
-    (0..splines.len())
+    let (segments, horizon) = fleet_segments(splines);
+    candidate_pairs(&segments, horizon, within_cells)
         .into_par_iter()
-        .filter_map(|i| {
-            ((i + 1)..splines.len())
-                .filter_map(|j| pair_min(i, j, &segments[i], &segments[j], within_cells))
-                .min_by(|a, b| a.distance.total_cmp(&b.distance))
-        })
-        .min_by(|a, b| a.distance.total_cmp(&b.distance))
+        .filter_map(|(i, j)| pair_min(i, j, &segments[i], &segments[j], within_cells))
+        .min_by(closer)
 }
 
 /// A failure of P1 (Def. 2.4).
@@ -361,19 +443,11 @@ pub fn check_p1(
 /// Every pair whose exact closest approach (both outside the terminal
 /// cell) is below `below` cells, with where it happens.
 pub fn close_pairs(splines: &[&Spline], below: f64) -> Vec<PairMin> {
-    let horizon = splines.iter().map(|s| s.end_time()).fold(0.0, f64::max);
-    let segments: Vec<Vec<Segment>> = splines
-        .par_iter()
-        .map(|s| outside_segments(s, horizon))
-        .collect();
-    let mut out: Vec<PairMin> = (0..splines.len())
+    let (segments, horizon) = fleet_segments(splines);
+    let mut out: Vec<PairMin> = candidate_pairs(&segments, horizon, below)
         .into_par_iter()
-        .flat_map_iter(|i| {
-            let segments = &segments;
-            ((i + 1)..splines.len())
-                .filter_map(move |j| pair_min(i, j, &segments[i], &segments[j], below))
-                .filter(move |m| m.distance < below)
-        })
+        .filter_map(|(i, j)| pair_min(i, j, &segments[i], &segments[j], below))
+        .filter(|m| m.distance < below)
         .collect();
     out.sort_by_key(|m| (m.i, m.j));
     out
@@ -426,6 +500,158 @@ mod tests {
                 v1: v,
             }],
         }
+    }
+
+    /// The certificate before pruning: every pair, every segment pair.
+    fn brute_pair_min(
+        i: usize,
+        j: usize,
+        a: &[Segment],
+        b: &[Segment],
+        within: f64,
+    ) -> Option<PairMin> {
+        let mut best: Option<PairMin> = None;
+        for sa in a {
+            for sb in b {
+                let (t0, t1) = (sa.t0.max(sb.t0), sa.t1.min(sb.t1));
+                if t1 < t0 {
+                    continue;
+                }
+                let bound = best.map_or(within, |m| m.distance.min(within));
+                if box_distance(sa, sb) >= bound {
+                    continue;
+                }
+                let d: Vec<[f64; 4]> = (0..2)
+                    .map(|ax| {
+                        let ca = shift(&sa.c[ax], t0 - sa.t0);
+                        let cb = shift(&sb.c[ax], t0 - sb.t0);
+                        [ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2], ca[3] - cb[3]]
+                    })
+                    .collect();
+                let sq = poly::add(&poly::mul(&d[0], &d[0]), &poly::mul(&d[1], &d[1]));
+                let (u, v) = poly::min_on(&sq, 0.0, t1 - t0);
+                let dist = v.max(0.0).sqrt();
+                if best.is_none_or(|m| dist < m.distance) {
+                    best = Some(PairMin {
+                        i,
+                        j,
+                        t: t0 + u,
+                        distance: dist,
+                    });
+                }
+            }
+        }
+        best
+    }
+
+    fn brute_all(splines: &[&Spline], within: f64) -> Vec<PairMin> {
+        let (segments, _) = fleet_segments(splines);
+        let mut out = Vec::new();
+        for i in 0..splines.len() {
+            for j in (i + 1)..splines.len() {
+                out.extend(brute_pair_min(i, j, &segments[i], &segments[j], within));
+            }
+        }
+        out
+    }
+
+    /// Random monotone-ish piecewise cubics crowded into a small area, so
+    /// many pairs come close, cross and touch the terminal cell.
+    fn random_splines(seed: u64, n: usize, spread: f64) -> Vec<Spline> {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                let steps = rng.random_range(1..12usize);
+                let mut p = [
+                    rng.random_range(-spread..spread),
+                    rng.random_range(-spread..spread),
+                ];
+                let mut v = [0.0, 0.0];
+                let mut pieces = Vec::new();
+                for k in 0..steps {
+                    let last = k + 1 == steps;
+                    let p1 = if last {
+                        [0.0, 0.0]
+                    } else {
+                        [
+                            p[0] * 0.8 + rng.random_range(-0.7..0.7),
+                            p[1] * 0.8 + rng.random_range(-0.7..0.7),
+                        ]
+                    };
+                    let v1 = if last {
+                        [0.0, 0.0]
+                    } else {
+                        [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)]
+                    };
+                    pieces.push(Piece {
+                        t0: k as f64,
+                        t1: (k + 1) as f64,
+                        p0: p,
+                        v0: v,
+                        p1,
+                        v1,
+                    });
+                    (p, v) = (p1, v1);
+                }
+                Spline { pieces }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn pruning_matches_the_brute_force_certificate() {
+        let mut close_seen = 0;
+        for seed in 0..12u64 {
+            let spread = [2.0, 4.0, 8.0][seed as usize % 3];
+            let owned = random_splines(seed, 40, spread);
+            let splines: Vec<&Spline> = owned.iter().collect();
+            for within in [0.05, 0.3, 1.0, 2.0, 5.0, 1e9] {
+                let all = brute_all(&splines, within);
+                let want = all.iter().copied().min_by(closer);
+                let got = min_separation(&splines, within);
+                assert_eq!(got, want, "seed {seed} within {within}");
+                let mut want_close: Vec<PairMin> =
+                    all.into_iter().filter(|m| m.distance < within).collect();
+                want_close.sort_by_key(|m| (m.i, m.j));
+                close_seen += want_close.len();
+                assert_eq!(close_pairs(&splines, within), want_close, "seed {seed}");
+            }
+        }
+        // The comparison covered pairs that come close, not only far ones.
+        assert!(close_seen > 100, "{close_seen}");
+    }
+
+    #[test]
+    fn pruning_matches_the_brute_force_on_a_planned_fleet() {
+        use crate::hierarchy::discrete::{self, Policy, fleets};
+        use crate::hierarchy::spline::{EndCondition, Params, Problem, solve};
+        let params = Params {
+            tau: 100.0,
+            epsilon: 0.1,
+            end: EndCondition::Dock,
+        };
+        let plan = discrete::plan(&fleets::random_fleet(3, 40, 6), Policy::Hold).unwrap();
+        let owned: Vec<Spline> = plan
+            .paths
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
+                let problem = Problem {
+                    p0: w[0],
+                    v0: [0.0, 0.0],
+                    waypoints: w,
+                };
+                solve(i, &problem, &params).unwrap().spline
+            })
+            .collect();
+        let splines: Vec<&Spline> = owned.iter().collect();
+        for within in [0.4, 2.0, 1e9] {
+            let want = brute_all(&splines, within).into_iter().min_by(closer);
+            assert_eq!(min_separation(&splines, within), want, "within {within}");
+        }
+        assert!(min_separation(&splines, 2.0).is_some());
     }
 
     #[test]
