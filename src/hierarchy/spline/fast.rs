@@ -40,7 +40,7 @@ const SNAP_DELTA: f64 = 1e-8;
 /// E*(Δ, ua, ub) on a unit interval with its gradient and Hessian in
 /// (Δ, ua, ub); `None` outside the domain.
 fn transfer(delta: f64, ua: f64, ub: f64) -> Option<(f64, [f64; 3], [[f64; 3]; 3])> {
-    if delta < 0.0 || ua < 0.0 || ub < 0.0 || (delta == 0.0 && ua + ub > 0.0) {
+    if !in_domain(delta, ua, ub) {
         return None;
     }
     if 3.0 * delta >= ua + ub - (ua * ub).sqrt() {
@@ -87,6 +87,12 @@ fn transfer(delta: f64, ua: f64, ub: f64) -> Option<(f64, [f64; 3], [[f64; 3]; 3
         }
         Some((f, g, h))
     }
+}
+
+/// Where [`transfer`] is defined (a monotone transfer exists).
+#[inline]
+fn in_domain(delta: f64, ua: f64, ub: f64) -> bool {
+    !(delta < 0.0 || ua < 0.0 || ub < 0.0 || (delta == 0.0 && ua + ub > 0.0))
 }
 
 /// One axis in toward-terminal coordinates.
@@ -250,6 +256,36 @@ impl Axis<'_> {
         Some((f, gy, gu, h, g))
     }
 
+    /// Whether the point [`Self::apply`] (then clamped to the bounds if
+    /// `clamp`) gives is inside F's domain, i.e. [`Self::value`] is `Some`;
+    /// the same arithmetic without allocating or evaluating E*. The line
+    /// search halves its step until it is, often dozens of times.
+    fn step_in_domain(&self, map: &Map, d: &[f64], alpha: f64, clamp: bool) -> bool {
+        let at = |k: usize| {
+            let mut y = self.y[k];
+            if let Some(i) = map.y[k] {
+                y += alpha * d[i];
+            }
+            if clamp {
+                y = y.clamp(self.lo[k], self.hi[k]);
+            }
+            let mut u = self.u[k];
+            if let Some(i) = map.u[k] {
+                u += alpha * d[i];
+            }
+            (y, u)
+        };
+        let (mut ya, mut ua) = at(0);
+        for k in 0..self.p() {
+            let (yb, ub) = at(k + 1);
+            if !in_domain(yb - ya, ua, ub) {
+                return false;
+            }
+            (ya, ua) = (yb, ub);
+        }
+        true
+    }
+
     fn apply(&self, map: &Map, d: &[f64], alpha: f64) -> (Vec<f64>, Vec<f64>) {
         let mut y = self.y.clone();
         let mut u = self.u.clone();
@@ -293,10 +329,43 @@ impl Axis<'_> {
                 }
             }
             let alpha_bound = alpha;
+            // Steps past which a free velocity certainly turns negative
+            // (u + α·d < 0 even after rounding: the product is within an ulp
+            // and a nonzero sum never rounds to 0), so F is undefined there.
+            let mut alpha_void = f64::INFINITY;
+            for k in 0..=self.p() {
+                if let Some(i) = map.u[k]
+                    && d[i] < 0.0
+                {
+                    alpha_void = alpha_void.min(self.u[k] / -d[i] * (1.0 + 1e-12));
+                }
+            }
+            // Likewise an interval certainly turns backward, Δ + α·(d_{k+1} − d_k)
+            // < 0 by far more than rounding (1e-12 of the magnitudes involved);
+            // only without the clamp to the bounds.
+            let mut alpha_void_delta = f64::INFINITY;
+            let dy = |k: usize| map.y[k].map_or(0.0, |i| d[i]);
+            for k in 0..self.p() {
+                let (d0, d1) = (dy(k), dy(k + 1));
+                let closing = d0 - d1;
+                let m0 = self.y[k].abs() + self.y[k + 1].abs();
+                let m1 = d0.abs() + d1.abs();
+                let rate = closing - 1e-12 * m1;
+                if rate > 0.0 {
+                    let gap = self.y[k + 1] - self.y[k] + 1e-12 * m0;
+                    alpha_void_delta = alpha_void_delta.min(gap / rate * (1.0 + 1e-12));
+                }
+            }
             let mut moved = false;
             for _ in 0..60 {
+                let clamp = alpha == alpha_bound && alpha < 1.0;
+                let void = alpha > alpha_void || (!clamp && alpha > alpha_void_delta);
+                if void || !self.step_in_domain(&map, &d, alpha, clamp) {
+                    alpha *= 0.5;
+                    continue;
+                }
                 let (mut y, u) = self.apply(&map, &d, alpha);
-                if alpha == alpha_bound && alpha < 1.0 {
+                if clamp {
                     // Land exactly on the blocking bound(s).
                     for k in 0..y.len() {
                         y[k] = y[k].clamp(self.lo[k], self.hi[k]);
