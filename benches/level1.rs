@@ -9,6 +9,9 @@
 //! vehicles at four per step takes ≥ 250 steps, so long held paths are
 //! inherent, not an artefact of the generator.
 //!
+//! Where the 1,000 fleet's time goes (see README, Level 1): the per-vehicle
+//! solves, then Level 2; the pairwise separation is pruned by boxes.
+//!
 //!     cargo bench -p mavdock --bench level1
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
