@@ -191,6 +191,9 @@ fn closer(a: &PairMin, b: &PairMin) -> std::cmp::Ordering {
 /// drop a pair the segment-level test would keep.
 const PRUNE_SLACK: f64 = 1e-9;
 
+/// (vehicle or bucket index, lo corner, hi corner) of a box in cells.
+type BucketBox = (usize, [f64; 2], [f64; 2]);
+
 /// The pairs (i < j) that may have two time-overlapping segments whose boxes
 /// are nearer than `within`; every other pair is certified ≥ `within`.
 ///
@@ -206,9 +209,9 @@ fn candidate_pairs(segments: &[Vec<Segment>], horizon: f64, within: f64) -> Vec<
     let last = buckets - 1;
     let bucket = |t: f64| (t.floor().max(0.0) as usize).min(last);
     // Per bucket: (vehicle, lo, hi), vehicles in increasing order.
-    let mut per_bucket: Vec<Vec<(usize, [f64; 2], [f64; 2])>> = vec![Vec::new(); buckets];
+    let mut per_bucket: Vec<Vec<BucketBox>> = vec![Vec::new(); buckets];
     for (v, segs) in segments.iter().enumerate() {
-        let mut boxes: Vec<(usize, [f64; 2], [f64; 2])> = Vec::new();
+        let mut boxes: Vec<BucketBox> = Vec::new();
         for sg in segs {
             for k in bucket(sg.t0)..=bucket(sg.t1) {
                 match boxes.iter_mut().rev().find(|b| b.0 == k) {
