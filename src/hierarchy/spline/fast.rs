@@ -259,8 +259,17 @@ impl Axis<'_> {
     /// Whether the point [`Self::apply`] (then clamped to the bounds if
     /// `clamp`) gives is inside F's domain, i.e. [`Self::value`] is `Some`;
     /// the same arithmetic without allocating or evaluating E*. The line
-    /// search halves its step until it is, often dozens of times.
-    fn step_in_domain(&self, map: &Map, d: &[f64], alpha: f64, clamp: bool) -> bool {
+    /// search halves its step until it is, often many times, and mostly on
+    /// the same interval: `Err` names the interval outside the domain and
+    /// `first` is tried before the rest.
+    fn step_in_domain(
+        &self,
+        map: &Map,
+        d: &[f64],
+        alpha: f64,
+        clamp: bool,
+        first: Option<usize>,
+    ) -> Result<(), usize> {
         let at = |k: usize| {
             let mut y = self.y[k];
             if let Some(i) = map.y[k] {
@@ -275,15 +284,19 @@ impl Axis<'_> {
             }
             (y, u)
         };
-        let (mut ya, mut ua) = at(0);
-        for k in 0..self.p() {
-            let (yb, ub) = at(k + 1);
-            if !in_domain(yb - ya, ua, ub) {
-                return false;
-            }
-            (ya, ua) = (yb, ub);
+        let inside = |k: usize, (ya, ua): (f64, f64), (yb, ub): (f64, f64)| {
+            in_domain(yb - ya, ua, ub).then_some(()).ok_or(k)
+        };
+        if let Some(k) = first.filter(|&k| k < self.p()) {
+            inside(k, at(k), at(k + 1))?;
         }
-        true
+        let mut a = at(0);
+        for k in 0..self.p() {
+            let b = at(k + 1);
+            inside(k, a, b)?;
+            a = b;
+        }
+        Ok(())
     }
 
     fn apply(&self, map: &Map, d: &[f64], alpha: f64) -> (Vec<f64>, Vec<f64>) {
@@ -357,10 +370,19 @@ impl Axis<'_> {
                 }
             }
             let mut moved = false;
+            let mut last_out = None;
             for _ in 0..60 {
                 let clamp = alpha == alpha_bound && alpha < 1.0;
                 let void = alpha > alpha_void || (!clamp && alpha > alpha_void_delta);
-                if void || !self.step_in_domain(&map, &d, alpha, clamp) {
+                let outside = !void
+                    && match self.step_in_domain(&map, &d, alpha, clamp, last_out) {
+                        Ok(()) => false,
+                        Err(k) => {
+                            last_out = Some(k);
+                            true
+                        }
+                    };
+                if void || outside {
                     alpha *= 0.5;
                     continue;
                 }
