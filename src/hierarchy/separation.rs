@@ -136,6 +136,30 @@ fn box_distance(a: &Segment, b: &Segment) -> f64 {
     let dy = (b.lo[1] - a.hi[1]).max(a.lo[1] - b.hi[1]).max(0.0);
     dx.hypot(dy)
 }
+/// The exact minimum distance of vehicles i and j over the common time of
+/// their segments `sa` and `sb`; `None` when they share no time or their
+/// boxes already keep them at least `bound` apart.
+fn segment_pair_min(i: usize, j: usize, sa: &Segment, sb: &Segment, bound: f64) -> Option<PairMin> {
+    let (t0, t1) = (sa.t0.max(sb.t0), sa.t1.min(sb.t1));
+    if t1 < t0 || box_distance(sa, sb) >= bound {
+        return None;
+    }
+    let d: Vec<[f64; 4]> = (0..2)
+        .map(|ax| {
+            let ca = shift(&sa.c[ax], t0 - sa.t0);
+            let cb = shift(&sb.c[ax], t0 - sb.t0);
+            [ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2], ca[3] - cb[3]]
+        })
+        .collect();
+    let sq = poly::add(&poly::mul(&d[0], &d[0]), &poly::mul(&d[1], &d[1]));
+    let (u, v) = poly::min_on(&sq, 0.0, t1 - t0);
+    Some(PairMin {
+        i,
+        j,
+        t: t0 + u,
+        distance: v.max(0.0).sqrt(),
+    })
+}
 
 fn pair_min(i: usize, j: usize, a: &[Segment], b: &[Segment], within: f64) -> Option<PairMin> {
     let mut best: Option<PairMin> = None;
@@ -148,31 +172,11 @@ fn pair_min(i: usize, j: usize, a: &[Segment], b: &[Segment], within: f64) -> Op
             first += 1;
         }
         for sb in b[first..].iter().take_while(|sb| sb.t0 <= sa.t1) {
-            let (t0, t1) = (sa.t0.max(sb.t0), sa.t1.min(sb.t1));
-            if t1 < t0 {
-                continue;
-            }
             let bound = best.map_or(within, |m| m.distance.min(within));
-            if box_distance(sa, sb) >= bound {
-                continue;
-            }
-            let d: Vec<[f64; 4]> = (0..2)
-                .map(|ax| {
-                    let ca = shift(&sa.c[ax], t0 - sa.t0);
-                    let cb = shift(&sb.c[ax], t0 - sb.t0);
-                    [ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2], ca[3] - cb[3]]
-                })
-                .collect();
-            let sq = poly::add(&poly::mul(&d[0], &d[0]), &poly::mul(&d[1], &d[1]));
-            let (u, v) = poly::min_on(&sq, 0.0, t1 - t0);
-            let dist = v.max(0.0).sqrt();
-            if best.is_none_or(|m| dist < m.distance) {
-                best = Some(PairMin {
-                    i,
-                    j,
-                    t: t0 + u,
-                    distance: dist,
-                });
+            if let Some(m) = segment_pair_min(i, j, sa, sb, bound)
+                && best.is_none_or(|b| m.distance < b.distance)
+            {
+                best = Some(m);
             }
         }
     }
@@ -516,31 +520,11 @@ mod tests {
         let mut best: Option<PairMin> = None;
         for sa in a {
             for sb in b {
-                let (t0, t1) = (sa.t0.max(sb.t0), sa.t1.min(sb.t1));
-                if t1 < t0 {
-                    continue;
-                }
                 let bound = best.map_or(within, |m| m.distance.min(within));
-                if box_distance(sa, sb) >= bound {
-                    continue;
-                }
-                let d: Vec<[f64; 4]> = (0..2)
-                    .map(|ax| {
-                        let ca = shift(&sa.c[ax], t0 - sa.t0);
-                        let cb = shift(&sb.c[ax], t0 - sb.t0);
-                        [ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2], ca[3] - cb[3]]
-                    })
-                    .collect();
-                let sq = poly::add(&poly::mul(&d[0], &d[0]), &poly::mul(&d[1], &d[1]));
-                let (u, v) = poly::min_on(&sq, 0.0, t1 - t0);
-                let dist = v.max(0.0).sqrt();
-                if best.is_none_or(|m| dist < m.distance) {
-                    best = Some(PairMin {
-                        i,
-                        j,
-                        t: t0 + u,
-                        distance: dist,
-                    });
+                if let Some(m) = segment_pair_min(i, j, sa, sb, bound)
+                    && best.is_none_or(|b| m.distance < b.distance)
+                {
+                    best = Some(m);
                 }
             }
         }
