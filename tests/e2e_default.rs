@@ -6,24 +6,9 @@
 
 mod e2e_common;
 
-use mavdock::bridge::RunOptions;
-use mavdock::bridge::demo::{DemoOptions, demo};
+use e2e_common::{fly, opts};
+use mavdock::bridge::demo::DemoOptions;
 use mavdock::config::Config;
-
-fn fly(cfg: &Config, opts: DemoOptions) -> mavdock::bridge::demo::DemoRun {
-    let _one_at_a_time = e2e_common::exclusive_flight();
-    let rt = tokio::runtime::Runtime::new().unwrap();
-    rt.block_on(demo(cfg, &opts, &RunOptions::default(), None))
-        .expect("demo runs")
-}
-
-fn opts() -> DemoOptions {
-    DemoOptions {
-        speedup: 10.0,
-        truth_hz: 50.0,
-        ..DemoOptions::default()
-    }
-}
 
 #[test]
 fn default_fleet_docks_on_plan_by_ground_truth() {

@@ -5,29 +5,10 @@
 
 mod e2e_common;
 
-use mavdock::bridge::RunOptions;
-use mavdock::bridge::demo::{DemoOptions, DemoRun, demo};
+use e2e_common::{fly, opts};
+use mavdock::bridge::demo::DemoOptions;
 use mavdock::bridge::monitor::Status;
 use mavdock::config::Config;
-
-fn fly(cfg: &Config, opts: DemoOptions) -> DemoRun {
-    let _one_at_a_time = e2e_common::exclusive_flight();
-    let rt = tokio::runtime::Runtime::new().unwrap();
-    let began = std::time::Instant::now();
-    let d = rt
-        .block_on(demo(cfg, &opts, &RunOptions::default(), None))
-        .expect("demo runs");
-    eprintln!("flight took {:.1} s wall", began.elapsed().as_secs_f64());
-    d
-}
-
-fn opts() -> DemoOptions {
-    DemoOptions {
-        speedup: 10.0,
-        truth_hz: 50.0,
-        ..DemoOptions::default()
-    }
-}
 
 #[test]
 fn a_vehicle_silent_mid_flight_is_lost_its_dependents_held_and_nobody_collides() {

@@ -1,7 +1,8 @@
 //! Shared ground-truth checks of the end-to-end tests: from the SITL's own
 //! truth history, never from the bridge's report.
 
-use mavdock::bridge::demo::DemoRun;
+use mavdock::bridge::RunOptions;
+use mavdock::bridge::demo::{DemoOptions, DemoRun, demo};
 use mavdock::config::Config;
 use mavdock::hierarchy::flight::z_cells;
 use mavdock::hierarchy::grid::TERMINAL;
@@ -13,6 +14,28 @@ pub fn exclusive_flight() -> std::sync::MutexGuard<'static, ()> {
     static FLIGHT: std::sync::Mutex<()> = std::sync::Mutex::new(());
     // A failed flight must not poison the others.
     FLIGHT.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The tests' flight: the demo (in-process SITL, bridge over loopback UDP)
+/// at 10x with ground truth at 50 Hz, unless `opts` says otherwise.
+pub fn opts() -> DemoOptions {
+    DemoOptions {
+        speedup: 10.0,
+        truth_hz: 50.0,
+        ..DemoOptions::default()
+    }
+}
+
+/// Flies `cfg` with `opts`, one flight at a time, and says how long it took.
+pub fn fly(cfg: &Config, opts: DemoOptions) -> DemoRun {
+    let _one_at_a_time = exclusive_flight();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let began = std::time::Instant::now();
+    let d = rt
+        .block_on(demo(cfg, &opts, &RunOptions::default(), None))
+        .expect("demo runs");
+    eprintln!("flight took {:.1} s wall", began.elapsed().as_secs_f64());
+    d
 }
 
 /// Every planned vehicle was in its planned cell at every step (one cell
