@@ -494,23 +494,32 @@ mod tests {
         i64::from(bytes)
     }
 
-    /// A fleet-wide udpin socket gets the large buffer, up to the kernel's
-    /// cap (Linux reports twice the granted size).
+    /// A fleet-wide udpin socket (and a udpout one) gets the large buffer
+    /// from `open`, up to the kernel's cap (Linux reports twice the granted
+    /// size); a plain socket keeps the default.
     #[tokio::test]
     async fn udp_endpoints_get_a_fleet_sized_receive_buffer() {
         let plain = UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let default = receive_buffer_bytes(&plain);
-        enlarge_receive_buffer(&plain);
         let cap = std::fs::read_to_string("/proc/sys/net/core/rmem_max")
             .ok()
             .and_then(|s| s.trim().parse::<i64>().ok())
             .unwrap_or(i64::from(UDP_RECEIVE_BUFFER_BYTES));
         let want = cap.min(i64::from(UDP_RECEIVE_BUFFER_BYTES));
-        let got = receive_buffer_bytes(&plain);
-        assert!(
-            got >= want,
-            "receive buffer {got} B, want >= {want} B (default {default} B)"
-        );
+        for text in ["udpin:127.0.0.1:0", "udpout:127.0.0.1:9"] {
+            let (tx, _rx) = mpsc::channel(1);
+            let opened = open(EndpointSpec::parse(text).unwrap(), 0, tx)
+                .await
+                .unwrap();
+            let Sender::Udp { socket, .. } = &opened.sender else {
+                panic!("{text}: not a UDP sender");
+            };
+            let got = receive_buffer_bytes(socket);
+            assert!(
+                got >= want,
+                "{text}: receive buffer {got} B, want >= {want} B (default {default} B)"
+            );
+        }
     }
 
     /// A pseudo-terminal stands in for a UART: the endpoint must put the
