@@ -9,31 +9,22 @@
 //!   and the time; a damaged copy is still audited, with a warning;
 //! - `replay` plans from the logged fleet state the plan the flight flew.
 
+mod cli_common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
+
+use cli_common::{mavdock, text};
 
 use mavdock::link::Msg;
 use mavdock::link::tlog::{TlogEvent, TlogReader, TlogWriter};
-
-fn mavdock() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mavdock"))
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 /// The demo's output folder, flown once for every test here.
 fn flight() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = std::env::temp_dir().join(format!("mavdock-e2e-verify-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = cli_common::shared_dir("flight");
         let out = mavdock()
             .args(["demo", "--quiet", "--out"])
             .arg(&dir)

@@ -1,24 +1,15 @@
 //! The link subcommands as a user runs them: exit codes and messages for a
 //! bad file, an absent vehicle, and a short telemetry session with a tlog.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod cli_common;
 
+use cli_common::{TempDir, mavdock};
 use mavdock::link::tlog::TlogReader;
-
-fn mavdock() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mavdock"))
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR"));
-    std::fs::create_dir_all(dir).unwrap();
-    dir.join(format!("{}-{name}", std::process::id()))
-}
 
 #[test]
 fn upload_of_a_malformed_file_is_bad_input_naming_the_line() {
-    let f = tmp("bad.waypoints");
+    let dir = TempDir::new("malformed");
+    let f = dir.join("bad.waypoints");
     std::fs::write(
         &f,
         "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n1\t0\t3\t16\t0\n",
@@ -39,7 +30,8 @@ fn upload_of_a_malformed_file_is_bad_input_naming_the_line() {
 
 #[test]
 fn upload_to_an_absent_vehicle_is_a_link_failure() {
-    let f = tmp("ok.waypoints");
+    let dir = TempDir::new("absent");
+    let f = dir.join("ok.waypoints");
     std::fs::write(&f, "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.0\t8.0\t400\t1\n1\t0\t3\t16\t0\t0\t0\t0\t47.001\t8.001\t20\t1\n").unwrap();
     let out = mavdock()
         .args([
@@ -75,7 +67,8 @@ fn bad_url_is_bad_input() {
 
 #[test]
 fn telemetry_runs_for_its_duration_and_records_a_tlog() {
-    let log = tmp("telemetry.tlog");
+    let dir = TempDir::new("telemetry");
+    let log = dir.join("telemetry.tlog");
     let out = mavdock()
         .args([
             "telemetry",
@@ -104,6 +97,7 @@ fn telemetry_runs_for_its_duration_and_records_a_tlog() {
 /// over `udpout` (the SITL answers every address that writes to it).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn upload_and_download_a_plan_file_against_the_sitl() {
+    let dir = TempDir::new("sitl");
     use mavdock::mission::{FileFormat, Mission, MissionItem};
     let mut cfg = mavdock_sitl::FleetConfig::grid(1, 5.0);
     cfg.speedup = 20.0;
@@ -120,9 +114,9 @@ async fn upload_and_download_a_plan_file_against_the_sitl() {
             })
             .collect(),
     };
-    let plan = tmp("cli.plan");
+    let plan = dir.join("cli.plan");
     std::fs::write(&plan, mission.to_text(FileFormat::Plan)).unwrap();
-    let out_path = tmp("cli-back.waypoints");
+    let out_path = dir.join("cli-back.waypoints");
     let (plan2, out2, url2) = (plan.clone(), out_path.clone(), url.clone());
     let (up, down) = tokio::task::spawn_blocking(move || {
         let up = mavdock()

@@ -2,8 +2,12 @@
 //! JSON document, on the embedded default, the built-in scenarios and bad
 //! input written to temporary files.
 
+mod cli_common;
+
 use std::path::PathBuf;
 use std::process::Command;
+
+use cli_common::TempDir;
 
 use mavdock::hierarchy::grid::Cell;
 use mavdock::report::plan::PlanJson;
@@ -18,12 +22,6 @@ fn mavdock(args: &[&str]) -> (u8, String, String) {
         String::from_utf8_lossy(&out.stdout).into_owned(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("mavdock-plan-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
 }
 
 fn read_json(p: &PathBuf) -> PlanJson {
@@ -57,7 +55,8 @@ fn check_json_paths(j: &PlanJson) {
 
 #[test]
 fn default_plan_is_feasible_and_exits_0() {
-    let out = tmp("default.json");
+    let dir = TempDir::new("default");
+    let out = dir.join("default.json");
     let (code, stdout, stderr) = mavdock(&["plan", "--json", out.to_str().unwrap()]);
     assert_eq!(code, 0, "{stdout}{stderr}");
     assert!(stdout.contains("P2 satisfied"), "{stdout}");
@@ -71,12 +70,13 @@ fn default_plan_is_feasible_and_exits_0() {
 
 #[test]
 fn blocked_figures_exit_3_under_refuse_and_dock_under_hold() {
+    let dir = TempDir::new("blocked");
     for (scenario, rule, level) in [
         ("fig1a-quadrant", "quadrant", 3),
         ("fig1b-level", "level", 3),
         ("fig1c-adjacent", "adjacent_quadrants", 3),
     ] {
-        let out = tmp(&format!("{scenario}.json"));
+        let out = dir.join(&format!("{scenario}.json"));
         let (code, stdout, _) = mavdock(&[
             "plan",
             "--scenario",
@@ -115,7 +115,8 @@ fn blocked_figures_exit_3_under_refuse_and_dock_under_hold() {
 
 #[test]
 fn large_scenarios_plan() {
-    let out = tmp("random.json");
+    let dir = TempDir::new("large");
+    let out = dir.join("random.json");
     // random-large selects policy hold itself.
     let (code, stdout, _) = mavdock(&[
         "plan",
@@ -151,6 +152,7 @@ fn large_scenarios_plan() {
 
 #[test]
 fn bad_input_exits_2_with_a_named_cause() {
+    let dir = TempDir::new("bad");
     let cases = [
         ("[grid]\ncell_m = -3\n", "grid.cell_m must be > 0, got -3"),
         ("[grid]\nbogus = 1\n", "unknown field `bogus`"),
@@ -170,7 +172,7 @@ fn bad_input_exits_2_with_a_named_cause() {
         ("[grid\n", "not valid TOML"),
     ];
     for (i, (text, expect)) in cases.iter().enumerate() {
-        let p = tmp(&format!("bad{i}.toml"));
+        let p = dir.join(&format!("bad{i}.toml"));
         std::fs::write(&p, text).unwrap();
         let (code, stdout, stderr) = mavdock(&["plan", "--scenario", p.to_str().unwrap()]);
         assert_eq!(code, 2, "{text}: {stdout}{stderr}");
@@ -190,13 +192,14 @@ fn bad_input_exits_2_with_a_named_cause() {
 
 #[test]
 fn docked_vehicle_is_reported_and_left_out() {
-    let p = tmp("docked.toml");
+    let dir = TempDir::new("docked");
+    let p = dir.join("docked.toml");
     std::fs::write(
         &p,
         "[[vehicle]]\nsysid = 5\nenu_m = [2.0, -3.0]\n[[vehicle]]\nsysid = 6\ncell = [0, 2]\n",
     )
     .unwrap();
-    let out = tmp("docked.json");
+    let out = dir.join("docked.json");
     let (code, stdout, _) = mavdock(&[
         "plan",
         "--scenario",
@@ -216,7 +219,8 @@ fn docked_vehicle_is_reported_and_left_out() {
 
 #[test]
 fn whole_config_file_with_policy_from_the_file() {
-    let p = tmp("whole.toml");
+    let dir = TempDir::new("whole");
+    let p = dir.join("whole.toml");
     std::fs::write(
         &p,
         r#"
@@ -244,7 +248,7 @@ cell = [1, 2]
 "#,
     )
     .unwrap();
-    let out = tmp("whole.json");
+    let out = dir.join("whole.json");
     let (code, stdout, stderr) = mavdock(&[
         "plan",
         "--config",

@@ -3,32 +3,19 @@
 //! on loopback, skipping (and saying so) a damaged region; corrupt,
 //! unreadable and vehicle-less logs are bad input (exit 2), never a panic.
 
+mod cli_common;
+
 use std::net::UdpSocket;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 use std::time::{Duration, Instant};
+
+use cli_common::{TempDir, mavdock, text};
 
 use mavdock::link::Msg;
 use mavdock::link::frame::encode_with_header;
 use mavdock::link::tlog::TlogWriter;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{MavHeader, MavlinkVersion};
-
-fn mavdock() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mavdock"))
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
-fn tmp(name: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("mavdock-replay-cli-{}-{name}", std::process::id()))
-}
 
 fn heartbeat(mavtype: MavType) -> Msg {
     Msg::HEARTBEAT(HEARTBEAT_DATA {
@@ -92,7 +79,8 @@ fn small_log(path: &Path, n: u32, garbage_after: Option<u32>) -> Vec<Vec<u8>> {
 
 #[test]
 fn to_resends_every_frame_byte_for_byte_in_order_with_scaled_timing() {
-    let log = tmp("small.tlog");
+    let dir = TempDir::new("resend");
+    let log = dir.join("small.tlog");
     // 60 frames over 1.18 s of log time.
     let frames = small_log(&log, 60, Some(29));
     let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -127,13 +115,13 @@ fn to_resends_every_frame_byte_for_byte_in_order_with_scaled_timing() {
     let t = text(&out);
     assert!(t.contains("sent 60 frames"), "{t}");
     assert!(t.contains("warning:") && t.contains("skipped bytes"), "{t}");
-    let _ = std::fs::remove_file(&log);
 }
 
 #[test]
 fn corrupt_unreadable_and_vehicle_less_logs_are_bad_input() {
     // Seeded garbage with frame markers sprinkled in.
-    let junk = tmp("junk.tlog");
+    let dir = TempDir::new("bad-logs");
+    let junk = dir.join("junk.tlog");
     let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
     let bytes: Vec<u8> = (0..20_000)
         .map(|i| {
@@ -144,9 +132,9 @@ fn corrupt_unreadable_and_vehicle_less_logs_are_bad_input() {
         })
         .collect();
     std::fs::write(&junk, bytes).unwrap();
-    let missing = tmp("does-not-exist.tlog");
+    let missing = dir.join("does-not-exist.tlog");
     // Only a ground station talks in this one.
-    let gcs = tmp("gcs.tlog");
+    let gcs = dir.join("gcs.tlog");
     {
         let mut w = TlogWriter::create(&gcs).unwrap();
         for i in 0..10u64 {
@@ -190,7 +178,4 @@ fn corrupt_unreadable_and_vehicle_less_logs_are_bad_input() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    for p in [&junk, &gcs] {
-        let _ = std::fs::remove_file(p);
-    }
 }

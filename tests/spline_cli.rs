@@ -1,20 +1,13 @@
 //! End-to-end tests of `mavdock spline` and the Level 1 part of `mavdock plan`.
 
-use std::process::Command;
+mod cli_common;
 
-fn mavdock() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mavdock"))
-}
-
-fn tmp(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("mavdock-spline-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
-}
+use cli_common::{TempDir, mavdock};
 
 #[test]
 fn spline_paper_case_writes_json_and_svg() {
-    let (json, svg) = (tmp("paper.json"), tmp("paper.svg"));
+    let dir = TempDir::new("paper");
+    let (json, svg) = (dir.join("paper.json"), dir.join("paper.svg"));
     let out = mavdock()
         .args([
             "spline",
@@ -73,7 +66,8 @@ fn spline_rejects_bad_input_with_exit_code_2() {
 
 #[test]
 fn plan_json_carries_level1_fields_and_certified_separation() {
-    let (json, svg) = (tmp("plan.json"), tmp("plan.svg"));
+    let dir = TempDir::new("plan");
+    let (json, svg) = (dir.join("plan.json"), dir.join("plan.svg"));
     let out = mavdock()
         .arg("plan")
         .arg("--json")
