@@ -382,8 +382,9 @@ fn ready(hub: &Hub, sysid: u8) -> bool {
     })
 }
 
-/// Waits for the configured vehicles (or, with `discover`, takes every
-/// vehicle ready when the wait ends or when the configured ones are all in).
+/// Waits for the configured vehicles (or, with `discover`, waits the whole
+/// `wait_s` and takes every vehicle ready then, configured or not: there is
+/// no telling when the last unconfigured one has been heard).
 async fn wait_fleet(
     hub: &Hub,
     wanted: &[u8],

@@ -1,11 +1,16 @@
 //! Shared ground-truth checks of the end-to-end tests: from the SITL's own
 //! truth history, never from the bridge's report.
+//!
+//! Not every test file uses every helper.
+#![allow(dead_code)]
 
 use mavdock::bridge::RunOptions;
 use mavdock::bridge::demo::{DemoOptions, DemoRun, demo};
 use mavdock::config::Config;
 use mavdock::hierarchy::flight::z_cells;
-use mavdock::hierarchy::grid::TERMINAL;
+use mavdock::hierarchy::grid::{Cell, TERMINAL};
+use mavdock::report::plan::PlanJson;
+use mavdock_sitl::VehicleTruth;
 
 /// Flights run one at a time. The SITL keeps its speed-up against the wall
 /// clock, so two fleets and two bridges sharing 2 cores starve each other and
@@ -74,8 +79,6 @@ pub fn assert_docked_on_plan(cfg: &Config, d: &DemoRun) -> f64 {
 /// step, and landed and disarmed there at the end — by ground truth.
 pub fn assert_path_on_plan(cfg: &Config, d: &DemoRun, sysid: u8) {
     let flight = d.outcome.flight.as_ref().expect("flown");
-    let cell_m = cfg.grid.cell_m;
-    let step_s = cfg.grid.step_s;
     let path = d
         .outcome
         .plan
@@ -92,21 +95,72 @@ pub fn assert_path_on_plan(cfg: &Config, d: &DemoRun, sysid: u8) {
         .unwrap()
         .t0_ms
         / 1000.0;
-    let truth: Vec<_> = d.truth.iter().filter(|r| r.sysid == sysid).collect();
+    let planned = PlannedCells {
+        sysid,
+        cells: path.cells().collect(),
+        hold_steps: path.hold_steps(),
+        t0_s,
+    };
+    assert_cells_by_truth(cfg.grid.cell_m, cfg.grid.step_s, &planned, &d.truth);
+}
+
+/// One vehicle's plan as the ground-truth checks need it: its cell at every
+/// step from 0 to docking, its hold steps, and plan time 0 on its clock.
+pub struct PlannedCells {
+    pub sysid: u8,
+    pub cells: Vec<Cell>,
+    pub hold_steps: Vec<u32>,
+    pub t0_s: f64,
+}
+
+/// Every vehicle of a run report's plan (`plan.vehicles[]`, with plan time 0
+/// from `vehicles[].mission_start_time_boot_ms`): what a CLI flight's checks
+/// read, since they have no [`DemoRun`].
+pub fn planned_from_report(report: &serde_json::Value) -> Vec<PlannedCells> {
+    let plan: PlanJson = serde_json::from_value(report["plan"].clone()).expect("plan JSON");
+    plan.vehicles
+        .iter()
+        .map(|v| {
+            let t0_ms = report["vehicles"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|r| r["sysid"].as_u64() == Some(u64::from(v.sysid)))
+                .and_then(|r| r["mission_start_time_boot_ms"].as_f64())
+                .unwrap_or_else(|| panic!("vehicle {} has a mission start", v.sysid));
+            PlannedCells {
+                sysid: v.sysid as u8,
+                cells: v.cells.clone(),
+                hold_steps: v.hold_steps.clone(),
+                t0_s: t0_ms / 1000.0,
+            }
+        })
+        .collect()
+}
+
+/// [`PlannedCells`] checked against the SITL's truth history: in its
+/// planned cell at every step, one cell closer per step except at its
+/// holds, in the terminal cell at its dock step, landed and disarmed there
+/// at the end.
+pub fn assert_cells_by_truth(cell_m: f64, step_s: f64, p: &PlannedCells, truth: &[VehicleTruth]) {
+    let sysid = p.sysid;
+    let truth: Vec<_> = truth.iter().filter(|r| r.sysid == sysid).collect();
+    assert!(!truth.is_empty(), "vehicle {sysid} in the truth");
     let at = |t_s: f64| {
         let r = truth
             .iter()
             .min_by(|a, b| (a.time_s - t_s).abs().total_cmp(&(b.time_s - t_s).abs()))
             .unwrap();
-        assert!((r.time_s - t_s).abs() < 0.05, "truth sample near {t_s}");
+        // Within half a sample of 10 Hz truth (the CLI demo's rate).
+        assert!((r.time_s - t_s).abs() <= 0.0505, "truth sample near {t_s}");
         [r.pos_enu_m[0] / cell_m, r.pos_enu_m[1] / cell_m]
     };
-    let holds = path.hold_steps();
-    let mut level = path.start.level();
-    for k in 0..=path.dock_step() {
-        let cell = z_cells(at(t0_s + f64::from(k) * step_s)).unwrap();
-        assert_eq!(cell, path.cell_at(k), "vehicle {sysid} at step {k}");
-        if k > 0 && !holds.contains(&k) {
+    let dock_step = p.cells.len() as u32 - 1;
+    let mut level = p.cells[0].level();
+    for (k, planned) in (0..).zip(&p.cells) {
+        let cell = z_cells(at(p.t0_s + f64::from(k) * step_s)).unwrap();
+        assert_eq!(cell, *planned, "vehicle {sysid} at step {k}");
+        if k > 0 && !p.hold_steps.contains(&k) {
             level -= 1;
         }
         assert_eq!(
@@ -116,7 +170,7 @@ pub fn assert_path_on_plan(cfg: &Config, d: &DemoRun, sysid: u8) {
         );
     }
     assert_eq!(
-        z_cells(at(t0_s + f64::from(path.dock_step()) * step_s)),
+        z_cells(at(p.t0_s + f64::from(dock_step) * step_s)),
         Some(TERMINAL),
         "vehicle {sysid} docked at its step"
     );
@@ -134,12 +188,17 @@ pub fn assert_path_on_plan(cfg: &Config, d: &DemoRun, sysid: u8) {
 /// The smallest true distance between two vehicles at the same truth
 /// instant after the first start, both outside the terminal cell.
 pub fn true_min_separation_m(cfg: &Config, d: &DemoRun) -> f64 {
-    let cell_m = cfg.grid.cell_m;
     let t_start = d.outcome.flight.as_ref().map_or(0.0, |f| {
         f.vehicles.iter().map(|v| v.t0_ms).fold(f64::MAX, f64::min) / 1000.0
     });
+    min_separation_by_truth(cfg.grid.cell_m, t_start, &d.truth)
+}
+
+/// The smallest true distance between two vehicles at the same truth
+/// instant from `t_start_s` on, both outside the terminal cell, metres.
+pub fn min_separation_by_truth(cell_m: f64, t_start_s: f64, truth: &[VehicleTruth]) -> f64 {
     let mut by_time: std::collections::BTreeMap<i64, Vec<[f64; 2]>> = Default::default();
-    for r in d.truth.iter().filter(|r| r.time_s >= t_start) {
+    for r in truth.iter().filter(|r| r.time_s >= t_start_s) {
         let p = [r.pos_enu_m[0], r.pos_enu_m[1]];
         if z_cells([p[0] / cell_m, p[1] / cell_m]) != Some(TERMINAL) {
             by_time
@@ -157,4 +216,41 @@ pub fn true_min_separation_m(cfg: &Config, d: &DemoRun) -> f64 {
         }
     }
     min_m
+}
+
+/// Reads a truth CSV as the SITL writes it (`mavdock demo`'s truth.csv).
+pub fn read_truth_csv(path: &std::path::Path) -> Vec<VehicleTruth> {
+    use mavdock_sitl::Mode;
+    let modes = [
+        Mode::Stabilize,
+        Mode::AltHold,
+        Mode::Auto,
+        Mode::Guided,
+        Mode::Loiter,
+        Mode::Rtl,
+        Mode::Land,
+        Mode::Brake,
+    ];
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some(mavdock_sitl::truth::CSV_HEADER));
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let x = |i: usize| f[i].parse::<f64>().unwrap();
+            VehicleTruth {
+                time_s: x(0),
+                sysid: f[1].parse().unwrap(),
+                pos_enu_m: [x(2), x(3), x(4)],
+                vel_enu_mps: [x(5), x(6), x(7)],
+                lat_deg: x(8),
+                lon_deg: x(9),
+                alt_m: x(10),
+                mode: *modes.iter().find(|m| m.name() == f[11]).unwrap(),
+                armed: f[12] == "1",
+                landed: f[13] == "1",
+                mission_seq: f[14].parse().unwrap(),
+            }
+        })
+        .collect()
 }
