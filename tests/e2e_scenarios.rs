@@ -106,3 +106,39 @@ fn the_dense_scenario_docks_on_plan() {
     e2e_common::assert_docked_on_plan(&cfg, &d);
     assert_eq!(d.outcome.code, 0, "{}", d.outcome.report.table());
 }
+
+#[test]
+fn a_sluggish_autopilot_gets_speed_corrections_and_still_docks_on_plan() {
+    let cfg = Config::load(None, None).unwrap();
+    // Vehicle 16 (six steps from (3, 3)) answers velocity commands with a
+    // 0.2 s lag instead of the fleet's 0.1 s: a disturbance the plan does
+    // not model. Uncorrected it falls behind schedule past ε (measured: error
+    // 0.101 cells, held); the monitor's DO_CHANGE_SPEED corrections keep it
+    // near 0.07.
+    let mut sluggish = mavdock::bridge::demo::sitl_config(&cfg, &opts()).limits;
+    sluggish.velocity_tau_s = 0.2;
+    let d = fly(
+        &cfg,
+        DemoOptions {
+            vehicle_limits: vec![(16, sluggish)],
+            ..opts()
+        },
+    );
+    let table = d.outcome.report.table();
+    // Counted in the report JSON, as `--report` writes it.
+    let report = serde_json::to_value(&d.outcome.report).unwrap();
+    let v16 = report["vehicles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|v| v["sysid"] == 16)
+        .unwrap();
+    assert!(
+        v16["speed_corrections"].as_u64().unwrap() >= 1,
+        "vehicle 16 was corrected:\n{table}\n{v16}"
+    );
+    assert_eq!(v16["holds"], 0, "{table}");
+    assert!(v16["max_tracking_error_cells"].as_f64().unwrap() < cfg.safety.epsilon_cells);
+    e2e_common::assert_docked_on_plan(&cfg, &d);
+    assert_eq!(d.outcome.code, 0, "{table}");
+}

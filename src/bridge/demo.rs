@@ -29,6 +29,9 @@ pub struct DemoOptions {
     pub truth_path: Option<PathBuf>,
     /// Rate of the ground-truth history kept in memory, Hz.
     pub truth_hz: f64,
+    /// Per-vehicle autopilot limits in place of the demo's agile ones
+    /// (`sitl_config`): an autopilot the plan does not model.
+    pub vehicle_limits: Vec<(u8, mavdock_sitl::Limits)>,
 }
 
 impl Default for DemoOptions {
@@ -42,6 +45,7 @@ impl Default for DemoOptions {
             silent: None,
             truth_path: None,
             truth_hz: 10.0,
+            vehicle_limits: Vec::new(),
         }
     }
 }
@@ -84,6 +88,13 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
     fc.gps_noise.tau_s = 5.0;
     fc.wind.gust_tau_s = 2.0;
     fc.faults.loss = opts.loss;
+    for v in &mut fc.vehicles {
+        v.limits = opts
+            .vehicle_limits
+            .iter()
+            .find(|(s, _)| *s == v.sysid)
+            .map(|(_, l)| *l);
+    }
     fc
 }
 
