@@ -261,3 +261,126 @@ async fn commands_fly_the_uploaded_mission() {
     let _ = std::fs::remove_file(&log);
     fleet.shutdown().await.expect("sitl shutdown");
 }
+
+/// A UDP relay between the hub and one SITL vehicle that drops the
+/// vehicle's first MISSION_ACK (the final ACK of the first upload) and
+/// forwards everything else both ways; returns its hub-side address and a
+/// count of the MISSION_ACK results it passed on, by result.
+async fn relay_losing_the_first_mission_ack(
+    vehicle: std::net::SocketAddr,
+) -> (
+    std::net::SocketAddr,
+    std::sync::Arc<std::sync::Mutex<Vec<u32>>>,
+) {
+    use mavdock::link::frame::{RawSlot, SlotCheck, check_frame_into};
+    use tokio::net::UdpSocket;
+    let hub_side = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let vehicle_side = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let addr = hub_side.local_addr().unwrap();
+    let passed = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let acks = passed.clone();
+    tokio::spawn(async move {
+        let (mut hub, mut dropped) = (None, false);
+        let (mut a, mut b) = ([0u8; 2048], [0u8; 2048]);
+        loop {
+            tokio::select! {
+                Ok((n, from)) = hub_side.recv_from(&mut a) => {
+                    hub = Some(from);
+                    let _ = vehicle_side.send_to(&a[..n], vehicle).await;
+                }
+                Ok((n, _)) = vehicle_side.recv_from(&mut b) => {
+                    let mut slot = RawSlot::default();
+                    let ack = match check_frame_into(&b[..n], &mut slot) {
+                        SlotCheck::Valid(_) => match slot.decode() {
+                            Ok(mavdock::link::Msg::MISSION_ACK(d)) => Some(d.mavtype as u32),
+                            _ => None,
+                        },
+                        _ => None,
+                    };
+                    if let Some(result) = ack {
+                        if !dropped {
+                            dropped = true;
+                            continue;
+                        }
+                        acks.lock().unwrap().push(result);
+                    }
+                    if let Some(h) = hub {
+                        let _ = hub_side.send_to(&b[..n], h).await;
+                    }
+                }
+            }
+        }
+    });
+    (addr, passed)
+}
+
+/// The final MISSION_ACK of an upload is lost, the vehicle holds the whole
+/// mission: the upload is confirmed by downloading it, not failed and not
+/// repeated. The uploader does not re-send the last item while it waits for
+/// the ACK (MAVSDK waits too): ArduPilot, no longer receiving, would answer
+/// it with MAV_MISSION_ERROR — and if such an answer comes anyway (a request
+/// crossing our reply), it is not taken for a refusal of a mission every
+/// item of which went out.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lost_final_ack_is_confirmed_by_download() {
+    let mut cfg = FleetConfig::grid(1, 5.0);
+    cfg.speedup = 20.0;
+    cfg.telemetry_hz = 1.0;
+    cfg.physics_hz = 10.0;
+    let origin = cfg.origin;
+    let fleet = Fleet::start(cfg).await.expect("sitl");
+    let (relay, passed) = relay_losing_the_first_mission_ack(fleet.vehicles()[0].addr).await;
+    let hub = Hub::open(LinkSettings {
+        endpoints: vec![format!("udpout:{relay}")],
+        ..settings(MissionTransferSettings {
+            ack_timeout_s: 0.2,
+            item_timeout_s: 0.05,
+            retries: 3,
+            upload_attempts: 1,
+        })
+    })
+    .await
+    .expect("hub");
+    hub.wait_for_vehicle(1, Duration::from_secs(10))
+        .await
+        .expect("vehicle 1");
+    let m = mission(origin.lat_deg, origin.lon_deg);
+    for verify in [true, false] {
+        passed.lock().unwrap().clear();
+        let report = hub
+            .upload(
+                1,
+                &m,
+                UploadOptions {
+                    verify,
+                    ..UploadOptions::default()
+                },
+                None,
+            )
+            .await;
+        if verify {
+            // The first upload: its final ACK is the one the relay drops.
+            let report = report.expect("confirmed by download");
+            assert!(report.confirmed_by_download, "{report:?}");
+            assert_eq!((report.items, report.attempts), (ITEMS + 1, 1));
+            // No stray item provoked a MAV_MISSION_ERROR (result 1).
+            assert!(
+                !passed.lock().unwrap().contains(&1),
+                "{:?}",
+                passed.lock().unwrap()
+            );
+        } else {
+            // The second one gets its ACK.
+            assert!(!report.expect("acknowledged").confirmed_by_download);
+        }
+    }
+    let back = hub
+        .download(1, Duration::from_secs(5), None)
+        .await
+        .expect("download");
+    assert_eq!(back.items.len(), ITEMS);
+    for (a, b) in m.items.iter().zip(&back.items) {
+        assert!(a.same_on_vehicle(b), "{a:?} vs {b:?}");
+    }
+    fleet.shutdown().await.expect("sitl shutdown");
+}

@@ -390,7 +390,11 @@ impl MissionServer {
         out: &mut Vec<MavMessage>,
     ) -> Option<MissionEvent> {
         let Some(up) = &mut self.upload else {
-            // Not receiving: a stale or stray item, ignored as ArduPilot does.
+            // Not receiving: a stale or stray item (a ground station re-sending
+            // the last item after its final ACK was lost). ArduPilot answers
+            // MAV_MISSION_ERROR (GCS_MAVLINK::handle_mission_item when the
+            // protocol is not receiving) and keeps its mission.
+            out.push(ack(from, MavMissionResult::MAV_MISSION_ERROR, mission_type));
             return None;
         };
         if up.from != from {
@@ -627,6 +631,20 @@ mod tests {
         }
         assert_eq!(s.len(), 3);
         assert_eq!(s.item(2), Some(&items[2]));
+    }
+
+    #[test]
+    fn an_item_after_the_upload_is_answered_with_error_and_the_mission_kept() {
+        let mut s = MissionServer::new(false);
+        let mut out = Vec::new();
+        s.handle(GCS, &count(1), 0, home(), &mut out);
+        s.handle(GCS, &item(0, home()), 10, home(), &mut out);
+        assert_eq!(acked(&out), Some(MavMissionResult::MAV_MISSION_ACCEPTED));
+        out.clear();
+        let ev = s.handle(GCS, &item(0, home()), 20, home(), &mut out);
+        assert_eq!(acked(&out), Some(MavMissionResult::MAV_MISSION_ERROR));
+        assert_eq!(ev, None);
+        assert_eq!((s.len(), s.uploading()), (1, false));
     }
 
     #[test]

@@ -474,10 +474,14 @@ impl Hub {
             let last = attempt >= attempts;
             let mut report = match outcome {
                 Ok(r) => r,
-                Err(e @ MissionError::Timeout { .. }) if up.all_items_sent() => {
-                    // Every item went out but the final ACK never came: it
-                    // may just have been lost (ArduPilot does not repeat it).
-                    // The vehicle's own copy decides.
+                Err(e @ (MissionError::Timeout { .. } | MissionError::Unconfirmed { .. }))
+                    if up.all_items_sent() =>
+                {
+                    // Every item went out but no ACCEPTED came: it may just
+                    // have been lost (ArduPilot does not repeat it, and
+                    // answers a later item with MAV_MISSION_ERROR). The
+                    // vehicle's own copy decides, with or without
+                    // `verify`: a download is the only way to know.
                     let got = self
                         .download_raw(system_id, target, options.mission_type, None)
                         .await;

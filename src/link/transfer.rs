@@ -117,7 +117,7 @@ pub enum MissionError {
         may_hold_partial: bool,
     },
     #[error(
-        "vehicle {system_id} stopped answering during {phase} ({retries} re-sends, {timeout_s} s apart){}",
+        "vehicle {system_id} stopped answering during {phase} ({retries} timeouts of {timeout_s} s){}",
         partial_note(*.may_hold_partial)
     )]
     Timeout {
@@ -127,6 +127,14 @@ pub enum MissionError {
         timeout_s: f64,
         may_hold_partial: bool,
     },
+    /// Every item went out, then the vehicle answered `nack` instead of
+    /// ACCEPTED: it may hold the whole mission (its ACCEPTED lost, a later
+    /// item answered as stray) or not; only a download tells.
+    #[error(
+        "vehicle {system_id} answered {nack} after receiving every item, without accepting the mission: its MISSION_ACK may have been lost{}",
+        partial_note(true)
+    )]
+    Unconfirmed { system_id: u8, nack: MissionNack },
     #[error("mission transfer with vehicle {system_id} cancelled{}", partial_note(*.may_hold_partial))]
     Cancelled {
         system_id: u8,
@@ -163,7 +171,7 @@ impl MissionError {
             | Self::Cancelled {
                 may_hold_partial, ..
             } => *may_hold_partial,
-            Self::VerifyMismatch { .. } => true,
+            Self::VerifyMismatch { .. } | Self::Unconfirmed { .. } => true,
             _ => false,
         }
     }
@@ -173,9 +181,10 @@ impl Coded for MissionError {
     fn exit_code(&self) -> u8 {
         match self {
             Self::Rejected { .. } | Self::VerifyMismatch { .. } => exit::REJECTED,
-            Self::Timeout { .. } | Self::UnknownVehicle { .. } | Self::LinkClosed { .. } => {
-                exit::LINK
-            }
+            Self::Timeout { .. }
+            | Self::Unconfirmed { .. }
+            | Self::UnknownVehicle { .. }
+            | Self::LinkClosed { .. } => exit::LINK,
             Self::BadItem { .. } => exit::BAD_INPUT,
             Self::Cancelled { .. } => exit::FAILURE,
         }

@@ -5,9 +5,18 @@
 //! and finally a result. The vehicle drives the transfer (it requests each
 //! item); we re-send MISSION_COUNT while no request comes, answer every
 //! request (duplicates and legacy MISSION_REQUEST included) with
-//! MISSION_ITEM_INT, re-send the last item while the final ACK does not come,
-//! ignore stale, foreign and other-mission-type messages, and give up after a
-//! bounded number of re-sends without progress.
+//! MISSION_ITEM_INT, ignore stale, foreign and other-mission-type messages,
+//! and give up after a bounded number of timeouts without progress.
+//!
+//! After the last item we only wait for the final ACK, re-sending nothing
+//! (as MAVSDK's upload does): a vehicle that missed the item requests it
+//! again (ArduPilot every second), and one that stored the mission is no
+//! longer receiving, so ArduPilot answers a re-sent item with
+//! MAV_MISSION_ERROR. Such an ERROR once every item has gone out — or no
+//! ACK at all — leaves it open whether the vehicle holds the mission (its
+//! ACCEPTED may have been lost): the outcome says so
+//! ([`MissionError::Unconfirmed`], or a timeout with [`Upload::all_items_sent`])
+//! and the hub downloads the mission to decide.
 //!
 //! Depends on [`super::transfer`] and `mavlink` only.
 
@@ -214,6 +223,15 @@ impl Upload {
                     }));
                 }
             }
+            Some(nack @ MissionNack::Error) if self.requested_count == self.items.len() => {
+                // Every item went out: ArduPilot's answer to an item that
+                // came after it stored the mission (a request of ours
+                // crossing its ACCEPTED, which was lost).
+                self.finish(Err(MissionError::Unconfirmed {
+                    system_id: self.target.system_id,
+                    nack,
+                }));
+            }
             Some(MissionNack::InvalidSequence) if self.requested_count > 0 => {
                 // Not final while the vehicle keeps requesting; give it the
                 // usual time to do so.
@@ -265,6 +283,11 @@ impl Upload {
             return Vec::new();
         }
         self.retries += 1;
+        if self.phase == UploadPhase::Ack {
+            // Wait only: see the module header.
+            self.deadline = Some(now + self.settings.ack_timeout());
+            return Vec::new();
+        }
         self.resends += 1;
         match self.last_sent.clone() {
             Some(m) => {
@@ -552,15 +575,50 @@ mod tests {
                 "Ok",
             ),
             (
-                "lost final ACK: last item re-sent, vehicle acks again",
+                "lost last item: nothing re-sent, the vehicle's re-request answered",
                 1,
                 vec![
                     Rx(10, req_int(0)),
                     Tick(1510),
-                    Rx(1520, ack_msg(MAV_MISSION_ACCEPTED)),
+                    Rx(1520, req_int(0)),
+                    Rx(1530, ack_msg(MAV_MISSION_ACCEPTED)),
                 ],
                 vec!["COUNT1", "ITEM0", "ITEM0"],
                 "Ok",
+            ),
+            (
+                "lost final ACK: nothing re-sent, final-ACK timeout (the hub downloads)",
+                2,
+                vec![
+                    Rx(10, req_int(0)),
+                    Rx(20, req_int(1)),
+                    Tick(1520),
+                    Tick(3020),
+                    Tick(4520),
+                    Tick(6020),
+                    Tick(7520),
+                    Tick(9020),
+                ],
+                vec!["COUNT2", "ITEM0", "ITEM1"],
+                "Timeout { system_id: 1, phase: \"the final acknowledgement\", retries: 5, timeout_s: 1.5, may_hold_partial: true",
+            ),
+            (
+                "ERROR once every item went out (ArduPilot, after storing it): unconfirmed",
+                1,
+                vec![
+                    Rx(10, req_int(0)),
+                    Rx(11, req_int(0)),
+                    Rx(20, ack_msg(MAV_MISSION_ERROR)),
+                ],
+                vec!["COUNT1", "ITEM0", "ITEM0"],
+                "Unconfirmed { system_id: 1, nack: Error",
+            ),
+            (
+                "ERROR before every item went out is a refusal",
+                2,
+                vec![Rx(10, req_int(0)), Rx(20, ack_msg(MAV_MISSION_ERROR))],
+                vec!["COUNT2", "ITEM0"],
+                "Rejected { system_id: 1, nack: Error, may_hold_partial: true",
             ),
             (
                 "empty mission completes on ACCEPTED",
@@ -692,7 +750,14 @@ mod tests {
                     nack,
                     may_hold_partial: true,
                     system_id: 1,
-                })) => assert_eq!(Some(*nack), MissionNack::from_result(r)),
+                })) if r != MavMissionResult::MAV_MISSION_ERROR => {
+                    assert_eq!(Some(*nack), MissionNack::from_result(r))
+                }
+                // After every item: maybe the answer to a stray item.
+                Some(Err(MissionError::Unconfirmed {
+                    nack: MissionNack::Error,
+                    system_id: 1,
+                })) if r == MavMissionResult::MAV_MISSION_ERROR => {}
                 other => panic!("result {v}: {other:?}"),
             }
         }
@@ -726,7 +791,8 @@ mod tests {
 
     /// Runs an upload of `n` items against a scripted ArduPilot-like
     /// vehicle (re-requests after 1 s, aborts after 8 s without progress,
-    /// INVALID_SEQUENCE for duplicates, ignores items once complete) over a
+    /// INVALID_SEQUENCE for duplicates, MAV_MISSION_ERROR for an item once
+    /// complete) over a
     /// link that drops and duplicates messages both ways. Returns the
     /// outcome and whether the vehicle stored every item in order.
     fn simulate(
@@ -769,7 +835,10 @@ mod tests {
                     }
                     Msg::MISSION_ITEM_INT(i) => {
                         assert!(usize::from(i.seq) < n, "item beyond the count");
-                        let Some(next) = receiving else { continue };
+                        let Some(next) = receiving else {
+                            to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_ERROR));
+                            continue;
+                        };
                         if usize::from(i.seq) != next {
                             to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_INVALID_SEQUENCE));
                             continue;
@@ -807,7 +876,11 @@ mod tests {
                 break;
             }
         }
+        let all_sent = up.all_items_sent();
         let outcome = up.take_outcome().expect("an upload always finishes");
+        if matches!(outcome, Err(MissionError::Unconfirmed { .. })) {
+            assert!(all_sent, "unconfirmed before every item went out");
+        }
         (outcome, stored == n && receiving.is_none())
     }
 
@@ -827,7 +900,9 @@ mod tests {
                 }
                 Err(e) => proptest::prop_assert!(matches!(
                     e,
-                    MissionError::Timeout { .. } | MissionError::Rejected { .. }
+                    MissionError::Timeout { .. }
+                        | MissionError::Rejected { .. }
+                        | MissionError::Unconfirmed { .. }
                 ), "{:?}", e),
             }
         }
@@ -870,9 +945,10 @@ mod tests {
                                 expect = Some(next);
                                 to_gcs.push(req_int(next));
                             }
-                        } else if expect.is_none() && usize::from(i.seq) + 1 == n {
-                            // Already complete: a repeated last item gets the ACK again.
-                            to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_ACCEPTED));
+                        } else if expect.is_none() {
+                            // Already complete: ArduPilot answers a stray item
+                            // with MAV_MISSION_ERROR.
+                            to_gcs.push(ack_msg(MavMissionResult::MAV_MISSION_ERROR));
                         }
                     }
                     _ => {}
