@@ -62,6 +62,7 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::bridge::BridgeError,
         crate::bridge::replay::ReplayError,
         crate::cli::verify::ReportError,
+        crate::cli::replay::PlanTimeError,
     );
     None
 }

@@ -335,3 +335,74 @@ fn replay_plans_from_the_logged_fleet_the_plan_that_was_flown() {
     };
     assert_eq!(cells(&plan2), cells(&plan));
 }
+
+/// Seconds since the log's first record at which vehicle `sysid` first
+/// reported a time_boot_ms of at least `boot_ms`: read straight from the
+/// tlog's receive stamps, not through the audit's clock fits.
+fn log_time_of(log: &Path, sysid: u32, boot_ms: f64) -> f64 {
+    let mut r = TlogReader::open(log).unwrap();
+    let mut first = None;
+    while let Some(ev) = r.next_event().unwrap() {
+        let TlogEvent::Record(rec) = ev else { continue };
+        let first_us = *first.get_or_insert(rec.timestamp_us);
+        if let Ok(Msg::GLOBAL_POSITION_INT(p)) = &rec.message
+            && rec.header.system_id == sysid
+            && f64::from(p.time_boot_ms) >= boot_ms
+        {
+            return (rec.timestamp_us - first_us) as f64 / 1e6;
+        }
+    }
+    panic!("vehicle {sysid} never reached {boot_ms} ms");
+}
+
+#[test]
+fn replay_verify_passes_against_a_plan_json_given_plan_time_0_and_fails_off_it() {
+    let dir = flight();
+    let log = dir.join("flight.tlog");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    // The report's `plan` is a `plan --json` document.
+    let plan = dir.join("plan-only.json");
+    std::fs::write(&plan, report["plan"].to_string()).unwrap();
+    let t0_boot_ms = report["vehicles"][0]["mission_start_time_boot_ms"]
+        .as_f64()
+        .unwrap();
+    let sysid = report["vehicles"][0]["sysid"].as_u64().unwrap() as u32;
+    let t0 = log_time_of(&log, sysid, t0_boot_ms);
+    let run = |t0: Option<f64>, plan: &Path| {
+        let mut c = mavdock();
+        c.arg("replay")
+            .arg(&log)
+            .args(["--verify", "--plan"])
+            .arg(plan);
+        if let Some(t0) = t0 {
+            c.args(["--t0", &format!("{t0:.3}")]);
+        }
+        c.output().unwrap()
+    };
+    let ok = run(Some(t0), &plan);
+    let t = text(&ok);
+    assert_eq!(ok.status.code(), Some(0), "t0 {t0}: {t}");
+    assert!(
+        t.contains("P0 holds") && t.contains("vehicle 16: docked at step 6"),
+        "{t}"
+    );
+    // One step late (at 10x, a step of vehicle time is a tenth in the
+    // log): vehicles are a cell off their plan at every step.
+    let step_log_s = report["config"]["step_s"].as_f64().unwrap() / 10.0;
+    let late = run(Some(t0 + step_log_s), &plan);
+    let t = text(&late);
+    assert_eq!(late.status.code(), Some(4), "{t}");
+    assert!(t.contains("VIOLATION"), "{t}");
+    // Without --t0 a plan --json has no start; --t0 with a run report is
+    // refused too: both bad input naming the file.
+    for (t0, file) in [(None, &plan), (Some(t0), &dir.join("report.json"))] {
+        let o = run(t0, file);
+        let t = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{t}");
+        assert!(
+            t.contains(&file.display().to_string()) && t.contains("--t0"),
+            "{t}"
+        );
+    }
+}

@@ -20,6 +20,20 @@ use crate::geo::{Geo, LocalFrame};
 
 use super::plan::{Outputs, PolicyArg};
 
+/// `replay --verify --plan` given the wrong kind of start time.
+#[derive(Debug, thiserror::Error)]
+#[error("{path} {what}")]
+pub struct PlanTimeError {
+    pub path: String,
+    pub what: String,
+}
+
+impl crate::exit::Coded for PlanTimeError {
+    fn exit_code(&self) -> u8 {
+        exit::BAD_INPUT
+    }
+}
+
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
     /// The tlog (as `run --tlog`, `telemetry --tlog`, MAVProxy write them).
@@ -49,10 +63,15 @@ pub struct ReplayArgs {
     #[arg(long, conflicts_with = "to")]
     pub verify: bool,
     /// With --verify: the run report (`run --report`) whose plan and
-    /// per-vehicle start times the flight is checked against; without it,
-    /// the grid alone.
-    #[arg(long, value_name = "REPORT", requires = "verify")]
+    /// per-vehicle start times the flight is checked against, or a `plan
+    /// --json` output with `--t0`; without it, the grid alone.
+    #[arg(long, value_name = "REPORT|PLAN", requires = "verify")]
     pub plan: Option<PathBuf>,
+    /// With --plan PLAN.json (a `plan --json` output, which has no start
+    /// times): plan time 0 as seconds since the log's first record, the
+    /// same moment for every vehicle.
+    #[arg(long, value_name = "SECONDS", requires = "plan")]
+    pub t0: Option<f64>,
     /// Re-send the recorded frames to this endpoint (udpout:HOST:PORT, ...).
     #[arg(long, value_name = "URL")]
     pub to: Option<String>,
@@ -84,14 +103,33 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<u8> {
     let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
     if args.verify {
         return match &args.plan {
-            Some(report) => {
-                let rp = super::verify::load_run_report(report)?;
-                audit_tlog(
+            Some(file) => {
+                use super::verify::AuditPlan;
+                let bad = |what: String| PlanTimeError {
+                    path: file.display().to_string(),
+                    what,
+                };
+                let (rp, t0_log_s) = match (super::verify::load_audit_plan(file, &cfg)?, args.t0)
+                {
+                    (AuditPlan::RunReport(rp), None) => (rp, None),
+                    (AuditPlan::RunReport(_), Some(_)) => Err(bad(
+                        "is a run report, which has each vehicle's start time: --t0 is only for a `plan --json` output".into(),
+                    ))?,
+                    (AuditPlan::PlanJson(_), None) => Err(bad(
+                        "is a `plan --json` output, which has no start time: give plan time 0 with --t0 SECONDS (since the log's first record)".into(),
+                    ))?,
+                    (AuditPlan::PlanJson(_), Some(t)) if !(t.is_finite() && t >= 0.0) => {
+                        Err(bad(format!("--t0 {t} is not a time in the log (seconds >= 0)")))?
+                    }
+                    (AuditPlan::PlanJson(rp), Some(t)) => (rp, Some(t)),
+                };
+                audit_tlog_at(
                     &args.log,
                     &rp.grid,
                     rp.terminal,
                     Some(&cfg),
                     Some(&rp.planned),
+                    t0_log_s,
                 )
             }
             None => {
@@ -246,10 +284,39 @@ pub fn audit_tlog(
     cfg: Option<&Config>,
     planned: Option<&PlannedFlight>,
 ) -> anyhow::Result<u8> {
+    audit_tlog_at(log, g, terminal, cfg, planned, None)
+}
+
+/// [`audit_tlog`]; with `t0_log_s`, every planned vehicle's plan time 0 is
+/// that moment of the log (seconds since its first record), put on the
+/// vehicle's own clock by its clock fit.
+fn audit_tlog_at(
+    log: &Path,
+    g: &AuditGrid,
+    terminal: [f64; 3],
+    cfg: Option<&Config>,
+    planned: Option<&PlannedFlight>,
+    t0_log_s: Option<f64>,
+) -> anyhow::Result<u8> {
     let own = cfg.map_or(crate::link::LinkSettings::default().system_id, |c| {
         c.link.system_id
     });
     let rec = open(log, terminal, own)?;
+    let timed;
+    let planned = match (planned, t0_log_s) {
+        (Some(p), Some(t0)) => {
+            let mut p = p.clone();
+            for v in &rec.vehicles {
+                if p.plan.paths.iter().any(|x| x.sysid == u32::from(v.sysid)) {
+                    p.t0_s.insert(u32::from(v.sysid), v.clock.to_vehicle(t0));
+                }
+            }
+            println!("plan time 0 at {t0:.3} s since the log's first record");
+            timed = p;
+            Some(&timed)
+        }
+        (p, _) => p,
+    };
     let report = replay::audit(&rec, planned, *g);
     let sysids: Vec<String> = rec.vehicles.iter().map(|v| v.sysid.to_string()).collect();
     println!(

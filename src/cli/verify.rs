@@ -63,21 +63,7 @@ pub fn load_run_report(path: &Path) -> anyhow::Result<RunReportPlan> {
     let rho = num(&r["config"], "rho_cells")?;
     let terminal: [f64; 3] = serde_json::from_value(r["config"]["terminal"].clone())
         .map_err(|_| bad("config.terminal"))?;
-    let mut paths = Vec::new();
-    for v in r["plan"]["vehicles"]
-        .as_array()
-        .ok_or_else(|| bad("plan.vehicles"))?
-    {
-        let sysid = v["sysid"]
-            .as_u64()
-            .ok_or_else(|| bad("plan.vehicles[].sysid"))? as u32;
-        let cells: Vec<Cell> =
-            serde_json::from_value(v["cells"].clone()).map_err(|_| bad("plan.vehicles[].cells"))?;
-        if cells.is_empty() {
-            return Err(bad("plan.vehicles[].cells").into());
-        }
-        paths.push(VehiclePath::from_cells(sysid, &cells));
-    }
+    let plan = plan_of(&r["plan"], "plan.", &bad)?;
     let mut t0_s: BTreeMap<u32, f64> = BTreeMap::new();
     for v in r["vehicles"].as_array().ok_or_else(|| bad("vehicles"))? {
         if let (Some(s), Some(t)) = (
@@ -87,14 +73,6 @@ pub fn load_run_report(path: &Path) -> anyhow::Result<RunReportPlan> {
             t0_s.insert(s as u32, t / 1000.0);
         }
     }
-    let plan = DiscretePlan {
-        policy: Policy::Hold,
-        paths,
-        docked: Vec::new(),
-        blocked: Vec::new(),
-        unplanned: Vec::new(),
-        hold_method: None,
-    };
     Ok(RunReportPlan {
         grid: AuditGrid {
             cell_m,
@@ -104,6 +82,79 @@ pub fn load_run_report(path: &Path) -> anyhow::Result<RunReportPlan> {
         terminal,
         planned: PlannedFlight { plan, t0_s },
     })
+}
+
+/// The paths of a `plan --json` document (`plan` is its root, or a run
+/// report's `plan`; `at` prefixes field names in errors).
+fn plan_of(
+    plan: &serde_json::Value,
+    at: &str,
+    bad: &dyn Fn(&str) -> ReportError,
+) -> Result<DiscretePlan, ReportError> {
+    let mut paths = Vec::new();
+    for v in plan["vehicles"]
+        .as_array()
+        .ok_or_else(|| bad(&format!("{at}vehicles")))?
+    {
+        let sysid = v["sysid"]
+            .as_u64()
+            .ok_or_else(|| bad(&format!("{at}vehicles[].sysid")))? as u32;
+        let cells: Vec<Cell> = serde_json::from_value(v["cells"].clone())
+            .ok()
+            .filter(|c: &Vec<Cell>| !c.is_empty())
+            .ok_or_else(|| bad(&format!("{at}vehicles[].cells")))?;
+        paths.push(VehiclePath::from_cells(sysid, &cells));
+    }
+    Ok(DiscretePlan {
+        policy: Policy::Hold,
+        paths,
+        docked: Vec::new(),
+        blocked: Vec::new(),
+        unplanned: Vec::new(),
+        hold_method: None,
+    })
+}
+
+/// What `replay --verify --plan FILE` audits against: a run report (its
+/// per-vehicle start times included), or a `plan --json` document, which
+/// has none — plan time 0 then comes from `--t0` — nor a terminal or ρ,
+/// which come from `cfg`.
+pub fn load_audit_plan(path: &Path, cfg: &crate::config::Config) -> anyhow::Result<AuditPlan> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let r: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    if r.get("config").is_some() {
+        return Ok(AuditPlan::RunReport(load_run_report(path)?));
+    }
+    let bad = |what: &str| ReportError {
+        path: path.display().to_string(),
+        what: what.to_string(),
+    };
+    let num = |k: &str| r[k].as_f64().filter(|v| *v > 0.0).ok_or_else(|| bad(k));
+    let (cell_m, step_s) = (num("cell_m")?, num("step_s")?);
+    let plan = plan_of(&r, "", &bad)?;
+    let t = cfg.terminal;
+    Ok(AuditPlan::PlanJson(RunReportPlan {
+        grid: AuditGrid {
+            cell_m,
+            step_s,
+            rho_cells: cfg.safety.rho_cells,
+        },
+        terminal: [t.lat_deg, t.lon_deg, t.alt_m],
+        planned: PlannedFlight {
+            plan,
+            t0_s: BTreeMap::new(),
+        },
+    }))
+}
+
+/// See [`load_audit_plan`].
+#[derive(Debug, Clone)]
+pub enum AuditPlan {
+    RunReport(RunReportPlan),
+    /// No start times (`planned.t0_s` is empty).
+    PlanJson(RunReportPlan),
 }
 
 /// A run report without a field the audit needs.
