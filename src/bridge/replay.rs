@@ -161,6 +161,10 @@ pub struct VehicleLog {
     pub clock: ClockFit,
     /// Samples dropped: a repeated time_boot_ms, or one going backwards.
     pub dropped: u64,
+    /// Times time_boot_ms went back by more than [`REBOOT_BACK_S`] (the
+    /// vehicle rebooted): the samples before are kept, carried onto the
+    /// last boot's clock through their receive times.
+    pub reboots: u32,
 }
 
 impl VehicleLog {
@@ -437,15 +441,47 @@ fn track(v: &VehicleLog, cell_m: f64, t_steps: impl Fn(&Sample) -> f64) -> Track
 
 /// Orders a vehicle's samples on its own clock, dropping repeats (the same
 /// time_boot_ms heard twice, e.g. on two links) and samples from the past.
+/// time_boot_ms this far back (vehicle seconds) is a reboot, not a
+/// reordered or repeated frame (those are a few frames, well under this even
+/// from a SITL at a speed-up).
+const REBOOT_BACK_S: f64 = 2.0;
+
 fn vehicle_log(sysid: u8, raw: Vec<Sample>) -> VehicleLog {
-    let mut samples: Vec<Sample> = Vec::with_capacity(raw.len());
+    // One run of samples per boot, each increasing in time_boot_ms.
+    let mut boots: Vec<Vec<Sample>> = vec![Vec::with_capacity(raw.len())];
     let mut dropped = 0;
     for s in raw {
-        if samples.last().is_some_and(|l| s.boot_s <= l.boot_s) {
-            dropped += 1;
-        } else {
-            samples.push(s);
+        let boot = boots.last_mut().expect("one boot at least");
+        match boot.last() {
+            Some(l) if s.boot_s < l.boot_s - REBOOT_BACK_S => boots.push(vec![s]),
+            Some(l) if s.boot_s <= l.boot_s => dropped += 1,
+            _ => boot.push(s),
         }
+    }
+    let reboots = boots.len() as u32 - 1;
+    // The last boot's clock is the vehicle clock (a run report's start
+    // times are on the clock the vehicle had when it flew, the last boot
+    // in a log that ends with the flight); each earlier boot is carried
+    // onto it through the receive times: shifted by the mean difference
+    // between where the later boots' fitted line puts its receive times
+    // and its own time_boot_ms.
+    let mut samples = boots.pop().expect("one boot at least");
+    while let Some(mut earlier) = boots.pop() {
+        let later = ClockFit::fit(&samples);
+        let shift = earlier
+            .iter()
+            .map(|s| later.to_vehicle(s.recv_s) - s.boot_s)
+            .sum::<f64>()
+            / earlier.len() as f64;
+        for s in &mut earlier {
+            s.boot_s += shift;
+        }
+        let first_later = samples[0].boot_s;
+        let before = earlier.len();
+        earlier.retain(|s| s.boot_s < first_later);
+        dropped += (before - earlier.len()) as u64;
+        earlier.append(&mut samples);
+        samples = earlier;
     }
     let clock = ClockFit::fit(&samples);
     VehicleLog {
@@ -453,6 +489,7 @@ fn vehicle_log(sysid: u8, raw: Vec<Sample>) -> VehicleLog {
         samples,
         clock,
         dropped,
+        reboots,
     }
 }
 
@@ -850,6 +887,48 @@ mod tests {
         assert_eq!(rec.state_at(1.0 + 0.0035).len(), 1);
         let late = rec.state_at(12.0);
         assert!(late.iter().all(|s| s.age_s > 1.9), "{late:?}");
+    }
+
+    /// Vehicle 1 flies east at 2 m/s for 20 s of log time at real time,
+    /// and reboots (time_boot_ms back to 0.5 s) at log time 10 s after
+    /// 30 s of uptime: the samples after the reboot are kept, the earlier
+    /// ones carried onto the new boot's clock, one line fits the whole
+    /// log, and the state at any moment is where the vehicle was.
+    #[test]
+    fn a_reboot_mid_log_keeps_every_sample_on_one_clock() {
+        let frame = LocalFrame::new(ORIGIN).unwrap();
+        let mut w = TlogWriter::new(Vec::new());
+        let mut put = |t_s: f64, m: &Msg| {
+            w.write_message(T0_US + (t_s * 1e6) as u64, hdr(1), MavlinkVersion::V2, m)
+                .unwrap();
+        };
+        put(0.0, &hb(MavType::MAV_TYPE_QUADROTOR));
+        for k in 0..80 {
+            let t = 0.25 * f64::from(k);
+            let boot_s = if t < 10.0 { 30.0 + t } else { 0.5 + (t - 10.0) };
+            put(
+                t + 0.003,
+                &gpi(
+                    &frame,
+                    (boot_s * 1000.0).round() as u32,
+                    [2.0 * t, 0.0],
+                    [2.0, 0.0],
+                ),
+            );
+        }
+        let bytes = w.into_inner().unwrap();
+        let rec = Recording::read(&bytes[..], &frame, 255).unwrap();
+        let v = &rec.vehicles[0];
+        assert_eq!((v.reboots, v.samples.len(), v.dropped), (1, 80, 0));
+        assert!(v.samples.windows(2).all(|p| p[0].boot_s < p[1].boot_s));
+        assert!((v.clock.rate - 1.0).abs() < 1e-3, "{:?}", v.clock);
+        assert!(v.clock.rms_residual_s < 1e-3, "{:?}", v.clock);
+        // The last boot's clock: log 10 s is its 0.5 s.
+        assert!((v.clock.to_vehicle(10.003) - 0.5).abs() < 2e-3, "{:?}", v.clock);
+        for t in [2.0, 9.9, 10.1, 15.0] {
+            let st = rec.state_at(t + 0.003);
+            assert!((st[0].enu_m[0] - 2.0 * t).abs() < 0.05, "at {t}: {st:?}");
+        }
     }
 
     #[test]

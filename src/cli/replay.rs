@@ -344,6 +344,13 @@ fn audit_tlog_at(
                 String::new()
             }
         );
+        if v.reboots > 0 {
+            println!(
+                "  warning: vehicle {} rebooted {} time(s) in the log (time_boot_ms went back); \
+                 its earlier samples are carried onto its last boot's clock by their receive times",
+                v.sysid, v.reboots
+            );
+        }
     }
     for v in &report.violations {
         println!("VIOLATION {}", replay::describe(v, &rec, planned, *g));
