@@ -165,6 +165,10 @@ pub struct VehicleLog {
     /// vehicle rebooted): the samples before are kept, carried onto the
     /// last boot's clock through their receive times.
     pub reboots: u32,
+    /// At the end of the log: armed (its last HEARTBEAT) and height above
+    /// home (its last GLOBAL_POSITION_INT relative_alt), metres.
+    pub end_armed: Option<bool>,
+    pub end_alt_rel_m: Option<f64>,
 }
 
 impl VehicleLog {
@@ -329,7 +333,13 @@ impl Recording {
         let first_us = first_us.unwrap_or(0);
         let vehicles: Vec<VehicleLog> = raw
             .into_iter()
-            .map(|(sysid, samples)| vehicle_log(sysid, samples))
+            .map(|(sysid, samples)| {
+                let mut v = vehicle_log(sysid, samples);
+                let end = fleet.get(sysid);
+                v.end_armed = end.and_then(|e| e.heartbeat).map(|h| h.armed);
+                v.end_alt_rel_m = end.and_then(|e| e.global).map(|g| g.alt_rel_m);
+                v
+            })
             .collect();
         let not_vehicles = heard
             .into_iter()
@@ -490,7 +500,33 @@ fn vehicle_log(sysid: u8, raw: Vec<Sample>) -> VehicleLog {
         clock,
         dropped,
         reboots,
+        end_armed: None,
+        end_alt_rel_m: None,
     }
+}
+
+/// Height above home under which a disarmed vehicle counts as landed,
+/// metres (a landed ArduPilot's relative altitude drifts by decimetres).
+pub const LANDED_ALT_M: f64 = 1.0;
+
+/// Vehicles that do not end the log landed and disarmed, with why: the
+/// grid-alone audit's docking is "landed and disarmed in the terminal
+/// cell" (the cell itself is [`grid_alone`]'s NotDocked).
+pub fn not_landed(rec: &Recording) -> Vec<(u8, String)> {
+    rec.vehicles
+        .iter()
+        .filter_map(|v| {
+            let why = match (v.end_armed, v.end_alt_rel_m) {
+                (Some(true), _) => "still armed at the end of the log".to_string(),
+                (None, _) => "no HEARTBEAT to tell whether it disarmed".to_string(),
+                (_, Some(h)) if h.abs() > LANDED_ALT_M => {
+                    format!("disarmed but {h:.1} m above home at the end of the log")
+                }
+                _ => return None,
+            };
+            Some((v.sysid, why))
+        })
+        .collect()
 }
 
 /// The plan a flight is audited against: a run report's discrete plan and
@@ -924,11 +960,57 @@ mod tests {
         assert!((v.clock.rate - 1.0).abs() < 1e-3, "{:?}", v.clock);
         assert!(v.clock.rms_residual_s < 1e-3, "{:?}", v.clock);
         // The last boot's clock: log 10 s is its 0.5 s.
-        assert!((v.clock.to_vehicle(10.003) - 0.5).abs() < 2e-3, "{:?}", v.clock);
+        assert!(
+            (v.clock.to_vehicle(10.003) - 0.5).abs() < 2e-3,
+            "{:?}",
+            v.clock
+        );
         for t in [2.0, 9.9, 10.1, 15.0] {
             let st = rec.state_at(t + 0.003);
             assert!((st[0].enu_m[0] - 2.0 * t).abs() < 0.05, "at {t}: {st:?}");
         }
+    }
+
+    /// Three vehicles end in the terminal cell: 1 landed and disarmed, 2
+    /// still armed on the ground, 3 disarmed 10 m up (its last position).
+    #[test]
+    fn docking_from_the_grid_alone_needs_landed_and_disarmed() {
+        let frame = LocalFrame::new(ORIGIN).unwrap();
+        let mut w = TlogWriter::new(Vec::new());
+        let mut put = |t_s: f64, sys: u8, m: &Msg| {
+            w.write_message(T0_US + (t_s * 1e6) as u64, hdr(sys), MavlinkVersion::V2, m)
+                .unwrap();
+        };
+        let armed = |on: bool| {
+            let Msg::HEARTBEAT(mut h) = hb(MavType::MAV_TYPE_QUADROTOR) else {
+                unreachable!()
+            };
+            if on {
+                h.base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+            }
+            Msg::HEARTBEAT(h)
+        };
+        for (sys, end_armed, end_alt_mm) in [(1, false, 50), (2, true, 0), (3, false, 10_000)] {
+            put(0.0, sys, &armed(true));
+            for k in 0..10u32 {
+                let Msg::GLOBAL_POSITION_INT(mut p) = gpi(&frame, 1000 * k, [1.0, 1.0], [0.0, 0.0])
+                else {
+                    unreachable!()
+                };
+                p.relative_alt = if k == 9 { end_alt_mm } else { 10_000 };
+                put(f64::from(k), sys, &Msg::GLOBAL_POSITION_INT(p));
+            }
+            put(9.5, sys, &armed(end_armed));
+        }
+        let bytes = w.into_inner().unwrap();
+        let rec = Recording::read(&bytes[..], &frame, 255).unwrap();
+        let bad = not_landed(&rec);
+        let ids: Vec<u8> = bad.iter().map(|b| b.0).collect();
+        assert_eq!(ids, [2, 3], "{bad:?}");
+        assert!(
+            bad[0].1.contains("armed") && bad[1].1.contains("10.0 m"),
+            "{bad:?}"
+        );
     }
 
     #[test]

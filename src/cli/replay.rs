@@ -384,6 +384,17 @@ fn audit_tlog_at(
             rec.vehicles.len()
         );
     }
-    println!("P0 {}", if report.ok() { "holds" } else { "FAILS" });
-    Ok(if report.ok() { exit::OK } else { exit::UNSAFE })
+    // From the grid alone, docking is landed and disarmed in the terminal
+    // cell (a plan's docking step is P0's own check).
+    let not_landed = if planned.is_none() {
+        replay::not_landed(&rec)
+    } else {
+        Vec::new()
+    };
+    for (sysid, why) in &not_landed {
+        println!("VIOLATION vehicle {sysid} did not dock: {why}");
+    }
+    let ok = report.ok() && not_landed.is_empty();
+    println!("P0 {}", if ok { "holds" } else { "FAILS" });
+    Ok(if ok { exit::OK } else { exit::UNSAFE })
 }
