@@ -2,15 +2,17 @@
 //! and the map from configured vehicle positions to start cells.
 //!
 //! Sections (every field's unit in its doc comment): `[terminal]`, `[grid]`,
-//! `[safety]` are required; `[plan]`, `[spline]` default; `[[vehicle]]` is the
+//! `[safety]` are required; `[plan]`, `[spline]`, `[mission]`, `[limits]`,
+//! `[link]` default; `[[vehicle]]` is the
 //! fleet. Unknown keys are errors. A scenario is a second TOML document laid
 //! over the base: its tables merge key by key into the base's, and any other
 //! value — in particular the `[[vehicle]]` array — replaces the base's. To add
 //! a section: one field in [`Config`] (with `#[serde(default)]` if optional)
 //! and one `validate` call in [`Config::validate`].
 //!
-//! Depends on [`crate::geo`], [`crate::hierarchy::grid`] and the
-//! [`crate::hierarchy::discrete::Policy`] enum; reads files only in
+//! Depends on [`crate::geo`], [`crate::hierarchy::grid`], the
+//! [`crate::hierarchy::discrete::Policy`] enum and the
+//! [`crate::hierarchy::capability::Limits`] struct; reads files only in
 //! [`Config::load`] / [`read_scenario`].
 
 use std::path::Path;
@@ -18,6 +20,7 @@ use std::path::Path;
 use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
 
 use crate::geo::{Geo, LocalFrame};
+use crate::hierarchy::capability::Limits;
 use crate::hierarchy::discrete::{Policy, Vehicle};
 use crate::hierarchy::grid::{Cell, MAX_COORD_CELLS, z_enu};
 use crate::hierarchy::spline::EndCondition;
@@ -67,6 +70,10 @@ pub struct Config {
     /// `[mission]`: how the bridge flies Level 0 (altitude, take-off, timeouts).
     #[serde(default)]
     pub mission: MissionSection,
+    /// `[limits]`: what the vehicles can fly (horizontal speed and
+    /// acceleration); every plan is checked against it before upload.
+    #[serde(default)]
+    pub limits: Limits,
     /// The fleet: `[[vehicle]]` entries.
     #[serde(default, rename = "vehicle")]
     pub vehicles: Vec<VehicleEntry>,
@@ -435,6 +442,12 @@ impl Config {
         self.plan.validate()?;
         self.spline.validate()?;
         self.mission.validate()?;
+        for (field, v) in [
+            ("limits.max_speed_mps", self.limits.max_speed_mps),
+            ("limits.max_accel_mps2", self.limits.max_accel_mps2),
+        ] {
+            finite_gt0(field, v)?;
+        }
         self.link
             .validate()
             .map_err(|e| invalid(format!("link.{}", e.field), e.detail))?;
@@ -647,6 +660,15 @@ cell = [2, -1]
         );
         assert!(err("[spline]\ntau = inf").starts_with("spline.tau"));
         assert_eq!(err("[spline]\ntau = 0"), "spline.tau must be > 0, got 0");
+        assert_eq!(
+            err("[limits]\nmax_accel_mps2 = 0"),
+            "limits.max_accel_mps2 must be > 0, got 0"
+        );
+        assert_eq!(
+            err("[limits]\nmax_speed_mps = -inf"),
+            "limits.max_speed_mps must be > 0, got -inf"
+        );
+        assert!(err("[limits]\nmax_jerk = 1").contains("max_jerk"));
         assert!(err("[terminal]\nlat_deg = 95").contains("terminal latitude"));
         let e = err("[[vehicle]]\nsysid = 3\ncell = [1, 0]\nenu_m = [3.0, 4.0]");
         assert!(

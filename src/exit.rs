@@ -49,6 +49,7 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::hierarchy::spline::SplineError,
         crate::hierarchy::spline::FleetError,
         crate::hierarchy::separation::P1Violation,
+        crate::hierarchy::capability::CapabilityError,
         crate::hierarchy::sample::SampleError,
         crate::plot::PlotError,
         crate::link::settings::SettingsError,

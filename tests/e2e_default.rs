@@ -39,6 +39,24 @@ fn wind_and_gps_noise_within_epsilon_still_dock_on_plan() {
 }
 
 #[test]
+fn a_plan_faster_than_the_vehicles_can_fly_is_refused_and_nothing_flies() {
+    // The default fleet on 2 s steps asks up to 15 m/s² (vehicle 1: one
+    // cell from rest to rest in one step) of vehicles that do 4 m/s².
+    let mut cfg = Config::load(None, None).unwrap();
+    cfg.grid.step_s = 2.0;
+    let d = fly(&cfg, opts());
+    let table = d.outcome.report.table();
+    assert_eq!(d.outcome.code, 4, "{table}");
+    assert!(d.outcome.flight.is_none());
+    let why = d.outcome.report.stopped.clone().unwrap_or_default();
+    assert!(
+        why.contains("vehicle 1 needs 15.00 m/s²") && why.contains("limits.max_accel_mps2 = 4"),
+        "{why}"
+    );
+    assert!(d.truth.iter().all(|r| !r.armed && r.landed));
+}
+
+#[test]
 fn blocked_fleet_is_refused_and_nothing_flies() {
     let cfg = Config::load(None, Some("fig1a-quadrant")).unwrap();
     let d = fly(&cfg, opts());

@@ -232,6 +232,9 @@ epsilon_cells = 0.2
 rho_cells = 0.1
 [plan]
 policy = "hold"
+[limits]
+max_speed_mps = 20.0
+max_accel_mps2 = 20.0
 [[vehicle]]
 sysid = 11
 cell = [3, 0]
@@ -295,4 +298,40 @@ fn closed_stdout_ends_quietly_without_panic() {
         "status {:?}",
         out.status
     );
+}
+
+/// A plan faster than `[limits]` allows: `plan` prints the demands against
+/// the limits, names every vehicle that asks too much, and exits 4; with
+/// the limits raised the same plan is within them.
+#[test]
+fn a_plan_beyond_the_vehicle_limits_is_exit_4_naming_vehicle_demand_and_limit() {
+    let p = tmp("fast.toml");
+    std::fs::write(&p, "[grid]\nstep_s = 2.0\n").unwrap();
+    let (code, stdout, stderr) = mavdock(&["plan", "--scenario", p.to_str().unwrap()]);
+    assert_eq!(code, 4, "{stdout}{stderr}");
+    assert!(
+        stdout.contains("limits: speed <= 15 m/s, accel <= 4 m/s²")
+            && stdout.contains("15.00 m/s² (vehicle 1): EXCEEDED by 16 vehicle(s)"),
+        "{stdout}"
+    );
+    assert!(
+        stderr
+            .contains("vehicle 1 needs 15.00 m/s² at t = 0.00 s, above limits.max_accel_mps2 = 4"),
+        "{stderr}"
+    );
+    std::fs::write(
+        &p,
+        "[grid]\nstep_s = 2.0\n[limits]\nmax_accel_mps2 = 16.0\n",
+    )
+    .unwrap();
+    let (code, stdout, stderr) = mavdock(&["plan", "--scenario", p.to_str().unwrap()]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(
+        stdout.contains("within them (94 % of a limit at most)"),
+        "{stdout}"
+    );
+    // The default config is within its limits.
+    let (code, stdout, _) = mavdock(&["plan"]);
+    assert_eq!(code, 0, "{stdout}");
+    assert!(stdout.contains("within them"), "{stdout}");
 }

@@ -1016,10 +1016,15 @@ impl Vehicle {
                     return;
                 }
                 MavCmd::MAV_CMD_NAV_DELAY => {
-                    self.nav = if self.landed {
-                        Nav::Idle
-                    } else {
-                        Nav::Hold(here)
+                    // ArduCopter's do_nav_delay leaves the waypoint controller
+                    // on its last destination: a vehicle that came to (or
+                    // held at) a point keeps holding that point, not wherever
+                    // wind or lag had it when the delay began.
+                    self.nav = match self.nav {
+                        _ if self.landed => Nav::Idle,
+                        Nav::Hold(t) => Nav::Hold(t),
+                        Nav::Leg { to, .. } => Nav::Hold(to),
+                        _ => Nav::Hold(here),
                     };
                     // As ArduPilot's do_nav_delay: param1 > 0 is a delay in
                     // seconds; otherwise param2..4 are the UTC hour, minute

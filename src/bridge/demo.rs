@@ -74,10 +74,10 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
         truth_path: opts.truth_path.clone(),
         ..mavdock_sitl::FleetConfig::default()
     };
-    // Agile vehicles: the default plan (10 m cells, 2 s steps) asks for up
-    // to ~15 m/s² from rest, more than the SITL's default 4 m/s².
-    fc.limits.max_accel_mps2 = 20.0;
-    fc.limits.velocity_tau_s = 0.1;
+    // The simulated vehicles are the ones `[limits]` describes, so the plan
+    // is checked against what they fly; their lag is the SITL's default.
+    fc.limits.max_speed_mps = cfg.limits.max_speed_mps;
+    fc.limits.max_accel_mps2 = cfg.limits.max_accel_mps2;
     fc.wind.speed_mps = opts.wind_mps;
     fc.wind.from_deg = 270.0;
     fc.gps_noise.sigma_m = opts.gps_sigma_m;

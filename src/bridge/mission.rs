@@ -58,6 +58,38 @@ pub fn nav_delay_until_utc(utc_ms: u64) -> MissionItem {
     }
 }
 
+/// Per sample, the rest point it belongs to: samples of a rest (legs
+/// shorter than [`REST_M`]) and the samples around it, on either side,
+/// that stay within `radius_m` of it. The mission's start is not a rest:
+/// the vehicle waits there in the NAV_DELAY until the shared start.
+fn slow_near_rests(samples: &[EnuSample], radius_m: f64) -> Vec<Option<[f64; 2]>> {
+    let n = samples.len();
+    let mut out = vec![None; n];
+    let d = |i: usize, j: usize| {
+        let (a, b) = (samples[i].enu_m, samples[j].enu_m);
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    };
+    for i in 0..n.saturating_sub(1) {
+        if d(i, i + 1) >= REST_M {
+            continue;
+        }
+        let p = samples[i].enu_m;
+        out[i] = Some(p);
+        out[i + 1] = Some(p);
+        let mut j = i;
+        while j > 1 && out[j - 1].is_none() && d(j - 1, i) < radius_m {
+            j -= 1;
+            out[j] = Some(p);
+        }
+        let mut k = i + 1;
+        while k + 1 < n && d(k + 1, i) < radius_m {
+            k += 1;
+            out[k] = Some(p);
+        }
+    }
+    out
+}
+
 /// The mission of one vehicle from its samples: to the first sample (the
 /// plan's start) and hold there, wait for the shared start `start_utc_ms`
 /// (a whole UTC second), then fly the samples.
@@ -98,10 +130,24 @@ pub fn mission_from_samples(
     let mut last_speed: Option<f64> = None;
     let mut rest_s = 0.0;
     let mut here = samples.first().map(|s| s.enu_m);
-    for w in samples.windows(2) {
+    let slow = slow_near_rests(samples, policy.accept_radius_m);
+    for (i, w) in samples.windows(2).enumerate() {
         let (a, b) = (w[0], w[1]);
-        let d = (b.enu_m[0] - a.enu_m[0]).hypot(b.enu_m[1] - a.enu_m[1]);
-        if d < REST_M {
+        if let Some(p) = slow[i].zip(slow[i + 1]).map(|(p, _)| p) {
+            // At, or within the acceptance radius of, a rest: one stop at
+            // the rest point (a waypoint, so it is reached within the radius
+            // like the others), then a loiter for as long as the plan is
+            // there. Waypoints that close would count as reached at once and
+            // send the vehicle on before the plan leaves.
+            if rest_s == 0.0 && here != Some(p) {
+                items.push(nav(
+                    CMD_NAV_WAYPOINT,
+                    0.0,
+                    policy.accept_radius_m as f32,
+                    point(p),
+                ));
+                here = Some(p);
+            }
             rest_s += b.t_s - a.t_s;
             continue;
         }

@@ -237,6 +237,8 @@ pub async fn monitor(
     let eps = cfg.safety.epsilon_cells;
     let rho = cfg.safety.rho_cells;
     let hold_err = cfg.mission.hold_error_cells.unwrap_or(eps);
+    // One mission leg (a sample interval), capped at a quarter step.
+    let reaim_steps = (1.0 / f64::from(cfg.spline.samples_per_step.max(1))).min(0.25);
     let mut w: Vec<Watch> = plan
         .paths
         .iter()
@@ -325,17 +327,19 @@ pub async fn monitor(
                         if err > hold_err && !in_terminal(pos) {
                             to_hold.push((i, format!("tracking error {err:.3} cells > {hold_err} at t = {t:.2} steps")));
                         } else if (err > 0.6 * hold_err || v.correcting_mps.is_some())
-                            && t - v.last_correction_t > 0.25
+                            && t - v.last_correction_t > reaim_steps
                             && t < v.spline.end_time()
                         {
                             // Speed correction toward the schedule: planned
                             // speed plus the along-track error over one second.
                             // A correction stays in force until the mission's
-                            // next speed item, which may be long after the plan
+                            // next speed item: that may be long after the plan
                             // changes pace (leaving a hold it accelerates from
-                            // rest): so once correcting, it is re-aimed every
-                            // quarter step, and ends with the planned speed
-                            // when back on schedule.
+                            // rest), or the very next leg, which cancels it.
+                            // So once correcting, it is re-aimed every leg
+                            // (at most every quarter step), re-sent even when
+                            // unchanged, and ends with the planned speed when
+                            // back on schedule.
                             let vel = v.spline.velocity(t);
                             let speed = vel[0].hypot(vel[1]);
                             let planned_mps = speed * cell_m / step_s;
@@ -349,7 +353,7 @@ pub async fn monitor(
                             }
                             .clamp(0.2, 2.0 * planned_mps + 0.5);
                             let back = err < 0.3 * hold_err;
-                            if v.correcting_mps.is_none_or(|c| (c - mps).abs() > 0.05) || back {
+                            {
                                 v.last_correction_t = t;
                                 v.corrections += 1;
                                 v.correcting_mps = (!back).then_some(mps);

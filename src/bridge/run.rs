@@ -1,7 +1,7 @@
 //! `run`: from a live fleet to missions flying. Waits for the configured
 //! vehicles (their HEARTBEAT and a GPS position), takes one snapshot, plans
-//! Level 2 → Level 1 and checks P2 and P1 (a plan that fails a predicate is
-//! never uploaded), maps each spline to a mission, uploads all missions
+//! Level 2 → Level 1 and checks P2, P1 and the vehicles' `[limits]` (a plan
+//! that fails a predicate or asks more than they can fly is never uploaded), maps each spline to a mission, uploads all missions
 //! concurrently, takes off where needed, and starts every mission at one
 //! pre-agreed UTC second T (each mission waits for it in a NAV_DELAY; see
 //! [`super::sync`]), then hands over to [`super::monitor`].
@@ -326,6 +326,11 @@ pub async fn plan_and_upload(
                 .join("; ")
         );
         return Ok(stop(exit::UNSAFE, Some((problems, level1)), why));
+    }
+    // The vehicles' limits: a plan they cannot follow is not uploaded.
+    if let Err(e) = crate::report::level1::check_capability(cfg, &plan, &level1) {
+        let why = format!("{e}; nothing uploaded");
+        return Ok(stop(e.exit_code(), Some((problems, level1)), why));
     }
 
     // Level 0: missions, sampled now; they get the shared start below.

@@ -104,6 +104,11 @@ pub fn plan_fleet(
         std::fs::write(out, text + "\n")
             .with_context(|| format!("cannot write {}", out.display()))?;
     }
+    // A plan the vehicles cannot fly is written (to be looked at) but is
+    // an error: exit 4, as `run` refuses to upload it.
+    if let Some((_, fleet)) = &level1 {
+        crate::report::level1::check_capability(cfg, &plan, fleet)?;
+    }
     Ok(if !report.violations.is_empty() {
         exit::UNSAFE
     } else if !report.unplanned.is_empty() {

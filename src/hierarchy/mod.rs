@@ -4,9 +4,11 @@
 //! One module per level, each with its predicate as a public function that
 //! checks any plan, however it was made:
 //! - Level 2 (`discrete`): strings of cells, predicate P2.
-//! - Level 1 (`spline`, `separation`): monotone smoothing splines, predicate P1.
+//! - Level 1 (`spline`, `separation`): monotone smoothing splines, predicate P1;
+//!   `capability`: the splines' speed and acceleration against the vehicles'.
 //! - Level 0 (`flight`): spline → timed waypoints; predicate P0 on trajectories.
 
+pub mod capability;
 pub mod discrete;
 pub mod flight;
 pub mod grid;

@@ -6,6 +6,7 @@ use std::collections::HashMap;
 
 use crate::config::{Config, Position};
 use crate::geo::LocalFrame;
+use crate::hierarchy::capability::{self, CapabilityError, Demand, Excess};
 use crate::hierarchy::discrete::DiscretePlan;
 use crate::hierarchy::separation::PairMin;
 use crate::hierarchy::spline::{FleetError, FleetPlan, Params, Piece, Problem, solve_fleet};
@@ -123,12 +124,66 @@ pub struct SeparationJson {
 
 fn vehicle_fields(fleet: &FleetPlan, i: usize, cell_m: f64, step_s: f64) -> Level1VehicleJson {
     let s = &fleet.solutions[i];
+    let d = Demand::of(0, &s.spline, cell_m, step_s);
     Level1VehicleJson {
         objective: s.objective,
-        max_speed_mps: s.spline.max_speed().1 * cell_m / step_s,
-        max_accel_mps2: s.spline.max_accel().1 * cell_m / (step_s * step_s),
+        max_speed_mps: d.speed_mps,
+        max_accel_mps2: d.accel_mps2,
         pieces: s.spline.pieces.clone(),
     }
+}
+
+/// What every planned vehicle's spline asks of it on the configured grid,
+/// in the plan's order.
+pub fn demands(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> Vec<Demand> {
+    plan.paths
+        .iter()
+        .zip(&fleet.solutions)
+        .map(|(p, s)| Demand::of(p.sysid, &s.spline, cfg.grid.cell_m, cfg.grid.step_s))
+        .collect()
+}
+
+/// The plan against `[limits]`: every vehicle within them, or which ask
+/// more (exit 4; nothing is to be uploaded).
+pub fn check_capability(
+    cfg: &Config,
+    plan: &DiscretePlan,
+    fleet: &FleetPlan,
+) -> Result<(), CapabilityError> {
+    capability::check(&demands(cfg, plan, fleet), &cfg.limits)
+}
+
+/// One line: the largest demands against `[limits]`.
+fn render_capability(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> String {
+    let l = cfg.limits;
+    let ds = demands(cfg, plan, fleet);
+    let top = |f: fn(&Demand) -> f64| {
+        ds.iter()
+            .max_by(|a, b| f(a).total_cmp(&f(b)))
+            .map_or((0.0, 0), |d| (f(d), d.sysid))
+    };
+    let (v, vs) = top(|d| d.speed_mps);
+    let (a, av) = top(|d| d.accel_mps2);
+    let verdict = match capability::check(&ds, &l) {
+        Ok(()) => format!(
+            "within them ({:.0} % of a limit at most)",
+            100.0 * (v / l.max_speed_mps).max(a / l.max_accel_mps2)
+        ),
+        Err(e) => format!(
+            "EXCEEDED by {} vehicle(s)",
+            e.excesses
+                .iter()
+                .map(|x| match x {
+                    Excess::Speed { sysid, .. } | Excess::Accel { sysid, .. } => *sysid,
+                })
+                .collect::<std::collections::BTreeSet<_>>()
+                .len()
+        ),
+    };
+    format!(
+        "limits: speed <= {} m/s, accel <= {} m/s²; the plan asks up to {v:.2} m/s (vehicle {vs}) and {a:.2} m/s² (vehicle {av}): {verdict}\n",
+        l.max_speed_mps, l.max_accel_mps2
+    )
 }
 
 fn pair_json(m: &PairMin, plan: &DiscretePlan, required: f64, rounds: usize) -> SeparationJson {
@@ -196,5 +251,6 @@ pub fn render(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> String {
             );
         }
     }
+    s.push_str(&render_capability(cfg, plan, fleet));
     s
 }
