@@ -20,9 +20,6 @@ fn default_fleet_docks_on_plan_by_ground_truth() {
 }
 
 #[test]
-#[ignore = "marginal (issue 6): tracking errors of 0.10-0.12 cells (eps 0.1) in the first \
-            half step get vehicles held; fails on the pre-start-sync code too for seeds 7, 8, 9 \
-            via `mavdock demo --wind 3 --gps-noise 0.2`, passed there by timing luck"]
 fn wind_and_gps_noise_within_epsilon_still_dock_on_plan() {
     let cfg = Config::load(None, None).unwrap();
     let d = fly(

@@ -71,11 +71,6 @@ fn a_vehicle_silent_mid_flight_is_lost_its_dependents_held_and_nobody_collides()
 }
 
 #[test]
-#[ignore = "fails (issue 6): on 4 s steps with 8 samples per step fig1a's vehicle 3 rests \
-            0.05 step at (0, 2), inside one sample interval; the mission waypoints around the \
-            rest lie within the 0.5 m acceptance radius, so the vehicle counts several reached \
-            at once, runs 0.1 cells ahead at t = 1.6 steps and is held; merging such waypoints \
-            fixes the rest but costs every start from rest (max error 0.03 -> 0.08 cells)"]
 fn a_blocked_scenario_flown_under_hold_docks_every_vehicle_at_its_held_step() {
     let mut cfg = Config::load(None, Some("fig1a-quadrant")).unwrap();
     cfg.plan.policy = mavdock::hierarchy::discrete::Policy::Hold;

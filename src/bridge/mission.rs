@@ -274,6 +274,46 @@ mod tests {
     }
 
     #[test]
+    fn samples_within_the_radius_of_a_rest_become_one_stop_and_the_loiter() {
+        // West to a rest at (10, 0) and on north, slowing down and speeding
+        // up around it: the 0.2 m and 0.3 m samples next to the rest would
+        // be reached at once (radius 0.5 m).
+        let samples = [
+            s(0.0, 12.0, 0.0, 0.0),
+            s(1.0, 10.2, 0.0, 1.8),
+            s(2.0, 10.0, 0.0, 0.2),
+            s(3.0, 10.0, 0.0, 0.0),
+            s(4.0, 10.0, 0.3, 0.3),
+            s(5.0, 10.0, 2.0, 1.7),
+        ];
+        let m = mission_from_samples(&samples, &frame(), POLICY, START_MS);
+        let cmds: Vec<u16> = m.items[2..].iter().map(|i| i.command).collect();
+        assert_eq!(
+            cmds,
+            [
+                CMD_DO_CHANGE_SPEED,
+                CMD_NAV_WAYPOINT,    // (10.2, 0), where the leg ends
+                CMD_NAV_WAYPOINT,    // the stop at the rest point
+                CMD_NAV_LOITER_TIME, // no waypoint at (10, 0.3)
+                CMD_DO_CHANGE_SPEED,
+                CMD_NAV_WAYPOINT,
+                CMD_NAV_LAND
+            ],
+            "{:?}",
+            m.items
+        );
+        let f = frame();
+        let stop = f.horizontal_enu_m(m.items[4].x, m.items[4].y);
+        assert!(
+            (stop[0] - 10.0).abs() < 1e-6 && stop[1].abs() < 1e-6,
+            "{stop:?}"
+        );
+        // The loiter lasts while the plan is within the radius: t = 1..4.
+        assert_eq!(m.items[5].params[0], 3.0);
+        assert_eq!(m.items[6].params[1], 1.7);
+    }
+
+    #[test]
     fn a_new_speed_item_only_when_the_speed_changes() {
         let samples = [
             s(0.0, 0.0, 30.0, 0.0),
