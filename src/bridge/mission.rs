@@ -6,8 +6,9 @@
 //! [`super::sync`]), then one
 //! NAV_WAYPOINT per sample (ENU → geodetic through [`crate::geo`]), a
 //! MAV_CMD_DO_CHANGE_SPEED before each leg whose planned speed differs from
-//! the last one sent, NAV_LOITER_TIME where the plan rests (a hold), and a
-//! final NAV_LAND at the terminal.
+//! the last one sent, NAV_LOITER_TIME where the plan rests (a hold; after a
+//! stop NAV_WAYPOINT at the rest point, and covering the samples within the
+//! acceptance radius of it), and a final NAV_LAND at the terminal.
 //!
 //! Pure: depends on [`crate::geo`], [`crate::hierarchy::sample`] and
 //! [`crate::mission`]; no I/O.
