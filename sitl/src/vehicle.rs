@@ -1602,7 +1602,66 @@ pub(crate) fn target_of(msg: &MavMessage) -> Option<u8> {
 
 #[cfg(test)]
 mod tests {
-    use super::ms_until_utc;
+    use super::*;
+
+    /// A NAV_DELAY after a waypoint holds that waypoint, as ArduCopter's
+    /// waypoint controller keeps its destination: in a 3 m/s wind the
+    /// vehicle ends the delay at the point (less the wind's 7 cm hold
+    /// offset), not where it was when the stop counted as reached (up to
+    /// the 0.5 m acceptance radius short of it).
+    #[test]
+    fn nav_delay_holds_the_waypoint_it_follows() {
+        let frame = LocalFrame::new(crate::geo::Geo::default());
+        let p = VehicleParams {
+            sysid: 1,
+            limits: Limits::default(),
+            wind: Wind {
+                speed_mps: 3.0,
+                from_deg: 270.0,
+                ..Wind::default()
+            },
+            gps_noise: GpsNoise::default(),
+            gps_fix_s: 0.0,
+            disarm_delay_s: 0.0,
+            legacy_mission_request: false,
+            telemetry_interval_us: 100_000,
+            seed: 1,
+        };
+        let mut v = Vehicle::new(p, frame, [0.0, 0.0, 10.0]);
+        let at = |e: f64| {
+            let g = frame.to_geo([e, 0.0, 0.0]);
+            let mut it = MissionItem::waypoint(g.lat_deg, g.lon_deg, 10.0);
+            it.params[1] = 0.5; // acceptance radius, m
+            it
+        };
+        let delay = MissionItem {
+            command: MavCmd::MAV_CMD_NAV_DELAY,
+            frame: mavlink::dialects::ardupilotmega::MavFrame::MAV_FRAME_MISSION,
+            params: [6.0, -1.0, -1.0, -1.0],
+            x: 0,
+            y: 0,
+            z: 0.0,
+            autocontinue: 1,
+        };
+        v.preload_mission(vec![at(0.0), at(6.0), delay, at(12.0)], true);
+        let (mut now_us, dt_us) = (0u64, 20_000u64);
+        let mut end_of_delay = None;
+        while now_us < 60_000_000 {
+            now_us += dt_us;
+            v.step(now_us, dt_us as f64 * 1e-6);
+            let t = v.truth(now_us);
+            if t.mission_seq == 2 {
+                end_of_delay = Some(t.pos_enu_m);
+            } else if end_of_delay.is_some() {
+                break;
+            }
+        }
+        let e = end_of_delay.expect("the delay ran");
+        assert!(
+            (e[0] - 6.0).abs() < 0.15 && e[1].abs() < 0.05,
+            "ended the delay at {e:?}, not at (6, 0)"
+        );
+    }
 
     /// 2026-12-15 04:30:15.250 UTC, ms since the Unix epoch.
     const NOW_MS: u64 = 1_797_309_015_250;
