@@ -71,9 +71,6 @@ fn a_vehicle_silent_mid_flight_is_lost_its_dependents_held_and_nobody_collides()
 }
 
 #[test]
-#[ignore = "flaky (issue 6): about half the runs on a loaded 2-core machine have vehicle 3 \
-            of fig1a still in (0, 2) at step 3 (planned (0, 1)) after its hold; run with \
-            --ignored to see it"]
 fn a_blocked_scenario_flown_under_hold_docks_every_vehicle_at_its_held_step() {
     let mut cfg = Config::load(None, Some("fig1a-quadrant")).unwrap();
     cfg.plan.policy = mavdock::hierarchy::discrete::Policy::Hold;
@@ -111,12 +108,12 @@ fn the_dense_scenario_docks_on_plan() {
 fn a_sluggish_autopilot_gets_speed_corrections_and_still_docks_on_plan() {
     let cfg = Config::load(None, None).unwrap();
     // Vehicle 16 (six steps from (3, 3)) answers velocity commands with a
-    // 0.2 s lag instead of the fleet's 0.1 s: a disturbance the plan does
-    // not model. Uncorrected it falls behind schedule past ε (measured: error
-    // 0.101 cells, held); the monitor's DO_CHANGE_SPEED corrections keep it
-    // near 0.07.
+    // 0.45 s lag instead of the fleet's 0.3 s: a disturbance the plan does
+    // not model. Its error passes 0.6 ε, so the monitor corrects its speed
+    // (measured with corrections off: it peaks at 0.096 cells, so near ε;
+    // with a 0.6 s lag it is held even corrected).
     let mut sluggish = mavdock::bridge::demo::sitl_config(&cfg, &opts()).limits;
-    sluggish.velocity_tau_s = 0.2;
+    sluggish.velocity_tau_s = 0.45;
     let d = fly(
         &cfg,
         DemoOptions {

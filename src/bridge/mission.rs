@@ -6,8 +6,9 @@
 //! [`super::sync`]), then one
 //! NAV_WAYPOINT per sample (ENU → geodetic through [`crate::geo`]), a
 //! MAV_CMD_DO_CHANGE_SPEED before each leg whose planned speed differs from
-//! the last one sent, NAV_LOITER_TIME where the plan rests (a hold), and a
-//! final NAV_LAND at the terminal.
+//! the last one sent, NAV_LOITER_TIME where the plan rests (a hold; after a
+//! stop NAV_WAYPOINT at the rest point, and covering the samples within the
+//! acceptance radius of it), and a final NAV_LAND at the terminal.
 //!
 //! Pure: depends on [`crate::geo`], [`crate::hierarchy::sample`] and
 //! [`crate::mission`]; no I/O.
@@ -58,6 +59,38 @@ pub fn nav_delay_until_utc(utc_ms: u64) -> MissionItem {
     }
 }
 
+/// Per sample, the rest point it belongs to: samples of a rest (legs
+/// shorter than [`REST_M`]) and the samples around it, on either side,
+/// that stay within `radius_m` of it. The mission's start is not a rest:
+/// the vehicle waits there in the NAV_DELAY until the shared start.
+fn slow_near_rests(samples: &[EnuSample], radius_m: f64) -> Vec<Option<[f64; 2]>> {
+    let n = samples.len();
+    let mut out = vec![None; n];
+    let d = |i: usize, j: usize| {
+        let (a, b) = (samples[i].enu_m, samples[j].enu_m);
+        (a[0] - b[0]).hypot(a[1] - b[1])
+    };
+    for i in 0..n.saturating_sub(1) {
+        if d(i, i + 1) >= REST_M {
+            continue;
+        }
+        let p = samples[i].enu_m;
+        out[i] = Some(p);
+        out[i + 1] = Some(p);
+        let mut j = i;
+        while j > 1 && out[j - 1].is_none() && d(j - 1, i) < radius_m {
+            j -= 1;
+            out[j] = Some(p);
+        }
+        let mut k = i + 1;
+        while k + 1 < n && d(k + 1, i) < radius_m {
+            k += 1;
+            out[k] = Some(p);
+        }
+    }
+    out
+}
+
 /// The mission of one vehicle from its samples: to the first sample (the
 /// plan's start) and hold there, wait for the shared start `start_utc_ms`
 /// (a whole UTC second), then fly the samples.
@@ -98,10 +131,24 @@ pub fn mission_from_samples(
     let mut last_speed: Option<f64> = None;
     let mut rest_s = 0.0;
     let mut here = samples.first().map(|s| s.enu_m);
-    for w in samples.windows(2) {
+    let slow = slow_near_rests(samples, policy.accept_radius_m);
+    for (i, w) in samples.windows(2).enumerate() {
         let (a, b) = (w[0], w[1]);
-        let d = (b.enu_m[0] - a.enu_m[0]).hypot(b.enu_m[1] - a.enu_m[1]);
-        if d < REST_M {
+        if let Some(p) = slow[i].zip(slow[i + 1]).map(|(p, _)| p) {
+            // At, or within the acceptance radius of, a rest: one stop at
+            // the rest point (a waypoint, so it is reached within the radius
+            // like the others), then a loiter for as long as the plan is
+            // there. Waypoints that close would count as reached at once and
+            // send the vehicle on before the plan leaves.
+            if rest_s == 0.0 && here != Some(p) {
+                items.push(nav(
+                    CMD_NAV_WAYPOINT,
+                    0.0,
+                    policy.accept_radius_m as f32,
+                    point(p),
+                ));
+                here = Some(p);
+            }
             rest_s += b.t_s - a.t_s;
             continue;
         }
@@ -225,6 +272,46 @@ mod tests {
             nav_delay_until_utc(START_MS + 999).params,
             [-1.0, 4.0, 30.0, 16.0]
         );
+    }
+
+    #[test]
+    fn samples_within_the_radius_of_a_rest_become_one_stop_and_the_loiter() {
+        // West to a rest at (10, 0) and on north, slowing down and speeding
+        // up around it: the 0.2 m and 0.3 m samples next to the rest would
+        // be reached at once (radius 0.5 m).
+        let samples = [
+            s(0.0, 12.0, 0.0, 0.0),
+            s(1.0, 10.2, 0.0, 1.8),
+            s(2.0, 10.0, 0.0, 0.2),
+            s(3.0, 10.0, 0.0, 0.0),
+            s(4.0, 10.0, 0.3, 0.3),
+            s(5.0, 10.0, 2.0, 1.7),
+        ];
+        let m = mission_from_samples(&samples, &frame(), POLICY, START_MS);
+        let cmds: Vec<u16> = m.items[2..].iter().map(|i| i.command).collect();
+        assert_eq!(
+            cmds,
+            [
+                CMD_DO_CHANGE_SPEED,
+                CMD_NAV_WAYPOINT,    // (10.2, 0), where the leg ends
+                CMD_NAV_WAYPOINT,    // the stop at the rest point
+                CMD_NAV_LOITER_TIME, // no waypoint at (10, 0.3)
+                CMD_DO_CHANGE_SPEED,
+                CMD_NAV_WAYPOINT,
+                CMD_NAV_LAND
+            ],
+            "{:?}",
+            m.items
+        );
+        let f = frame();
+        let stop = f.horizontal_enu_m(m.items[4].x, m.items[4].y);
+        assert!(
+            (stop[0] - 10.0).abs() < 1e-6 && stop[1].abs() < 1e-6,
+            "{stop:?}"
+        );
+        // The loiter lasts while the plan is within the radius: t = 1..4.
+        assert_eq!(m.items[5].params[0], 3.0);
+        assert_eq!(m.items[6].params[1], 1.7);
     }
 
     #[test]
