@@ -32,6 +32,34 @@ use super::unconstrained::Banded;
 use super::{EndCondition, Piece, Problem, Spline, rest_durations};
 
 const NEWTON_ITERS: usize = 80;
+
+#[cfg(test)]
+pub(super) mod stats {
+    use std::cell::Cell;
+    thread_local! {
+        pub static ROUNDS: Cell<usize> = const { Cell::new(0) };
+        pub static NEWTON: Cell<usize> = const { Cell::new(0) };
+        pub static HALVINGS: Cell<usize> = const { Cell::new(0) };
+        pub static RELEASED: Cell<usize> = const { Cell::new(0) };
+        pub static SNAPS: Cell<usize> = const { Cell::new(0) };
+        pub static ARMIJO: Cell<usize> = const { Cell::new(0) };
+    }
+    pub fn bump(c: &'static std::thread::LocalKey<Cell<usize>>, n: usize) {
+        c.with(|x| x.set(x.get() + n));
+    }
+    pub fn peek() -> [usize; 6] {
+        [&ROUNDS, &NEWTON, &HALVINGS, &ARMIJO, &RELEASED, &SNAPS].map(|c| c.with(|x| x.get()))
+    }
+    pub fn take() -> [usize; 6] {
+        [&ROUNDS, &NEWTON, &HALVINGS, &ARMIJO, &RELEASED, &SNAPS].map(|c| c.with(|x| x.replace(0)))
+    }
+}
+macro_rules! stat {
+    ($c:ident, $n:expr) => {
+        #[cfg(test)]
+        stats::bump(&stats::$c, $n);
+    };
+}
 const OUTER_ITERS: usize = 400;
 const DECREMENT_REL: f64 = 1e-13;
 const SNAP_U: f64 = 1e-7;
@@ -256,49 +284,6 @@ impl Axis<'_> {
         Some((f, gy, gu, h, g))
     }
 
-    /// Whether the point [`Self::apply`] (then clamped to the bounds if
-    /// `clamp`) gives is inside F's domain, i.e. [`Self::value`] is `Some`;
-    /// the same arithmetic without allocating or evaluating E*. The line
-    /// search halves its step until it is, often many times, and mostly on
-    /// the same interval: `Err` names the interval outside the domain and
-    /// `first` is tried before the rest.
-    fn step_in_domain(
-        &self,
-        map: &Map,
-        d: &[f64],
-        alpha: f64,
-        clamp: bool,
-        first: Option<usize>,
-    ) -> Result<(), usize> {
-        let at = |k: usize| {
-            let mut y = self.y[k];
-            if let Some(i) = map.y[k] {
-                y += alpha * d[i];
-            }
-            if clamp {
-                y = y.clamp(self.lo[k], self.hi[k]);
-            }
-            let mut u = self.u[k];
-            if let Some(i) = map.u[k] {
-                u += alpha * d[i];
-            }
-            (y, u)
-        };
-        let inside = |k: usize, (ya, ua): (f64, f64), (yb, ub): (f64, f64)| {
-            in_domain(yb - ya, ua, ub).then_some(()).ok_or(k)
-        };
-        if let Some(k) = first.filter(|&k| k < self.p()) {
-            inside(k, at(k), at(k + 1))?;
-        }
-        let mut a = at(0);
-        for k in 0..self.p() {
-            let b = at(k + 1);
-            inside(k, a, b)?;
-            a = b;
-        }
-        Ok(())
-    }
-
     fn apply(&self, map: &Map, d: &[f64], alpha: f64) -> (Vec<f64>, Vec<f64>) {
         let mut y = self.y.clone();
         let mut u = self.u.clone();
@@ -313,10 +298,18 @@ impl Axis<'_> {
         (y, u)
     }
 
-    /// Newton on the current active face. Returns whether it converged.
+    /// Newton on the current active face, which grows as variables reach
+    /// their bounds: the step is cut at the first bound it would cross (a
+    /// velocity at 0, a knot at its disc bound, an interval whose two end
+    /// velocities are fixed at 0 closing to a rest), lands exactly on it and
+    /// fixes it there. An interval with a moving end velocity cannot close
+    /// (E* grows like 1/Δ): there the step stops short. Returns whether it
+    /// converged (decrement below [`DECREMENT_REL`]·F on the final face).
     fn newton(&mut self) -> Option<bool> {
-        let map = self.map();
+        let p = self.p();
+        let mut map = self.map();
         for _ in 0..NEWTON_ITERS {
+            stat!(NEWTON, 1);
             let (f, _, _, h, g) = self.assemble(&map)?;
             if map.n == 0 {
                 return Some(true);
@@ -330,67 +323,97 @@ impl Axis<'_> {
             if dec <= DECREMENT_REL * f.max(1e-12) {
                 return Some(true);
             }
-            // Stay within the bounds: the longest step that does.
-            let mut alpha: f64 = 1.0;
-            for k in 0..=self.p() {
-                if let Some(i) = map.y[k] {
-                    if d[i] > 0.0 {
-                        alpha = alpha.min((self.hi[k] - self.y[k]) / d[i]);
-                    } else if d[i] < 0.0 {
-                        alpha = alpha.min((self.lo[k] - self.y[k]) / d[i]);
+            let dy = |k: usize| map.y[k].map_or(0.0, |i| d[i]);
+            let du = |k: usize| map.u[k].map_or(0.0, |i| d[i]);
+            // Ratio test. `land` is the longest step to a bound the point may
+            // sit on; `wall` the step at which an interval with a moving end
+            // velocity would close (outside F's domain).
+            let mut land = 1.0f64;
+            let mut wall = f64::INFINITY;
+            for k in 0..=p {
+                let dk = du(k);
+                if map.u[k].is_some() && dk < 0.0 {
+                    land = land.min(self.u[k] / -dk);
+                }
+                let dk = dy(k);
+                if map.y[k].is_some() {
+                    if dk > 0.0 {
+                        land = land.min((self.hi[k] - self.y[k]) / dk);
+                    } else if dk < 0.0 {
+                        land = land.min((self.lo[k] - self.y[k]) / dk);
                     }
                 }
             }
-            let alpha_bound = alpha;
-            // Steps past which a free velocity certainly turns negative
-            // (u + α·d < 0 even after rounding: the product is within an ulp
-            // and a nonzero sum never rounds to 0), so F is undefined there.
-            let mut alpha_void = f64::INFINITY;
-            for k in 0..=self.p() {
-                if let Some(i) = map.u[k]
-                    && d[i] < 0.0
-                {
-                    alpha_void = alpha_void.min(self.u[k] / -d[i] * (1.0 + 1e-12));
-                }
-            }
-            // Likewise an interval certainly turns backward, Δ + α·(d_{k+1} − d_k)
-            // < 0 by far more than rounding (1e-12 of the magnitudes involved);
-            // only without the clamp to the bounds.
-            let mut alpha_void_delta = f64::INFINITY;
-            let dy = |k: usize| map.y[k].map_or(0.0, |i| d[i]);
-            for k in 0..self.p() {
-                let (d0, d1) = (dy(k), dy(k + 1));
-                let closing = d0 - d1;
-                let m0 = self.y[k].abs() + self.y[k + 1].abs();
-                let m1 = d0.abs() + d1.abs();
-                let rate = closing - 1e-12 * m1;
-                if rate > 0.0 {
-                    let gap = self.y[k + 1] - self.y[k] + 1e-12 * m0;
-                    alpha_void_delta = alpha_void_delta.min(gap / rate * (1.0 + 1e-12));
-                }
-            }
-            let mut moved = false;
-            let mut last_out = None;
-            for _ in 0..60 {
-                let clamp = alpha == alpha_bound && alpha < 1.0;
-                let void = alpha > alpha_void || (!clamp && alpha > alpha_void_delta);
-                let outside = !void
-                    && match self.step_in_domain(&map, &d, alpha, clamp, last_out) {
-                        Ok(()) => false,
-                        Err(k) => {
-                            last_out = Some(k);
-                            true
-                        }
-                    };
-                if void || outside {
-                    alpha *= 0.5;
+            for k in 0..p {
+                let closing = dy(k) - dy(k + 1);
+                if self.rest[k] || closing <= 0.0 {
                     continue;
                 }
-                let (mut y, u) = self.apply(&map, &d, alpha);
+                let a = (self.y[k + 1] - self.y[k]) / closing;
+                let stops = self.fix_u[k] && self.fix_u[k + 1] && self.u[k] == 0.0 && self.u[k + 1] == 0.0;
+                if stops {
+                    land = land.min(a);
+                } else {
+                    wall = wall.min(a);
+                }
+            }
+            let land = land.max(0.0);
+            // Short of the wall: E* is finite but steep there.
+            let mut alpha = if wall <= land { 0.5 * wall } else { land };
+            let mut moved = false;
+            let mut landed: Vec<Release> = Vec::new();
+            for _ in 0..60 {
+                let clamp = alpha == land && land < 1.0;
+                let (mut y, mut u) = self.apply(&map, &d, alpha);
+                landed.clear();
                 if clamp {
-                    // Land exactly on the blocking bound(s).
-                    for k in 0..y.len() {
-                        y[k] = y[k].clamp(self.lo[k], self.hi[k]);
+                    // Land exactly on the blocking bound(s): whatever crossed
+                    // it (by rounding, at the same step) is put back on it.
+                    for k in 0..=p {
+                        let dk = du(k);
+                        if map.u[k].is_some()
+                            && (u[k] < 0.0 || (dk < 0.0 && self.u[k] / -dk <= land * (1.0 + 1e-12)))
+                        {
+                            u[k] = 0.0;
+                            landed.push(Release::U(k));
+                        }
+                        if map.y[k].is_some() && !(self.lo[k] < y[k] && y[k] < self.hi[k]) {
+                            y[k] = y[k].clamp(self.lo[k], self.hi[k]);
+                            landed.push(Release::Bound(k, k));
+                        }
+                    }
+                    for k in 0..p {
+                        let closing = dy(k) - dy(k + 1);
+                        let stops = u[k] == 0.0 && u[k + 1] == 0.0;
+                        if !self.rest[k]
+                            && closing > 0.0
+                            && stops
+                            && y[k + 1] - y[k] <= 1e-12 * (1.0 + y[k].abs())
+                        {
+                            // Close the interval: the moving side (with what
+                            // rests joined to it) comes onto the other.
+                            let (mut j, target) = if map.y[k + 1].is_some() {
+                                (k + 1, y[k])
+                            } else {
+                                (k, y[k + 1])
+                            };
+                            let forward = j == k + 1;
+                            loop {
+                                y[j] = target;
+                                if forward {
+                                    if j == p || !self.rest[j] {
+                                        break;
+                                    }
+                                    j += 1;
+                                } else {
+                                    if j == 0 || !self.rest[j - 1] {
+                                        break;
+                                    }
+                                    j -= 1;
+                                }
+                            }
+                            landed.push(Release::Rest(k));
+                        }
                     }
                 }
                 if let Some(ft) = self.value(&y, &u)
@@ -401,13 +424,37 @@ impl Axis<'_> {
                     moved = true;
                     break;
                 }
+                stat!(HALVINGS, 1);
                 alpha *= 0.5;
             }
             if !moved {
                 return Some(false);
             }
+            if !landed.is_empty() {
+                stat!(SNAPS, 1);
+                self.hold(&landed);
+                map = self.map();
+            }
         }
         Some(false)
+    }
+
+    /// Puts the bounds a step landed on into the active set.
+    fn hold(&mut self, landed: &[Release]) {
+        for &r in landed {
+            match r {
+                Release::U(k) => self.fix_u[k] = true,
+                Release::Rest(k) => {
+                    self.rest[k] = true;
+                    self.fix_u[k] = true;
+                    self.fix_u[k + 1] = true;
+                }
+                Release::Bound(k, _) => {
+                    self.at_bound[k] = if self.y[k] >= self.hi[k] { 1 } else { -1 };
+                }
+            }
+        }
+        self.join_rests();
     }
 
     /// Moves variables that reached a bound onto it (and the face).
@@ -564,6 +611,11 @@ impl Axis<'_> {
             return Some(true);
         };
         let chosen = if bulk { all } else { vec![one] };
+        stat!(RELEASED, chosen.len());
+        #[cfg(test)]
+        if std::env::var("FAST_TRACE").is_ok() {
+            eprintln!("  release {} (worst {:?} at {:?})", chosen.len(), worst.map(|w| w.0), match one { Release::U(k) => format!("U{k}"), Release::Rest(k) => format!("R{k}"), Release::Bound(a, b) => format!("B{a}-{b}") });
+        }
         for r in chosen {
             self.release(r);
         }
@@ -717,21 +769,48 @@ fn solve_axis(
     if (0..=p).any(|k| !(axis.lo[k] <= axis.y[k] && axis.y[k] <= axis.hi[k])) {
         return None;
     }
-    // Release every wrong bound at once while that works; once a Newton
-    // solve stalls, one at a time (the most violated).
+    // Release every wrong bound at once; a round that then makes no
+    // progress (the Newton direction on the larger face sends the released
+    // variables straight back onto their bounds) is redone releasing only
+    // the most violated one, for which the direction moves it off its bound.
     let mut bulk = true;
+    let mut last_f = f64::INFINITY;
     for _ in 0..OUTER_ITERS {
+        stat!(ROUNDS, 1);
+        #[cfg(test)]
+        let before = stats::peek();
         let converged = axis.newton()?;
-        if !converged {
-            bulk = false;
+        #[cfg(test)]
+        if std::env::var("FAST_TRACE").is_ok() {
+            let after = stats::peek();
+            eprintln!("round: newton {} halv {} conv {converged} bulk {bulk} F {:?}", after[1]-before[1], after[2]-before[2], axis.value(&axis.y, &axis.u));
         }
-        if axis.snap() {
-            continue;
-        }
         if !converged {
+            if axis.snap() {
+                continue;
+            }
             return None;
         }
-        if axis.certify_or_release(true, bulk)? {
+        let f = axis.value(&axis.y, &axis.u)?;
+        let progressed = f < last_f - 1e-15 * f.abs();
+        let stalled_single = !progressed && !bulk;
+        bulk = progressed;
+        last_f = f;
+        let optimal = axis.certify_or_release(true, bulk)?;
+        if !optimal && stalled_single {
+            return None;
+        }
+        if optimal {
+            #[cfg(test)]
+            if std::env::var("FAST_DUMP").is_ok() {
+                for k in 0..=p {
+                    let br = if k < p {
+                        let (d, a, b) = (axis.y[k + 1] - axis.y[k], axis.u[k], axis.u[k + 1]);
+                        if axis.rest[k] { "REST" } else if 3.0 * d >= a + b - (a * b).sqrt() { "herm" } else { "dra" }
+                    } else { "" };
+                    eprintln!("k {k:3} eta {:5.1} y {:9.5} u {:9.5} fixu {} bnd {} {br}", axis.eta[k], axis.y[k], axis.u[k], axis.fix_u[k] as u8, axis.at_bound[k]);
+                }
+            }
             return Some((axis.y, axis.u));
         }
     }
@@ -958,6 +1037,68 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// The bench's staircase (benches/level1.rs `path`).
+    pub(crate) fn bench_path(n: usize, seed: u64) -> Problem {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let moves = n - 1;
+        let holds = moves / 8;
+        let d = moves - holds;
+        let dx = d / 2;
+        let mut c = [-(dx as i32), -((d - dx) as i32)];
+        let mut cells = vec![c];
+        let mut hold_left = holds;
+        for step in 0..moves {
+            let left = moves - step;
+            if hold_left > 0 && rng.random_range(0..left) < hold_left && step > 0 {
+                hold_left -= 1;
+            } else if c[0] != 0 && (c[1] == 0 || rng.random_range(0..2) == 0) {
+                c[0] += 1;
+            } else {
+                c[1] += 1;
+            }
+            cells.push(c);
+        }
+        while *cells.last().unwrap() != [0, 0] {
+            let mut c = *cells.last().unwrap();
+            if c[0] != 0 {
+                c[0] += 1;
+            } else {
+                c[1] += 1;
+            }
+            cells.push(c);
+        }
+        let waypoints: Vec<[f64; 2]> = cells
+            .iter()
+            .map(|c| [f64::from(c[0]), f64::from(c[1])])
+            .collect();
+        Problem {
+            p0: waypoints[0],
+            v0: [0.0, 0.0],
+            waypoints,
+        }
+    }
+
+    #[test]
+    #[ignore]
+    fn profile_bench_paths() {
+        for n in [10usize, 25, 50, 100] {
+            let problem = bench_path(n, n as u64);
+            let params = Params {
+                tau: 100.0,
+                epsilon: 0.1,
+                end: EndCondition::Dock,
+            };
+            stats::take();
+            let sol = solve_with(0, &problem, &params, &Constraints::default()).unwrap();
+            let s = stats::take();
+            eprintln!(
+                "{n}: {:?} {:.12} rounds {} newton {} halvings {} armijo {} released {} snaps {}",
+                sol.method, sol.objective, s[0], s[1], s[2], s[3], s[4], s[5]
+            );
         }
     }
 }
