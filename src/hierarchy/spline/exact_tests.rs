@@ -368,17 +368,17 @@ fn random_cases(cases: std::ops::Range<usize>) {
 
 #[test]
 fn random_paths_match_the_independent_optimum() {
-    random_cases(0..12);
+    random_cases(0..22);
 }
 
-/// KNOWN GAP (reported): cases 12 and 22 of the same sequence have a knot
-/// disc or a rest next to the start where the fast path's active set cycles,
-/// so clarabel decides, and its refinement stalls 1.2e-5 and 1.5e-2 above
-/// the optimum. Run with `--ignored`.
+/// KNOWN GAP (reported): in case 22 of the same sequence the fast path
+/// cannot leave a corner of F's domain (a velocity to release at the edge of
+/// a rest: the Newton direction sends it back), so clarabel decides, and its
+/// refinement stalls 1.5e-2 above the optimum. Run with `--ignored`.
 #[test]
 #[ignore]
 fn random_paths_known_gap() {
-    random_cases(12..24);
+    random_cases(22..23);
 }
 
 #[test]

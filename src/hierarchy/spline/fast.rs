@@ -14,6 +14,11 @@
 //! Cholesky on a primal active set — knot velocities fixed at u_k = 0 and
 //! whole intervals at rest (Δ_k = 0, both end velocities 0, where E* is
 //! positively homogeneous of degree 2 and so adds nothing to first order).
+//! Each Newton step is cut at the first bound it would cross and lands on it
+//! exactly, which joins the active set (a ratio test, as in a primal
+//! active-set QP method); at a face's minimum every bound with a wrong-sign
+//! multiplier is released at once, and only the most violated one when
+//! that made no progress.
 //!
 //! Certificate (else `None`, and the caller runs clarabel): the Newton
 //! decrement on the free variables is below 1e-13·F (so F is within that of
@@ -32,34 +37,6 @@ use super::unconstrained::Banded;
 use super::{EndCondition, Piece, Problem, Spline, rest_durations};
 
 const NEWTON_ITERS: usize = 80;
-
-#[cfg(test)]
-pub(super) mod stats {
-    use std::cell::Cell;
-    thread_local! {
-        pub static ROUNDS: Cell<usize> = const { Cell::new(0) };
-        pub static NEWTON: Cell<usize> = const { Cell::new(0) };
-        pub static HALVINGS: Cell<usize> = const { Cell::new(0) };
-        pub static RELEASED: Cell<usize> = const { Cell::new(0) };
-        pub static SNAPS: Cell<usize> = const { Cell::new(0) };
-        pub static ARMIJO: Cell<usize> = const { Cell::new(0) };
-    }
-    pub fn bump(c: &'static std::thread::LocalKey<Cell<usize>>, n: usize) {
-        c.with(|x| x.set(x.get() + n));
-    }
-    pub fn peek() -> [usize; 6] {
-        [&ROUNDS, &NEWTON, &HALVINGS, &ARMIJO, &RELEASED, &SNAPS].map(|c| c.with(|x| x.get()))
-    }
-    pub fn take() -> [usize; 6] {
-        [&ROUNDS, &NEWTON, &HALVINGS, &ARMIJO, &RELEASED, &SNAPS].map(|c| c.with(|x| x.replace(0)))
-    }
-}
-macro_rules! stat {
-    ($c:ident, $n:expr) => {
-        #[cfg(test)]
-        stats::bump(&stats::$c, $n);
-    };
-}
 const OUTER_ITERS: usize = 400;
 const DECREMENT_REL: f64 = 1e-13;
 const SNAP_U: f64 = 1e-7;
@@ -142,7 +119,7 @@ struct Axis<'a> {
     at_bound: Vec<i8>,
 }
 
-/// An active bound to let go of.
+/// An active bound: one to let go of, or one a step landed on.
 #[derive(Clone, Copy)]
 enum Release {
     U(usize),
@@ -309,7 +286,6 @@ impl Axis<'_> {
         let p = self.p();
         let mut map = self.map();
         for _ in 0..NEWTON_ITERS {
-            stat!(NEWTON, 1);
             let (f, _, _, h, g) = self.assemble(&map)?;
             if map.n == 0 {
                 return Some(true);
@@ -350,7 +326,8 @@ impl Axis<'_> {
                     continue;
                 }
                 let a = (self.y[k + 1] - self.y[k]) / closing;
-                let stops = self.fix_u[k] && self.fix_u[k + 1] && self.u[k] == 0.0 && self.u[k + 1] == 0.0;
+                let stops =
+                    self.fix_u[k] && self.fix_u[k + 1] && self.u[k] == 0.0 && self.u[k + 1] == 0.0;
                 if stops {
                     land = land.min(a);
                 } else {
@@ -424,14 +401,12 @@ impl Axis<'_> {
                     moved = true;
                     break;
                 }
-                stat!(HALVINGS, 1);
                 alpha *= 0.5;
             }
             if !moved {
                 return Some(false);
             }
             if !landed.is_empty() {
-                stat!(SNAPS, 1);
                 self.hold(&landed);
                 map = self.map();
             }
@@ -530,9 +505,10 @@ impl Axis<'_> {
         let (f, gy, gu, _, _) = self.assemble(&map)?;
         let tol = 1e-7 * (1.0 + f.abs());
         let p = self.p();
-        // Only the most violated bound is released per round (the usual
-        // active-set rule: the Newton direction on the larger face then
-        // stays feasible from the corner).
+        // `bulk`: every bound with a wrong-sign multiplier is released;
+        // otherwise only the most violated one (the usual active-set rule:
+        // the Newton direction on the larger face then moves it off its
+        // bound).
         let mut worst: Option<(f64, Release)> = None;
         let mut all: Vec<Release> = Vec::new();
         let mut consider = |w: &mut Option<(f64, Release)>, m: f64, r: Release| {
@@ -611,11 +587,6 @@ impl Axis<'_> {
             return Some(true);
         };
         let chosen = if bulk { all } else { vec![one] };
-        stat!(RELEASED, chosen.len());
-        #[cfg(test)]
-        if std::env::var("FAST_TRACE").is_ok() {
-            eprintln!("  release {} (worst {:?} at {:?})", chosen.len(), worst.map(|w| w.0), match one { Release::U(k) => format!("U{k}"), Release::Rest(k) => format!("R{k}"), Release::Bound(a, b) => format!("B{a}-{b}") });
-        }
         for r in chosen {
             self.release(r);
         }
@@ -776,15 +747,7 @@ fn solve_axis(
     let mut bulk = true;
     let mut last_f = f64::INFINITY;
     for _ in 0..OUTER_ITERS {
-        stat!(ROUNDS, 1);
-        #[cfg(test)]
-        let before = stats::peek();
         let converged = axis.newton()?;
-        #[cfg(test)]
-        if std::env::var("FAST_TRACE").is_ok() {
-            let after = stats::peek();
-            eprintln!("round: newton {} halv {} conv {converged} bulk {bulk} F {:?}", after[1]-before[1], after[2]-before[2], axis.value(&axis.y, &axis.u));
-        }
         if !converged {
             if axis.snap() {
                 continue;
@@ -797,21 +760,11 @@ fn solve_axis(
         bulk = progressed;
         last_f = f;
         let optimal = axis.certify_or_release(true, bulk)?;
-        if !optimal && stalled_single {
-            return None;
-        }
         if optimal {
-            #[cfg(test)]
-            if std::env::var("FAST_DUMP").is_ok() {
-                for k in 0..=p {
-                    let br = if k < p {
-                        let (d, a, b) = (axis.y[k + 1] - axis.y[k], axis.u[k], axis.u[k + 1]);
-                        if axis.rest[k] { "REST" } else if 3.0 * d >= a + b - (a * b).sqrt() { "herm" } else { "dra" }
-                    } else { "" };
-                    eprintln!("k {k:3} eta {:5.1} y {:9.5} u {:9.5} fixu {} bnd {} {br}", axis.eta[k], axis.y[k], axis.u[k], axis.fix_u[k] as u8, axis.at_bound[k]);
-                }
-            }
             return Some((axis.y, axis.u));
+        }
+        if stalled_single {
+            return None;
         }
     }
     None
@@ -1037,68 +990,6 @@ mod tests {
                     );
                 }
             }
-        }
-    }
-
-    /// The bench's staircase (benches/level1.rs `path`).
-    pub(crate) fn bench_path(n: usize, seed: u64) -> Problem {
-        use rand::{RngExt, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let moves = n - 1;
-        let holds = moves / 8;
-        let d = moves - holds;
-        let dx = d / 2;
-        let mut c = [-(dx as i32), -((d - dx) as i32)];
-        let mut cells = vec![c];
-        let mut hold_left = holds;
-        for step in 0..moves {
-            let left = moves - step;
-            if hold_left > 0 && rng.random_range(0..left) < hold_left && step > 0 {
-                hold_left -= 1;
-            } else if c[0] != 0 && (c[1] == 0 || rng.random_range(0..2) == 0) {
-                c[0] += 1;
-            } else {
-                c[1] += 1;
-            }
-            cells.push(c);
-        }
-        while *cells.last().unwrap() != [0, 0] {
-            let mut c = *cells.last().unwrap();
-            if c[0] != 0 {
-                c[0] += 1;
-            } else {
-                c[1] += 1;
-            }
-            cells.push(c);
-        }
-        let waypoints: Vec<[f64; 2]> = cells
-            .iter()
-            .map(|c| [f64::from(c[0]), f64::from(c[1])])
-            .collect();
-        Problem {
-            p0: waypoints[0],
-            v0: [0.0, 0.0],
-            waypoints,
-        }
-    }
-
-    #[test]
-    #[ignore]
-    fn profile_bench_paths() {
-        for n in [10usize, 25, 50, 100] {
-            let problem = bench_path(n, n as u64);
-            let params = Params {
-                tau: 100.0,
-                epsilon: 0.1,
-                end: EndCondition::Dock,
-            };
-            stats::take();
-            let sol = solve_with(0, &problem, &params, &Constraints::default()).unwrap();
-            let s = stats::take();
-            eprintln!(
-                "{n}: {:?} {:.12} rounds {} newton {} halvings {} armijo {} released {} snaps {}",
-                sol.method, sol.objective, s[0], s[1], s[2], s[3], s[4], s[5]
-            );
         }
     }
 }
