@@ -198,3 +198,116 @@ pub fn render(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> String {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SCENARIOS;
+    use crate::hierarchy::discrete::{self, Policy, fleets};
+    use crate::hierarchy::spline::{Method, solve};
+    use rand::{RngExt, SeedableRng};
+
+    /// Vehicles, how many of them the certified fast path takes when solved
+    /// alone (no separation cuts, which always go to clarabel), how many
+    /// clarabel must decide, and how many certify in the fleet plan.
+    fn certified(
+        cfg: &Config,
+        fleet: &[discrete::Vehicle],
+        starts: &HashMap<u32, StartState>,
+    ) -> [usize; 4] {
+        let plan = discrete::plan(fleet, Policy::Hold).unwrap();
+        let problems = problems(&plan, starts);
+        let params = params(cfg);
+        let methods: Vec<Method> = problems
+            .iter()
+            .enumerate()
+            .map(|(i, p)| solve(i, p, &params).unwrap().method)
+            .collect();
+        let alone = methods.iter().filter(|&&m| m == Method::Certified).count();
+        let fleet = solve_fleet(&problems, &params, cfg.safety.rho_cells).unwrap();
+        let in_fleet = fleet
+            .solutions
+            .iter()
+            .filter(|s| s.method == Method::Certified)
+            .count();
+        [problems.len(), alone, methods.len() - alone, in_fleet]
+    }
+
+    /// Random starts inside each vehicle's first cell (up to `offset` cells
+    /// off its centre) moving toward the terminal at up to `speed`
+    /// cells/step on each axis, as telemetry would give them.
+    fn moving_starts(
+        fleet: &[discrete::Vehicle],
+        seed: u64,
+        offset: f64,
+        speed: f64,
+    ) -> HashMap<u32, StartState> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        fleet
+            .iter()
+            .map(|v| {
+                let c = v.cell.centre();
+                let mut pos = c;
+                let mut vel = [0.0; 2];
+                for a in 0..2 {
+                    pos[a] += rng.random_range(-offset..=offset);
+                    vel[a] = -c[a].signum() * rng.random_range(0.0..=speed);
+                }
+                let state = StartState {
+                    pos_cells: pos,
+                    vel_cells_per_step: vel,
+                };
+                (v.sysid, state)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_fast_path_certifies_every_vehicle_that_starts_at_rest() {
+        // The configured fleets start at rest on their cell centres; the
+        // random fleets also from random states inside the first cell, where
+        // both axes move and a knot disc can be active.
+        let default = Config::load(None, None).unwrap();
+        let mut cases = Vec::new();
+        let at_rest = starts_at_rest(&default);
+        cases.push((
+            "default".to_string(),
+            default.clone(),
+            default.fleet().unwrap(),
+            at_rest,
+        ));
+        for (name, _) in SCENARIOS {
+            let cfg = Config::load(None, Some(name)).unwrap();
+            let fleet = cfg.fleet().unwrap();
+            let starts = starts_at_rest(&cfg);
+            cases.push((format!("scenario {name}"), cfg, fleet, starts));
+        }
+        let mut moving = Vec::new();
+        for seed in 1..=4 {
+            let fleet = fleets::random_fleet(seed, 60, 10);
+            let name = format!("random seed {seed} at rest");
+            cases.push((name, default.clone(), fleet.clone(), HashMap::new()));
+            let starts = moving_starts(&fleet, seed, 0.15, 0.3);
+            moving.push((
+                format!("random seed {seed} moving"),
+                default.clone(),
+                fleet,
+                starts,
+            ));
+        }
+        // Every vehicle starting at rest on its cell centre certifies; from
+        // moving starts the counts are reported (the rest fall back).
+        let mut missed = Vec::new();
+        for (i, (name, cfg, fleet, starts)) in cases.iter().chain(&moving).enumerate() {
+            let [n, alone, conic, in_fleet] = certified(cfg, fleet, starts);
+            eprintln!(
+                "{name}: {n} vehicles: alone {alone} certified, {conic} clarabel; \
+                 {in_fleet} certified in the fleet plan"
+            );
+            if alone < n && i < cases.len() {
+                missed.push(format!("{name}: {alone} of {n}"));
+            }
+        }
+        assert!(missed.is_empty(), "fell back to clarabel: {missed:?}");
+    }
+}

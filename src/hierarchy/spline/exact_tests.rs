@@ -368,17 +368,11 @@ fn random_cases(cases: std::ops::Range<usize>) {
 
 #[test]
 fn random_paths_match_the_independent_optimum() {
-    random_cases(0..22);
-}
-
-/// KNOWN GAP (reported): in case 22 of the same sequence the fast path
-/// cannot leave a corner of F's domain (a velocity to release at the edge of
-/// a rest: the Newton direction sends it back), so clarabel decides, and its
-/// refinement stalls 1.5e-2 above the optimum. Run with `--ignored`.
-#[test]
-#[ignore]
-fn random_paths_known_gap() {
-    random_cases(22..23);
+    // Cases 12, 22, 31 and 50 have a rest next to the start or a velocity to
+    // release at the edge of a rest; clarabel's refinement alone stalls
+    // above the optimum on them (1.2e-5 to 1.6e-2), the default path
+    // certifies them.
+    random_cases(0..60);
 }
 
 #[test]

@@ -117,6 +117,9 @@ struct Axis<'a> {
     hi: Vec<f64>,
     /// y_k held at its bound: +1 at hi, −1 at lo, 0 free.
     at_bound: Vec<i8>,
+    /// Velocities just released at the edge of a rest, with the rested
+    /// intervals that released: see [`Axis::leave_corners`].
+    corners: Vec<(usize, Vec<usize>)>,
 }
 
 /// An active bound: one to let go of, or one a step landed on.
@@ -593,17 +596,100 @@ impl Axis<'_> {
         Some(false)
     }
 
+    /// Knots joined to knot `k` by rests.
+    fn group(&self, k: usize) -> std::ops::RangeInclusive<usize> {
+        let mut lo = k;
+        while lo > 0 && self.rest[lo - 1] {
+            lo -= 1;
+        }
+        let mut hi = k;
+        while hi < self.p() && self.rest[hi] {
+            hi += 1;
+        }
+        lo..=hi
+    }
+
+    /// A velocity released at the edge of a rest sits at a corner of F's
+    /// domain: it can only grow if the rested interval opens with it
+    /// (Δ > 0), and there E* is the rest branch c·u³/Δ, which the Hessian at
+    /// the corner (the Hermite branch's) does not see, so Newton from there
+    /// can send it straight back. Step off the corner first, along
+    /// u_k = t, Δ = ρ·t (the far side of each opened interval moving away),
+    /// choosing among a few ρ and t the point where F is least; if none
+    /// lowers F, stay (the round then makes no progress and the caller
+    /// releases one bound at a time, then gives up to clarabel).
+    fn leave_corners(&mut self) {
+        let corners = std::mem::take(&mut self.corners);
+        for (k, opened) in corners {
+            if self.fix_u[k] {
+                continue;
+            }
+            let Some(f0) = self.value(&self.y, &self.u) else {
+                return;
+            };
+            // Moves: (knots, direction). One opened interval: its right side
+            // up or its left side down; two: both sides away from knot k.
+            let side = |j: usize, up: bool| {
+                let g = if up { self.group(j + 1) } else { self.group(j) };
+                (g, if up { 1.0 } else { -1.0 })
+            };
+            let options: Vec<Vec<(std::ops::RangeInclusive<usize>, f64)>> = match opened[..] {
+                [j] => vec![vec![side(j, true)], vec![side(j, false)]],
+                [a, b] => vec![vec![side(a, false), side(b, true)]],
+                _ => Vec::new(),
+            };
+            let movable = |m: &[(std::ops::RangeInclusive<usize>, f64)]| {
+                m.iter().all(|(g, _)| g.clone().all(|i| !self.pinned(i)))
+            };
+            let mut best: Option<(f64, Vec<f64>, Vec<f64>)> = None;
+            for moves in options.iter().filter(|m| movable(m)) {
+                for rho in [0.3, 0.1, 0.03, 0.01] {
+                    let mut t = 1.0;
+                    for _ in 0..30 {
+                        let mut y = self.y.clone();
+                        let mut u = self.u.clone();
+                        u[k] = t;
+                        for (g, dir) in moves {
+                            for i in g.clone() {
+                                y[i] += dir * rho * t;
+                            }
+                        }
+                        let inside = (0..y.len()).all(|i| self.lo[i] <= y[i] && y[i] <= self.hi[i]);
+                        if let Some(f) = self.value(&y, &u).filter(|_| inside)
+                            && f < f0 - 1e-12 * f0.abs()
+                        {
+                            if best.as_ref().is_none_or(|b| f < b.0) {
+                                best = Some((f, y, u));
+                            }
+                            break;
+                        }
+                        t *= 0.5;
+                    }
+                }
+            }
+            if let Some((_, y, u)) = best {
+                self.y = y;
+                self.u = u;
+            }
+        }
+    }
+
     fn release(&mut self, r: Release) {
         let p = self.p();
         match r {
             Release::U(k) => {
                 self.fix_u[k] = false;
                 self.u[k] = 0.0;
-                if k > 0 {
-                    self.rest[k - 1] = false;
+                let opened: Vec<usize> = [k.checked_sub(1), (k < p).then_some(k)]
+                    .into_iter()
+                    .flatten()
+                    .filter(|&j| self.rest[j])
+                    .collect();
+                for &j in &opened {
+                    self.rest[j] = false;
                 }
-                if k < p {
-                    self.rest[k] = false;
+                if !opened.is_empty() {
+                    self.corners.push((k, opened));
                 }
             }
             Release::Rest(l) => self.rest[l] = false,
@@ -734,6 +820,7 @@ fn solve_axis(
         lo,
         hi,
         at_bound: vec![0; p + 1],
+        corners: Vec::new(),
     };
     axis.join_rests();
     axis.value(&axis.y, &axis.u)?;
@@ -766,6 +853,7 @@ fn solve_axis(
         if stalled_single {
             return None;
         }
+        axis.leave_corners();
     }
     None
 }
