@@ -740,6 +740,55 @@ fn axis_state(k: usize, t: f64, y: &[f64], u: &[f64]) -> (f64, f64) {
     (ya + ua * t1 / 3.0, 0.0)
 }
 
+/// Knot positions to start from: y0, then the waypoints made strictly
+/// increasing outside the given rests; with a docked end, spread evenly
+/// between y0 and 0 over the moving intervals when that does not fit.
+/// `None` if no such start lies in the bounds.
+fn start_positions(
+    eta: &[f64],
+    y0: f64,
+    dock: bool,
+    rest: &[bool],
+    lo: &[f64],
+    hi: &[f64],
+) -> Option<Vec<f64>> {
+    let p = eta.len() - 1;
+    let mut y = vec![0.0; p + 1];
+    y[0] = y0;
+    for k in 1..=p {
+        y[k] = if rest[k - 1] {
+            y[k - 1]
+        } else {
+            eta[k].max(y[k - 1] + 0.05).clamp(lo[k], hi[k])
+        };
+    }
+    let ordered = |y: &[f64]| {
+        (0..p).all(|k| {
+            if rest[k] {
+                y[k + 1] == y[k]
+            } else {
+                y[k + 1] > y[k]
+            }
+        })
+    };
+    let bounded = |y: &[f64]| (0..=p).all(|k| lo[k] <= y[k] && y[k] <= hi[k]);
+    if dock && !(y[p] == 0.0 && ordered(&y)) {
+        let moves = rest.iter().filter(|&&r| !r).count();
+        if moves == 0 || y0 >= 0.0 {
+            return None;
+        }
+        let mut m = 0;
+        for k in 1..=p {
+            if !rest[k - 1] {
+                m += 1;
+            }
+            y[k] = y0 * (1.0 - m as f64 / moves as f64);
+        }
+        y[p] = 0.0;
+    }
+    (ordered(&y) && bounded(&y)).then_some(y)
+}
+
 /// Solves one axis; `None` if the certificate fails.
 fn solve_axis(
     eta: &[f64],
@@ -776,31 +825,21 @@ fn solve_axis(
             fix_u[k + 1] = true;
         }
     }
-    let mut y = vec![0.0; p + 1];
-    y[0] = y0;
-    for k in 1..=p {
-        y[k] = if rest[k - 1] {
-            y[k - 1]
-        } else {
-            eta[k].max(y[k - 1] + 0.05).clamp(lo[k], hi[k])
-        };
-    }
-    if dock {
-        y[p] = 0.0;
-        for k in (0..p).rev() {
-            if rest[k] {
-                y[k] = y[k + 1];
-            } else if y[k] >= y[k + 1] {
-                if k == 0 {
-                    return None;
+    let y = match start_positions(eta, y0, dock, &rest, &lo, &hi) {
+        Some(y) => y,
+        None => {
+            // The leading hold cannot rest at y0 (it runs into the docked
+            // end, or leaves no room before it): let it move.
+            for k in 0..p {
+                if !rest[k] {
+                    break;
                 }
-                y[k] = y[k + 1] - 0.05;
+                rest[k] = false;
+                fix_u[k + 1] = dock && k + 1 == p;
             }
+            start_positions(eta, y0, dock, &rest, &lo, &hi)?
         }
-        if y[0] != y0 {
-            return None;
-        }
-    }
+    };
     let mut u = vec![0.0; p + 1];
     u[0] = u0;
     for k in 1..=p {
