@@ -869,8 +869,11 @@ fn solve_axis(
     // Release every wrong bound at once; a round that then makes no
     // progress (the Newton direction on the larger face sends the released
     // variables straight back onto their bounds) is redone releasing only
-    // the most violated one, for which the direction moves it off its bound.
+    // the most violated one, for which the direction moves it off its bound;
+    // if even that makes none, the released velocity sits at a corner of the
+    // domain and is stepped off it ([`Axis::leave_corners`]) before giving up.
     let mut bulk = true;
+    let mut corner_step = false;
     let mut last_f = f64::INFINITY;
     for _ in 0..OUTER_ITERS {
         let converged = axis.newton()?;
@@ -882,17 +885,21 @@ fn solve_axis(
         }
         let f = axis.value(&axis.y, &axis.u)?;
         let progressed = f < last_f - 1e-15 * f.abs();
-        let stalled_single = !progressed && !bulk;
-        bulk = progressed;
-        last_f = f;
-        let optimal = axis.certify_or_release(true, bulk)?;
-        if optimal {
-            return Some((axis.y, axis.u));
-        }
-        if stalled_single {
+        if !progressed && !bulk && corner_step {
             return None;
         }
-        axis.leave_corners();
+        let use_corner = !progressed && !bulk;
+        bulk = progressed;
+        last_f = f;
+        if axis.certify_or_release(true, bulk)? {
+            return Some((axis.y, axis.u));
+        }
+        if use_corner {
+            axis.leave_corners();
+        } else {
+            axis.corners.clear();
+        }
+        corner_step = use_corner;
     }
     None
 }
