@@ -208,36 +208,23 @@ impl Axis<'_> {
         for k in 0..p {
             let (e, g3, h3) = transfer(self.y[k + 1] - self.y[k], self.u[k], self.u[k + 1])?;
             f += e;
-            // Variables (y_k, u_k, y_{k+1}, u_{k+1}); Δ = y_{k+1} − y_k.
-            let jac: [[f64; 3]; 4] = [
-                [-1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ];
+            // Variables (y_k, u_k, y_{k+1}, u_{k+1}); Δ = y_{k+1} − y_k, so
+            // variable r is `sign[r]` times E*'s argument `arg[r]`.
+            const ARG: [usize; 4] = [0, 1, 0, 2];
+            const SIGN: [f64; 4] = [-1.0, 1.0, 1.0, 1.0];
             let idx = [map.y[k], map.u[k], map.y[k + 1], map.u[k + 1]];
-            let mut g4 = [0.0; 4];
+            gy[k] -= g3[0];
+            gu[k] += g3[1];
+            gy[k + 1] += g3[0];
+            gu[k + 1] += g3[2];
             for r in 0..4 {
-                g4[r] = (0..3).map(|i| jac[r][i] * g3[i]).sum();
-            }
-            gy[k] += g4[0];
-            gu[k] += g4[1];
-            gy[k + 1] += g4[2];
-            gu[k + 1] += g4[3];
-            for r in 0..4 {
+                let Some(i) = idx[r] else { continue };
                 for c in r..4 {
-                    let (Some(i), Some(j)) = (idx[r], idx[c]) else {
-                        continue;
-                    };
-                    let mut v = 0.0;
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            v += jac[r][a] * h3[a][b] * jac[c][b];
-                        }
-                    }
+                    let Some(j) = idx[c] else { continue };
                     if i.abs_diff(j) > super::unconstrained::BAND {
                         return None;
                     }
+                    let v = SIGN[r] * SIGN[c] * h3[ARG[r]][ARG[c]];
                     // Merged knots (same index) get both cross terms.
                     let v = if i == j && r != c { 2.0 * v } else { v };
                     h.add(i, j, v);
