@@ -324,7 +324,7 @@ fn paper_case_free_matches_the_independent_optimum() {
 
 /// Random one-axis cases (seed 7): holds anywhere, consecutive and at the
 /// end included. `cases` picks which of the sequence are checked.
-fn random_cases(cases: std::ops::Range<usize>) {
+fn random_cases(cases: std::ops::Range<usize>, via: Via) {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     for case_no in 0..cases.end {
@@ -358,10 +358,11 @@ fn random_cases(cases: std::ops::Range<usize>) {
         if case_no < cases.start {
             continue;
         }
-        assert_matches(
+        assert_matches_via(
             &case,
             &format!("random case {case_no} {:?}", case.xi),
             REL_TOL,
+            via,
         );
     }
 }
@@ -372,7 +373,19 @@ fn random_paths_match_the_independent_optimum() {
     // release at the edge of a rest; clarabel's refinement alone stalls
     // above the optimum on them (1.2e-5 to 1.6e-2), the default path
     // certifies them.
-    random_cases(0..60);
+    random_cases(0..60, solve_with);
+}
+
+/// KNOWN GAP of the fallback (reported): clarabel alone, on cases 12, 22,
+/// 31 and 50 of the same sequence (a rest next to the start, a velocity
+/// released at the edge of a rest), stalls 1.2e-5 to 1.6e-2 above the
+/// optimum the default path certifies. Run with `--ignored` (it fails).
+#[test]
+#[ignore]
+fn random_paths_known_gap() {
+    for case in [12, 22, 31, 50] {
+        random_cases(case..case + 1, solve_conic);
+    }
 }
 
 #[test]
