@@ -14,6 +14,11 @@
 //! Cholesky on a primal active set — knot velocities fixed at u_k = 0 and
 //! whole intervals at rest (Δ_k = 0, both end velocities 0, where E* is
 //! positively homogeneous of degree 2 and so adds nothing to first order).
+//! Each Newton step is cut at the first bound it would cross and lands on it
+//! exactly, which joins the active set (a ratio test, as in a primal
+//! active-set QP method); at a face's minimum every bound with a wrong-sign
+//! multiplier is released at once, and only the most violated one when
+//! that made no progress.
 //!
 //! Certificate (else `None`, and the caller runs clarabel): the Newton
 //! decrement on the free variables is below 1e-13·F (so F is within that of
@@ -112,9 +117,12 @@ struct Axis<'a> {
     hi: Vec<f64>,
     /// y_k held at its bound: +1 at hi, −1 at lo, 0 free.
     at_bound: Vec<i8>,
+    /// Velocities just released at the edge of a rest, with the rested
+    /// intervals that released: see [`Axis::leave_corners`].
+    corners: Vec<(usize, Vec<usize>)>,
 }
 
-/// An active bound to let go of.
+/// An active bound: one to let go of, or one a step landed on.
 #[derive(Clone, Copy)]
 enum Release {
     U(usize),
@@ -200,36 +208,23 @@ impl Axis<'_> {
         for k in 0..p {
             let (e, g3, h3) = transfer(self.y[k + 1] - self.y[k], self.u[k], self.u[k + 1])?;
             f += e;
-            // Variables (y_k, u_k, y_{k+1}, u_{k+1}); Δ = y_{k+1} − y_k.
-            let jac: [[f64; 3]; 4] = [
-                [-1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ];
+            // Variables (y_k, u_k, y_{k+1}, u_{k+1}); Δ = y_{k+1} − y_k, so
+            // variable r is `sign[r]` times E*'s argument `arg[r]`.
+            const ARG: [usize; 4] = [0, 1, 0, 2];
+            const SIGN: [f64; 4] = [-1.0, 1.0, 1.0, 1.0];
             let idx = [map.y[k], map.u[k], map.y[k + 1], map.u[k + 1]];
-            let mut g4 = [0.0; 4];
+            gy[k] -= g3[0];
+            gu[k] += g3[1];
+            gy[k + 1] += g3[0];
+            gu[k + 1] += g3[2];
             for r in 0..4 {
-                g4[r] = (0..3).map(|i| jac[r][i] * g3[i]).sum();
-            }
-            gy[k] += g4[0];
-            gu[k] += g4[1];
-            gy[k + 1] += g4[2];
-            gu[k + 1] += g4[3];
-            for r in 0..4 {
+                let Some(i) = idx[r] else { continue };
                 for c in r..4 {
-                    let (Some(i), Some(j)) = (idx[r], idx[c]) else {
-                        continue;
-                    };
-                    let mut v = 0.0;
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            v += jac[r][a] * h3[a][b] * jac[c][b];
-                        }
-                    }
+                    let Some(j) = idx[c] else { continue };
                     if i.abs_diff(j) > super::unconstrained::BAND {
                         return None;
                     }
+                    let v = SIGN[r] * SIGN[c] * h3[ARG[r]][ARG[c]];
                     // Merged knots (same index) get both cross terms.
                     let v = if i == j && r != c { 2.0 * v } else { v };
                     h.add(i, j, v);
@@ -256,49 +251,6 @@ impl Axis<'_> {
         Some((f, gy, gu, h, g))
     }
 
-    /// Whether the point [`Self::apply`] (then clamped to the bounds if
-    /// `clamp`) gives is inside F's domain, i.e. [`Self::value`] is `Some`;
-    /// the same arithmetic without allocating or evaluating E*. The line
-    /// search halves its step until it is, often many times, and mostly on
-    /// the same interval: `Err` names the interval outside the domain and
-    /// `first` is tried before the rest.
-    fn step_in_domain(
-        &self,
-        map: &Map,
-        d: &[f64],
-        alpha: f64,
-        clamp: bool,
-        first: Option<usize>,
-    ) -> Result<(), usize> {
-        let at = |k: usize| {
-            let mut y = self.y[k];
-            if let Some(i) = map.y[k] {
-                y += alpha * d[i];
-            }
-            if clamp {
-                y = y.clamp(self.lo[k], self.hi[k]);
-            }
-            let mut u = self.u[k];
-            if let Some(i) = map.u[k] {
-                u += alpha * d[i];
-            }
-            (y, u)
-        };
-        let inside = |k: usize, (ya, ua): (f64, f64), (yb, ub): (f64, f64)| {
-            in_domain(yb - ya, ua, ub).then_some(()).ok_or(k)
-        };
-        if let Some(k) = first.filter(|&k| k < self.p()) {
-            inside(k, at(k), at(k + 1))?;
-        }
-        let mut a = at(0);
-        for k in 0..self.p() {
-            let b = at(k + 1);
-            inside(k, a, b)?;
-            a = b;
-        }
-        Ok(())
-    }
-
     fn apply(&self, map: &Map, d: &[f64], alpha: f64) -> (Vec<f64>, Vec<f64>) {
         let mut y = self.y.clone();
         let mut u = self.u.clone();
@@ -313,9 +265,16 @@ impl Axis<'_> {
         (y, u)
     }
 
-    /// Newton on the current active face. Returns whether it converged.
+    /// Newton on the current active face, which grows as variables reach
+    /// their bounds: the step is cut at the first bound it would cross (a
+    /// velocity at 0, a knot at its disc bound, an interval whose two end
+    /// velocities are fixed at 0 closing to a rest), lands exactly on it and
+    /// fixes it there. An interval with a moving end velocity cannot close
+    /// (E* grows like 1/Δ): there the step stops short. Returns whether it
+    /// converged (decrement below [`DECREMENT_REL`]·F on the final face).
     fn newton(&mut self) -> Option<bool> {
-        let map = self.map();
+        let p = self.p();
+        let mut map = self.map();
         for _ in 0..NEWTON_ITERS {
             let (f, _, _, h, g) = self.assemble(&map)?;
             if map.n == 0 {
@@ -330,67 +289,98 @@ impl Axis<'_> {
             if dec <= DECREMENT_REL * f.max(1e-12) {
                 return Some(true);
             }
-            // Stay within the bounds: the longest step that does.
-            let mut alpha: f64 = 1.0;
-            for k in 0..=self.p() {
-                if let Some(i) = map.y[k] {
-                    if d[i] > 0.0 {
-                        alpha = alpha.min((self.hi[k] - self.y[k]) / d[i]);
-                    } else if d[i] < 0.0 {
-                        alpha = alpha.min((self.lo[k] - self.y[k]) / d[i]);
+            let dy = |k: usize| map.y[k].map_or(0.0, |i| d[i]);
+            let du = |k: usize| map.u[k].map_or(0.0, |i| d[i]);
+            // Ratio test. `land` is the longest step to a bound the point may
+            // sit on; `wall` the step at which an interval with a moving end
+            // velocity would close (outside F's domain).
+            let mut land = 1.0f64;
+            let mut wall = f64::INFINITY;
+            for k in 0..=p {
+                let dk = du(k);
+                if map.u[k].is_some() && dk < 0.0 {
+                    land = land.min(self.u[k] / -dk);
+                }
+                let dk = dy(k);
+                if map.y[k].is_some() {
+                    if dk > 0.0 {
+                        land = land.min((self.hi[k] - self.y[k]) / dk);
+                    } else if dk < 0.0 {
+                        land = land.min((self.lo[k] - self.y[k]) / dk);
                     }
                 }
             }
-            let alpha_bound = alpha;
-            // Steps past which a free velocity certainly turns negative
-            // (u + α·d < 0 even after rounding: the product is within an ulp
-            // and a nonzero sum never rounds to 0), so F is undefined there.
-            let mut alpha_void = f64::INFINITY;
-            for k in 0..=self.p() {
-                if let Some(i) = map.u[k]
-                    && d[i] < 0.0
-                {
-                    alpha_void = alpha_void.min(self.u[k] / -d[i] * (1.0 + 1e-12));
-                }
-            }
-            // Likewise an interval certainly turns backward, Δ + α·(d_{k+1} − d_k)
-            // < 0 by far more than rounding (1e-12 of the magnitudes involved);
-            // only without the clamp to the bounds.
-            let mut alpha_void_delta = f64::INFINITY;
-            let dy = |k: usize| map.y[k].map_or(0.0, |i| d[i]);
-            for k in 0..self.p() {
-                let (d0, d1) = (dy(k), dy(k + 1));
-                let closing = d0 - d1;
-                let m0 = self.y[k].abs() + self.y[k + 1].abs();
-                let m1 = d0.abs() + d1.abs();
-                let rate = closing - 1e-12 * m1;
-                if rate > 0.0 {
-                    let gap = self.y[k + 1] - self.y[k] + 1e-12 * m0;
-                    alpha_void_delta = alpha_void_delta.min(gap / rate * (1.0 + 1e-12));
-                }
-            }
-            let mut moved = false;
-            let mut last_out = None;
-            for _ in 0..60 {
-                let clamp = alpha == alpha_bound && alpha < 1.0;
-                let void = alpha > alpha_void || (!clamp && alpha > alpha_void_delta);
-                let outside = !void
-                    && match self.step_in_domain(&map, &d, alpha, clamp, last_out) {
-                        Ok(()) => false,
-                        Err(k) => {
-                            last_out = Some(k);
-                            true
-                        }
-                    };
-                if void || outside {
-                    alpha *= 0.5;
+            for k in 0..p {
+                let closing = dy(k) - dy(k + 1);
+                if self.rest[k] || closing <= 0.0 {
                     continue;
                 }
-                let (mut y, u) = self.apply(&map, &d, alpha);
+                let a = (self.y[k + 1] - self.y[k]) / closing;
+                let stops =
+                    self.fix_u[k] && self.fix_u[k + 1] && self.u[k] == 0.0 && self.u[k + 1] == 0.0;
+                if stops {
+                    land = land.min(a);
+                } else {
+                    wall = wall.min(a);
+                }
+            }
+            let land = land.max(0.0);
+            // Short of the wall: E* is finite but steep there.
+            let mut alpha = if wall <= land { 0.5 * wall } else { land };
+            let mut moved = false;
+            let mut landed: Vec<Release> = Vec::new();
+            for _ in 0..60 {
+                let clamp = alpha == land && land < 1.0;
+                let (mut y, mut u) = self.apply(&map, &d, alpha);
+                landed.clear();
                 if clamp {
-                    // Land exactly on the blocking bound(s).
-                    for k in 0..y.len() {
-                        y[k] = y[k].clamp(self.lo[k], self.hi[k]);
+                    // Land exactly on the blocking bound(s): whatever crossed
+                    // it (by rounding, at the same step) is put back on it.
+                    for k in 0..=p {
+                        let dk = du(k);
+                        if map.u[k].is_some()
+                            && (u[k] < 0.0 || (dk < 0.0 && self.u[k] / -dk <= land * (1.0 + 1e-12)))
+                        {
+                            u[k] = 0.0;
+                            landed.push(Release::U(k));
+                        }
+                        if map.y[k].is_some() && !(self.lo[k] < y[k] && y[k] < self.hi[k]) {
+                            y[k] = y[k].clamp(self.lo[k], self.hi[k]);
+                            landed.push(Release::Bound(k, k));
+                        }
+                    }
+                    for k in 0..p {
+                        let closing = dy(k) - dy(k + 1);
+                        let stops = u[k] == 0.0 && u[k + 1] == 0.0;
+                        if !self.rest[k]
+                            && closing > 0.0
+                            && stops
+                            && y[k + 1] - y[k] <= 1e-12 * (1.0 + y[k].abs())
+                        {
+                            // Close the interval: the moving side (with what
+                            // rests joined to it) comes onto the other.
+                            let (mut j, target) = if map.y[k + 1].is_some() {
+                                (k + 1, y[k])
+                            } else {
+                                (k, y[k + 1])
+                            };
+                            let forward = j == k + 1;
+                            loop {
+                                y[j] = target;
+                                if forward {
+                                    if j == p || !self.rest[j] {
+                                        break;
+                                    }
+                                    j += 1;
+                                } else {
+                                    if j == 0 || !self.rest[j - 1] {
+                                        break;
+                                    }
+                                    j -= 1;
+                                }
+                            }
+                            landed.push(Release::Rest(k));
+                        }
                     }
                 }
                 if let Some(ft) = self.value(&y, &u)
@@ -406,8 +396,30 @@ impl Axis<'_> {
             if !moved {
                 return Some(false);
             }
+            if !landed.is_empty() {
+                self.hold(&landed);
+                map = self.map();
+            }
         }
         Some(false)
+    }
+
+    /// Puts the bounds a step landed on into the active set.
+    fn hold(&mut self, landed: &[Release]) {
+        for &r in landed {
+            match r {
+                Release::U(k) => self.fix_u[k] = true,
+                Release::Rest(k) => {
+                    self.rest[k] = true;
+                    self.fix_u[k] = true;
+                    self.fix_u[k + 1] = true;
+                }
+                Release::Bound(k, _) => {
+                    self.at_bound[k] = if self.y[k] >= self.hi[k] { 1 } else { -1 };
+                }
+            }
+        }
+        self.join_rests();
     }
 
     /// Moves variables that reached a bound onto it (and the face).
@@ -483,9 +495,10 @@ impl Axis<'_> {
         let (f, gy, gu, _, _) = self.assemble(&map)?;
         let tol = 1e-7 * (1.0 + f.abs());
         let p = self.p();
-        // Only the most violated bound is released per round (the usual
-        // active-set rule: the Newton direction on the larger face then
-        // stays feasible from the corner).
+        // `bulk`: every bound with a wrong-sign multiplier is released;
+        // otherwise only the most violated one (the usual active-set rule:
+        // the Newton direction on the larger face then moves it off its
+        // bound).
         let mut worst: Option<(f64, Release)> = None;
         let mut all: Vec<Release> = Vec::new();
         let mut consider = |w: &mut Option<(f64, Release)>, m: f64, r: Release| {
@@ -570,17 +583,100 @@ impl Axis<'_> {
         Some(false)
     }
 
+    /// Knots joined to knot `k` by rests.
+    fn group(&self, k: usize) -> std::ops::RangeInclusive<usize> {
+        let mut lo = k;
+        while lo > 0 && self.rest[lo - 1] {
+            lo -= 1;
+        }
+        let mut hi = k;
+        while hi < self.p() && self.rest[hi] {
+            hi += 1;
+        }
+        lo..=hi
+    }
+
+    /// A velocity released at the edge of a rest sits at a corner of F's
+    /// domain: it can only grow if the rested interval opens with it
+    /// (Δ > 0), and there E* is the rest branch c·u³/Δ, which the Hessian at
+    /// the corner (the Hermite branch's) does not see, so Newton from there
+    /// can send it straight back. Step off the corner first, along
+    /// u_k = t, Δ = ρ·t (the far side of each opened interval moving away),
+    /// choosing among a few ρ and t the point where F is least; if none
+    /// lowers F, stay (the round then makes no progress and the caller
+    /// releases one bound at a time, then gives up to clarabel).
+    fn leave_corners(&mut self) {
+        let corners = std::mem::take(&mut self.corners);
+        for (k, opened) in corners {
+            if self.fix_u[k] {
+                continue;
+            }
+            let Some(f0) = self.value(&self.y, &self.u) else {
+                return;
+            };
+            // Moves: (knots, direction). One opened interval: its right side
+            // up or its left side down; two: both sides away from knot k.
+            let side = |j: usize, up: bool| {
+                let g = if up { self.group(j + 1) } else { self.group(j) };
+                (g, if up { 1.0 } else { -1.0 })
+            };
+            let options: Vec<Vec<(std::ops::RangeInclusive<usize>, f64)>> = match opened[..] {
+                [j] => vec![vec![side(j, true)], vec![side(j, false)]],
+                [a, b] => vec![vec![side(a, false), side(b, true)]],
+                _ => Vec::new(),
+            };
+            let movable = |m: &[(std::ops::RangeInclusive<usize>, f64)]| {
+                m.iter().all(|(g, _)| g.clone().all(|i| !self.pinned(i)))
+            };
+            let mut best: Option<(f64, Vec<f64>, Vec<f64>)> = None;
+            for moves in options.iter().filter(|m| movable(m)) {
+                for rho in [0.3, 0.1, 0.03, 0.01] {
+                    let mut t = 1.0;
+                    for _ in 0..30 {
+                        let mut y = self.y.clone();
+                        let mut u = self.u.clone();
+                        u[k] = t;
+                        for (g, dir) in moves {
+                            for i in g.clone() {
+                                y[i] += dir * rho * t;
+                            }
+                        }
+                        let inside = (0..y.len()).all(|i| self.lo[i] <= y[i] && y[i] <= self.hi[i]);
+                        if let Some(f) = self.value(&y, &u).filter(|_| inside)
+                            && f < f0 - 1e-12 * f0.abs()
+                        {
+                            if best.as_ref().is_none_or(|b| f < b.0) {
+                                best = Some((f, y, u));
+                            }
+                            break;
+                        }
+                        t *= 0.5;
+                    }
+                }
+            }
+            if let Some((_, y, u)) = best {
+                self.y = y;
+                self.u = u;
+            }
+        }
+    }
+
     fn release(&mut self, r: Release) {
         let p = self.p();
         match r {
             Release::U(k) => {
                 self.fix_u[k] = false;
                 self.u[k] = 0.0;
-                if k > 0 {
-                    self.rest[k - 1] = false;
+                let opened: Vec<usize> = [k.checked_sub(1), (k < p).then_some(k)]
+                    .into_iter()
+                    .flatten()
+                    .filter(|&j| self.rest[j])
+                    .collect();
+                for &j in &opened {
+                    self.rest[j] = false;
                 }
-                if k < p {
-                    self.rest[k] = false;
+                if !opened.is_empty() {
+                    self.corners.push((k, opened));
                 }
             }
             Release::Rest(l) => self.rest[l] = false,
@@ -631,6 +727,55 @@ fn axis_state(k: usize, t: f64, y: &[f64], u: &[f64]) -> (f64, f64) {
     (ya + ua * t1 / 3.0, 0.0)
 }
 
+/// Knot positions to start from: y0, then the waypoints made strictly
+/// increasing outside the given rests; with a docked end, spread evenly
+/// between y0 and 0 over the moving intervals when that does not fit.
+/// `None` if no such start lies in the bounds.
+fn start_positions(
+    eta: &[f64],
+    y0: f64,
+    dock: bool,
+    rest: &[bool],
+    lo: &[f64],
+    hi: &[f64],
+) -> Option<Vec<f64>> {
+    let p = eta.len() - 1;
+    let mut y = vec![0.0; p + 1];
+    y[0] = y0;
+    for k in 1..=p {
+        y[k] = if rest[k - 1] {
+            y[k - 1]
+        } else {
+            eta[k].max(y[k - 1] + 0.05).clamp(lo[k], hi[k])
+        };
+    }
+    let ordered = |y: &[f64]| {
+        (0..p).all(|k| {
+            if rest[k] {
+                y[k + 1] == y[k]
+            } else {
+                y[k + 1] > y[k]
+            }
+        })
+    };
+    let bounded = |y: &[f64]| (0..=p).all(|k| lo[k] <= y[k] && y[k] <= hi[k]);
+    if dock && !(y[p] == 0.0 && ordered(&y)) {
+        let moves = rest.iter().filter(|&&r| !r).count();
+        if moves == 0 || y0 >= 0.0 {
+            return None;
+        }
+        let mut m = 0;
+        for k in 1..=p {
+            if !rest[k - 1] {
+                m += 1;
+            }
+            y[k] = y0 * (1.0 - m as f64 / moves as f64);
+        }
+        y[p] = 0.0;
+    }
+    (ordered(&y) && bounded(&y)).then_some(y)
+}
+
 /// Solves one axis; `None` if the certificate fails.
 fn solve_axis(
     eta: &[f64],
@@ -667,31 +812,21 @@ fn solve_axis(
             fix_u[k + 1] = true;
         }
     }
-    let mut y = vec![0.0; p + 1];
-    y[0] = y0;
-    for k in 1..=p {
-        y[k] = if rest[k - 1] {
-            y[k - 1]
-        } else {
-            eta[k].max(y[k - 1] + 0.05).clamp(lo[k], hi[k])
-        };
-    }
-    if dock {
-        y[p] = 0.0;
-        for k in (0..p).rev() {
-            if rest[k] {
-                y[k] = y[k + 1];
-            } else if y[k] >= y[k + 1] {
-                if k == 0 {
-                    return None;
+    let y = match start_positions(eta, y0, dock, &rest, &lo, &hi) {
+        Some(y) => y,
+        None => {
+            // The leading hold cannot rest at y0 (it runs into the docked
+            // end, or leaves no room before it): let it move.
+            for k in 0..p {
+                if !rest[k] {
+                    break;
                 }
-                y[k] = y[k + 1] - 0.05;
+                rest[k] = false;
+                fix_u[k + 1] = dock && k + 1 == p;
             }
+            start_positions(eta, y0, dock, &rest, &lo, &hi)?
         }
-        if y[0] != y0 {
-            return None;
-        }
-    }
+    };
     let mut u = vec![0.0; p + 1];
     u[0] = u0;
     for k in 1..=p {
@@ -711,29 +846,47 @@ fn solve_axis(
         lo,
         hi,
         at_bound: vec![0; p + 1],
+        corners: Vec::new(),
     };
     axis.join_rests();
     axis.value(&axis.y, &axis.u)?;
     if (0..=p).any(|k| !(axis.lo[k] <= axis.y[k] && axis.y[k] <= axis.hi[k])) {
         return None;
     }
-    // Release every wrong bound at once while that works; once a Newton
-    // solve stalls, one at a time (the most violated).
+    // Release every wrong bound at once; a round that then makes no
+    // progress (the Newton direction on the larger face sends the released
+    // variables straight back onto their bounds) is redone releasing only
+    // the most violated one, for which the direction moves it off its bound;
+    // if even that makes none, the released velocity sits at a corner of the
+    // domain and is stepped off it ([`Axis::leave_corners`]) before giving up.
     let mut bulk = true;
+    let mut corner_step = false;
+    let mut last_f = f64::INFINITY;
     for _ in 0..OUTER_ITERS {
         let converged = axis.newton()?;
         if !converged {
-            bulk = false;
-        }
-        if axis.snap() {
-            continue;
-        }
-        if !converged {
+            if axis.snap() {
+                continue;
+            }
             return None;
         }
+        let f = axis.value(&axis.y, &axis.u)?;
+        let progressed = f < last_f - 1e-15 * f.abs();
+        if !progressed && !bulk && corner_step {
+            return None;
+        }
+        let use_corner = !progressed && !bulk;
+        bulk = progressed;
+        last_f = f;
         if axis.certify_or_release(true, bulk)? {
             return Some((axis.y, axis.u));
         }
+        if use_corner {
+            axis.leave_corners();
+        } else {
+            axis.corners.clear();
+        }
+        corner_step = use_corner;
     }
     None
 }
