@@ -191,65 +191,119 @@ fn reconstruct(
         .collect()
 }
 
-/// Occupied (step, cell) pairs of the paths fixed so far: dense bitsets per
-/// step for cells within `radius` of the terminal (where the traffic is), a
-/// hash set beyond.
+/// Occupied (step, cell) pairs of the paths fixed so far. Cells with both
+/// coordinates within `radius` of the terminal (where the traffic is) are
+/// dense bitsets laid out per closed quadrant: bit i of row j of quadrant
+/// (sx, sy) is the cell (sx·i, sy·j), so the space-time BFS of a vehicle in
+/// that quadrant reads 64 cells of a row of its box in one word. A cell on
+/// an axis lies in two quadrants and is set in both (the terminal is never
+/// reserved). Cells beyond are in a hash set.
 struct Reservations {
-    radius: i32,
-    side: usize,
-    dense: Vec<Vec<u64>>,
+    radius: usize,
+    /// Words per quadrant row (radius + 1 bits).
+    row_words: usize,
+    /// Per step: 4 quadrants × (radius + 1) rows × `row_words`.
+    dense: Vec<u64>,
     sparse: HashSet<(u32, Cell)>,
     /// Last step with any reservation.
     horizon: u32,
 }
 
+/// The index of the closed quadrant (sx, sy); a zero sign counts as +.
+fn quadrant(sx: i32, sy: i32) -> usize {
+    usize::from(sx < 0) + 2 * usize::from(sy < 0)
+}
+
 impl Reservations {
     fn new(radius: u32) -> Self {
-        let radius = radius.min(128);
+        let radius = radius.min(128) as usize;
         Reservations {
-            radius: radius as i32,
-            side: 2 * radius as usize + 1,
+            radius,
+            row_words: (radius + 1).div_ceil(64),
             dense: Vec::new(),
             sparse: HashSet::new(),
             horizon: 0,
         }
     }
 
-    fn bit(&self, c: Cell) -> Option<usize> {
-        (c.x.abs() <= self.radius && c.y.abs() <= self.radius)
-            .then(|| (c.y + self.radius) as usize * self.side + (c.x + self.radius) as usize)
+    fn step_words(&self) -> usize {
+        4 * (self.radius + 1) * self.row_words
+    }
+
+    /// Where row `j` of quadrant `q` at `step` starts in `dense`, if stored.
+    fn row(&self, step: usize, q: usize, j: usize) -> Option<usize> {
+        let at = ((step * 4 + q) * (self.radius + 1) + j) * self.row_words;
+        (j <= self.radius && at < self.dense.len()).then_some(at)
     }
 
     fn is_free(&self, step: u32, c: Cell) -> bool {
         if c == TERMINAL || step > self.horizon {
             return true;
         }
-        match self.bit(c) {
-            Some(b) => self
-                .dense
-                .get(step as usize)
-                .is_none_or(|w| w[b / 64] >> (b % 64) & 1 == 0),
-            None => !self.sparse.contains(&(step, c)),
+        let (i, j) = (c.x.unsigned_abs() as usize, c.y.unsigned_abs() as usize);
+        if i <= self.radius && j <= self.radius {
+            self.row(step as usize, quadrant(c.x, c.y), j)
+                .is_none_or(|at| self.dense[at + i / 64] >> (i % 64) & 1 == 0)
+        } else {
+            !self.sparse.contains(&(step, c))
         }
     }
 
+    /// Bits 0..`bits` of word `word` of row `j` in quadrant (sx, sy) (signs
+    /// ±1) at `step`: bit b is set where cell (sx·i, sy·j), i = 64·word + b,
+    /// is taken.
+    fn taken_word(
+        &self,
+        step: u32,
+        (sx, sy): (i32, i32),
+        j: usize,
+        word: usize,
+        bits: usize,
+    ) -> u64 {
+        if step > self.horizon {
+            return 0;
+        }
+        let mut taken = self
+            .row(step as usize, quadrant(sx, sy), j)
+            .filter(|_| word < self.row_words)
+            .map_or(0, |at| self.dense[at + word]);
+        let lo = 64 * word;
+        if !self.sparse.is_empty() && (j > self.radius || lo + bits > self.radius + 1) {
+            for b in 0..bits {
+                let i = lo + b;
+                if (i > self.radius || j > self.radius)
+                    && self
+                        .sparse
+                        .contains(&(step, Cell::new(sx * i as i32, sy * j as i32)))
+                {
+                    taken |= 1 << b;
+                }
+            }
+        }
+        taken
+    }
+
     fn reserve_path(&mut self, p: &VehiclePath) {
-        let words = (self.side * self.side).div_ceil(64);
         for (k, c) in p.cells().enumerate() {
             if c == TERMINAL {
                 break;
             }
             self.horizon = self.horizon.max(k as u32);
-            match self.bit(c) {
-                Some(b) => {
-                    while self.dense.len() <= k {
-                        self.dense.push(vec![0; words]);
+            let (i, j) = (c.x.unsigned_abs() as usize, c.y.unsigned_abs() as usize);
+            if i <= self.radius && j <= self.radius {
+                let need = (k + 1) * self.step_words();
+                if self.dense.len() < need {
+                    self.dense.resize(need, 0);
+                }
+                let signs = |s: i32| if s == 0 { [1, -1] } else { [s, s] };
+                for sx in signs(c.x.signum()) {
+                    for sy in signs(c.y.signum()) {
+                        let at = self.row(k, quadrant(sx, sy), j).expect("resized");
+                        self.dense[at + i / 64] |= 1 << (i % 64);
                     }
-                    self.dense[k][b / 64] |= 1 << (b % 64);
                 }
-                None => {
-                    self.sparse.insert((k as u32, c));
-                }
+            } else {
+                self.sparse.insert((k as u32, c));
             }
         }
     }
@@ -340,16 +394,22 @@ fn start_holds(v: Vehicle, res: &Reservations) -> VehiclePath {
     }
 }
 
-/// Reusable buffers of the space-time BFS.
+/// Reusable buffers of the space-time BFS: per step, the reachable cells of
+/// the vehicle's box as `hgt` rows of bit words (bit i of row j = box cell
+/// (i, j), |x| = i, |y| = j).
 #[derive(Default)]
 struct Bfs {
-    layers: Vec<Vec<bool>>,
+    layers: Vec<Vec<u64>>,
 }
 
 impl Bfs {
     /// The earliest-docking path of `v` given the reservations, holds
     /// anywhere; moves are preferred over holds near the end, so holds come
     /// as early as possible. `None` only if the start is taken at step 0.
+    ///
+    /// One step of the BFS is word-parallel: a box cell is reachable at
+    /// t + 1 if it, its outer x-neighbour (bit i + 1) or its outer
+    /// y-neighbour (row j + 1) is reachable at t, and it is free at t + 1.
     fn earliest(&mut self, v: Vehicle, res: &Reservations) -> Option<VehiclePath> {
         let (w, hgt) = (
             v.cell.x.unsigned_abs() as usize + 1,
@@ -357,37 +417,51 @@ impl Bfs {
         );
         let (sx, sy) = (v.cell.x.signum(), v.cell.y.signum());
         let cell = |i: usize, j: usize| Cell::new(sx * i as i32, sy * j as i32);
-        let start = (w - 1) + (hgt - 1) * w;
+        // The box's quadrant; on an axis either side holds the same cells.
+        let signs = (if sx == 0 { 1 } else { sx }, if sy == 0 { 1 } else { sy });
+        let words = w.div_ceil(64);
+        let bits = |k: usize| (w - 64 * k).min(64);
+        let mask = |k: usize| u64::MAX >> (64 - bits(k));
+        let reached =
+            |layer: &[u64], i: usize, j: usize| layer[j * words + i / 64] >> (i % 64) & 1 == 1;
         if !res.is_free(0, v.cell) {
             return None;
         }
         let limit = res.horizon + v.cell.level() + 2;
         let mut t = 0usize;
-        self.ensure(0, w * hgt);
-        self.layers[0].fill(false);
-        self.layers[0][start] = true;
+        self.ensure(0, words * hgt);
+        self.layers[0].fill(0);
+        self.layers[0][(hgt - 1) * words + (w - 1) / 64] = 1 << ((w - 1) % 64);
         loop {
-            if self.layers[t][0] {
+            if self.layers[t][0] & 1 == 1 {
                 break;
             }
             if t as u32 > limit {
                 return None;
             }
-            self.ensure(t + 1, w * hgt);
+            self.ensure(t + 1, words * hgt);
             let (before, after) = self.layers.split_at_mut(t + 1);
             let cur = &before[t];
             let nxt = &mut after[0];
-            let mut any = false;
+            let mut any = 0u64;
             for j in 0..hgt {
-                for i in 0..w {
-                    let k = i + j * w;
-                    let reach = cur[k] || (i + 1 < w && cur[k + 1]) || (j + 1 < hgt && cur[k + w]);
-                    let ok = reach && res.is_free(t as u32 + 1, cell(i, j));
-                    nxt[k] = ok;
-                    any |= ok;
+                let row = j * words;
+                for k in 0..words {
+                    let here = cur[row + k];
+                    let carry = if k + 1 < words {
+                        cur[row + k + 1] << 63
+                    } else {
+                        0
+                    };
+                    let outer_y = if j + 1 < hgt { cur[row + words + k] } else { 0 };
+                    let word = (here | here >> 1 | carry | outer_y)
+                        & mask(k)
+                        & !res.taken_word(t as u32 + 1, signs, j, k, bits(k));
+                    nxt[row + k] = word;
+                    any |= word;
                 }
             }
-            if !any {
+            if any == 0 {
                 return None;
             }
             t += 1;
@@ -397,9 +471,9 @@ impl Bfs {
         let (mut i, mut j) = (0usize, 0usize);
         for s in (1..=t).rev() {
             let prev = &self.layers[s - 1];
-            if i + 1 < w && prev[(i + 1) + j * w] {
+            if i + 1 < w && reached(prev, i + 1, j) {
                 i += 1;
-            } else if j + 1 < hgt && prev[i + (j + 1) * w] {
+            } else if j + 1 < hgt && reached(prev, i, j + 1) {
                 j += 1;
             } // else: hold, (i, j) unchanged
             cells[s - 1] = cell(i, j);
@@ -412,10 +486,14 @@ impl Bfs {
             self.layers.push(Vec::new());
         }
         if self.layers[t].len() != size {
-            self.layers[t] = vec![false; size];
+            self.layers[t] = vec![0; size];
         }
     }
 }
+
+#[cfg(test)]
+#[path = "hold_reference.rs"]
+mod reference;
 
 #[cfg(test)]
 mod tests {
@@ -699,6 +777,54 @@ mod tests {
         assert!(r.ok(), "{:?}", r.violations.first());
         assert_eq!(plan.paths.len(), fleet.len());
         assert!(r.total_holds > 0);
+    }
+
+    /// Random clusters of `count` vehicles within `radius` of `centre`
+    /// (distinct cells, none in the terminal).
+    fn cluster(seed: u64, count: usize, radius: u32, centre: Cell) -> Vec<Vehicle> {
+        fleets::random_fleet(seed, count, radius)
+            .into_iter()
+            .map(|v| Vehicle {
+                cell: Cell::new(v.cell.x + centre.x, v.cell.y + centre.y),
+                ..v
+            })
+            .filter(|v| v.cell != TERMINAL)
+            .collect()
+    }
+
+    /// The word-parallel BFS over quadrant bitsets returns the very paths of
+    /// the cell-by-cell planner it replaced (kept verbatim as the oracle
+    /// `reference`): on dense random fleets, on boxes wider than one word
+    /// (|x| > 63) and on clusters beyond the dense radius (the hash set).
+    #[test]
+    fn prioritized_matches_the_cell_by_cell_planner() {
+        let mut cases: Vec<Vec<Vehicle>> = (0..24u64)
+            .map(|s| fleets::random_fleet(s, 10 + 15 * s as usize, 2 + s as u32 % 11))
+            .collect();
+        cases.push(fleets::random_fleet(7, 400, 30));
+        cases.push(cluster(1, 150, 8, Cell::new(100, 3)));
+        cases.push(cluster(2, 150, 8, Cell::new(-4, -90)));
+        cases.push(cluster(3, 120, 7, Cell::new(140, -20)));
+        let mut mixed = fleets::random_fleet(4, 200, 12);
+        mixed.extend(
+            cluster(5, 100, 6, Cell::new(-135, 2))
+                .into_iter()
+                .map(|v| Vehicle {
+                    sysid: v.sysid + 1000,
+                    ..v
+                }),
+        );
+        cases.push(mixed);
+        let mut holds = 0;
+        for (k, fleet) in cases.iter().enumerate() {
+            let got = prioritized(fleet);
+            assert_eq!(got, reference::prioritized(fleet), "case {k}");
+            holds += got.iter().map(|p| u64::from(p.holds())).sum::<u64>();
+            let r = p2(&plan_of(got));
+            assert!(r.ok(), "case {k}: {:?}", r.violations.first());
+        }
+        // The cases exercise the BFS (holds), not only the zero-hold paths.
+        assert!(holds > 1000, "{holds}");
     }
 
     #[test]
