@@ -97,7 +97,9 @@ fn outside_segments(spline: &Spline, horizon: f64) -> Vec<Segment> {
             for b in [-0.5, 0.5] {
                 let mut q = c[a];
                 q[0] -= b;
-                cuts.extend(poly::roots_in(&q, 0.0, h));
+                if !clear_of_zero(&q, h) {
+                    cuts.extend(poly::roots_in(&q, 0.0, h));
+                }
             }
         }
         cuts.sort_by(f64::total_cmp);
@@ -131,37 +133,145 @@ fn outside_segments(spline: &Spline, horizon: f64) -> Vec<Segment> {
     out
 }
 
-fn box_distance(a: &Segment, b: &Segment) -> f64 {
+/// Whether the cubic `q` (power basis) certainly has no root on [0, h], so
+/// that `poly::roots_in` would find none: its Bernstein coefficients, whose
+/// hull holds its values, are all of one sign and clear of 0 by far more
+/// than any rounding of theirs or of Horner's rule (a margin of 1e-9 of the
+/// coefficients' scale), so every value `roots_in` computes has that sign.
+fn clear_of_zero(q: &[f64; 4], h: f64) -> bool {
+    let bern = bernstein(q, h);
+    let margin = 1e-9 * (q[0].abs() + h * (q[1].abs() + h * (q[2].abs() + h * q[3].abs())));
+    bern.iter().all(|&b| b > margin) || bern.iter().all(|&b| b < -margin)
+}
+
+/// Whether the boxes of two segments are at least `bound` apart.
+fn boxes_apart(a: &Segment, b: &Segment, bound: f64) -> bool {
     let dx = (b.lo[0] - a.hi[0]).max(a.lo[0] - b.hi[0]).max(0.0);
     let dy = (b.lo[1] - a.hi[1]).max(a.lo[1] - b.hi[1]).max(0.0);
-    dx.hypot(dy)
+    !gap_below(dx, dy, bound)
+}
+
+/// Exactly `gap(dx, dy) < bound`, mostly without the hypot call: the sum
+/// of squares (relative error a few ulp, as is hypot's) decides unless it
+/// is within 1e-12 of bound².
+fn gap_below(dx: f64, dy: f64, bound: f64) -> bool {
+    if dx >= bound || dy >= bound {
+        return false; // hypot ≥ max(dx, dy), also after rounding
+    }
+    if dx == 0.0 || dy == 0.0 {
+        return gap(dx, dy) < bound;
+    }
+    let (s, b2) = (dx * dx + dy * dy, bound * bound);
+    if s < b2 * (1.0 - 1e-12) {
+        true
+    } else if s > b2 * (1.0 + 1e-12) {
+        false
+    } else {
+        gap(dx, dy) < bound
+    }
+}
+
+/// hypot(dx, dy) for gaps dx, dy ≥ 0, without the call when one is 0
+/// (then the result is the other exactly, as hypot's).
+fn gap(dx: f64, dy: f64) -> f64 {
+    if dx == 0.0 {
+        dy
+    } else if dy == 0.0 {
+        dx
+    } else {
+        dx.hypot(dy)
+    }
 }
 /// The exact minimum distance of vehicles i and j over the common time of
 /// their segments `sa` and `sb`; `None` when they share no time or their
-/// boxes already keep them at least `bound` apart.
+/// boxes already keep them at least `bound` apart. The plain search the
+/// pruned [`pair_min`] is tested against.
+#[cfg(test)]
 fn segment_pair_min(i: usize, j: usize, sa: &Segment, sb: &Segment, bound: f64) -> Option<PairMin> {
+    let (t0, t1, d) = difference(sa, sb, bound)?;
+    Some(difference_min(i, j, t0, t1, &d))
+}
+
+/// The common time [t0, t1] of two segments and their difference a − b
+/// there (per axis, in u = t − t0); `None` as in [`segment_pair_min`].
+fn difference(sa: &Segment, sb: &Segment, bound: f64) -> Option<(f64, f64, [[f64; 4]; 2])> {
     let (t0, t1) = (sa.t0.max(sb.t0), sa.t1.min(sb.t1));
-    if t1 < t0 || box_distance(sa, sb) >= bound {
+    if t1 < t0 || boxes_apart(sa, sb, bound) {
         return None;
     }
-    let d: Vec<[f64; 4]> = (0..2)
-        .map(|ax| {
-            let ca = shift(&sa.c[ax], t0 - sa.t0);
-            let cb = shift(&sb.c[ax], t0 - sb.t0);
-            [ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2], ca[3] - cb[3]]
-        })
-        .collect();
-    let sq = poly::add(&poly::mul(&d[0], &d[0]), &poly::mul(&d[1], &d[1]));
+    let d: [[f64; 4]; 2] = std::array::from_fn(|ax| {
+        let ca = shift(&sa.c[ax], t0 - sa.t0);
+        let cb = shift(&sb.c[ax], t0 - sb.t0);
+        [ca[0] - cb[0], ca[1] - cb[1], ca[2] - cb[2], ca[3] - cb[3]]
+    });
+    Some((t0, t1, d))
+}
+
+/// The exact minimum of |d| on [t0, t1] (`d` from [`difference`]).
+fn difference_min(i: usize, j: usize, t0: f64, t1: f64, d: &[[f64; 4]; 2]) -> PairMin {
+    // |d|² = d_x² + d_y², with poly::mul and poly::add's exact arithmetic
+    // (same order of sums), on the stack.
+    let square = |c: &[f64; 4]| {
+        let mut out = [0.0; 7];
+        for (i, &ci) in c.iter().enumerate() {
+            for (j, &cj) in c.iter().enumerate() {
+                out[i + j] += ci * cj;
+            }
+        }
+        out
+    };
+    let (sx, sy) = (square(&d[0]), square(&d[1]));
+    let sq: [f64; 7] = std::array::from_fn(|k| 0.0 + sx[k] + sy[k]);
     let (u, v) = poly::min_on(&sq, 0.0, t1 - t0);
-    Some(PairMin {
+    PairMin {
         i,
         j,
         t: t0 + u,
         distance: v.max(0.0).sqrt(),
-    })
+    }
 }
 
-fn pair_min(i: usize, j: usize, a: &[Segment], b: &[Segment], within: f64) -> Option<PairMin> {
+/// The Bernstein coefficients of the cubic `q` (power basis) on [0, h]:
+/// their hull holds q's values there.
+fn bernstein(q: &[f64; 4], h: f64) -> [f64; 4] {
+    let a = [q[0], q[1] * h, q[2] * h * h, q[3] * h * h * h];
+    [
+        a[0],
+        a[0] + a[1] / 3.0,
+        a[0] + (2.0 * a[1] + a[2]) / 3.0,
+        a[0] + a[1] + a[2] + a[3],
+    ]
+}
+
+/// Whether |d| ≥ `bound` all over [0, h], by a lower bound: per axis, the
+/// gap between 0 and the hull of the Bernstein coefficients. Unlike the
+/// boxes it follows the relative motion, so two vehicles moving side by
+/// side get a tight bound.
+fn difference_apart(d: &[[f64; 4]; 2], h: f64, bound: f64) -> bool {
+    let g: [f64; 2] = std::array::from_fn(|ax| {
+        let b = bernstein(&d[ax], h);
+        let lo = b.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = b.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        lo.max(-hi).max(0.0)
+    });
+    !gap_below(g[0], g[1], bound)
+}
+
+/// The pair's closest approach as the plain segment-by-segment search
+/// ([`segment_pair_min`] over all common segments, first minimum in time
+/// order) gives it, whenever it is below `cap`; at or above `cap` the result
+/// may be larger or `None`. Segment pairs whose lower bound
+/// ([`difference_apart`]) is min(best so far, `cap`) + [`PRUNE_SLACK`] or
+/// more are skipped: they cannot improve on the best (a tie
+/// keeps the earlier one anyway), nor on anything below `cap`.
+fn pair_min(
+    i: usize,
+    j: usize,
+    a: &[Segment],
+    b: &[Segment],
+    within: f64,
+    cap: f64,
+) -> Option<PairMin> {
     let mut best: Option<PairMin> = None;
     // Each path's segments are in time order and do not overlap, so the ones
     // of `b` meeting `sa` (closed intervals) are a run whose start only moves
@@ -173,9 +283,15 @@ fn pair_min(i: usize, j: usize, a: &[Segment], b: &[Segment], within: f64) -> Op
         }
         for sb in b[first..].iter().take_while(|sb| sb.t0 <= sa.t1) {
             let bound = best.map_or(within, |m| m.distance.min(within));
-            if let Some(m) = segment_pair_min(i, j, sa, sb, bound)
-                && best.is_none_or(|b| m.distance < b.distance)
-            {
+            let Some((t0, t1, d)) = difference(sa, sb, bound) else {
+                continue;
+            };
+            let useful = best.map_or(cap, |m| m.distance.min(cap));
+            if difference_apart(&d, t1 - t0, useful + PRUNE_SLACK) {
+                continue;
+            }
+            let m = difference_min(i, j, t0, t1, &d);
+            if best.is_none_or(|b| m.distance < b.distance) {
                 best = Some(m);
             }
         }
@@ -199,7 +315,10 @@ const PRUNE_SLACK: f64 = 1e-9;
 type BucketBox = (usize, [f64; 2], [f64; 2]);
 
 /// The pairs (i < j) that may have two time-overlapping segments whose boxes
-/// are nearer than `within`; every other pair is certified ≥ `within`.
+/// are nearer than `within`, each with a lower bound on the distance of
+/// those boxes (and so, up to rounding, on the pair's distance: the least
+/// gap of its bucket boxes over the buckets they share); every other pair
+/// is certified ≥ `within`.
 ///
 /// Why it is sound: each vehicle gets one box per unit time bucket
 /// b(t) = ⌊t⌋ (clamped to the horizon), the union of the boxes of its
@@ -208,7 +327,11 @@ type BucketBox = (usize, [f64; 2], [f64; 2]);
 /// t both cover bucket b(t), so that bucket's boxes contain theirs and are no
 /// farther apart (the segment test skips them too). A sweep along x per bucket
 /// finds the bucket-box pairs nearer than `within`.
-fn candidate_pairs(segments: &[Vec<Segment>], horizon: f64, within: f64) -> Vec<(usize, usize)> {
+fn candidate_pairs(
+    segments: &[Vec<Segment>],
+    horizon: f64,
+    within: f64,
+) -> Vec<(usize, usize, f64)> {
     let buckets = (horizon.ceil() as usize).max(1);
     let last = buckets - 1;
     let bucket = |t: f64| (t.floor().max(0.0) as usize).min(last);
@@ -234,7 +357,7 @@ fn candidate_pairs(segments: &[Vec<Segment>], horizon: f64, within: f64) -> Vec<
         }
     }
     let reach = within + PRUNE_SLACK;
-    let mut pairs: Vec<(usize, usize)> = per_bucket
+    let mut pairs: Vec<(usize, usize, f64)> = per_bucket
         .par_iter_mut()
         .flat_map_iter(|entries| {
             entries.sort_by(|a, b| a.1[0].total_cmp(&b.1[0]));
@@ -246,16 +369,17 @@ fn candidate_pairs(segments: &[Vec<Segment>], horizon: f64, within: f64) -> Vec<
                     }
                     let dx = (b.1[0] - a.2[0]).max(a.1[0] - b.2[0]).max(0.0);
                     let dy = (b.1[1] - a.2[1]).max(a.1[1] - b.2[1]).max(0.0);
-                    if dx.hypot(dy) < reach {
-                        found.push((a.0.min(b.0), a.0.max(b.0)));
+                    if gap_below(dx, dy, reach) {
+                        found.push((a.0.min(b.0), a.0.max(b.0), gap(dx, dy)));
                     }
                 }
             }
             found
         })
         .collect();
-    pairs.par_sort_unstable();
-    pairs.dedup();
+    pairs.par_sort_unstable_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)).then(a.2.total_cmp(&b.2)));
+    // Sorted by bound within a pair: keep the first, the least.
+    pairs.dedup_by_key(|p| (p.0, p.1));
     pairs
 }
 
@@ -269,6 +393,112 @@ fn fleet_segments(splines: &[&Spline]) -> (Vec<Vec<Segment>>, f64) {
     (segments, horizon)
 }
 
+/// Pair minima evaluated per parallel batch when searching for the closest
+/// pair in order of lower bound.
+const MIN_BATCH: usize = 256;
+
+/// A fleet's pairwise separation, computed once (segments, pruning, exact
+/// pair minima) for both its readers, the separation loop of the fleet
+/// solve (the pairs closer than ρ + 2ε) and P1 (the closest pair within a
+/// wider radius, to report it even when it is safe).
+#[derive(Debug, Clone)]
+pub struct Separation {
+    within: f64,
+    /// Ordered by (i, j).
+    close: Vec<PairMin>,
+    min: Option<PairMin>,
+}
+
+impl Separation {
+    /// The pairs closer than `below` cells, exactly as [`close_pairs`] finds
+    /// them, and the closest pair as [`min_separation`] with `within_cells`
+    /// finds it (`below` ≤ `within_cells`).
+    ///
+    /// One sweep at `within_cells` gives the candidate pairs with a lower
+    /// bound each. Those with a bound under `below` are the ones
+    /// [`close_pairs`] evaluates, and are evaluated the same way. The
+    /// closest pair is then the closest of them if any is below `below` (any
+    /// other pair is ≥ `below`); otherwise the candidates are evaluated in
+    /// order of their bound, in batches, until the next bound exceeds the
+    /// best distance found (plus [`PRUNE_SLACK`]): a pair never evaluated is
+    /// farther than the best, so the result is the minimum over all.
+    pub fn new(splines: &[&Spline], below: f64, within_cells: f64) -> Self {
+        Self::batched(splines, below, within_cells, MIN_BATCH)
+    }
+
+    fn batched(splines: &[&Spline], below: f64, within_cells: f64, batch: usize) -> Self {
+        assert!(
+            below <= within_cells,
+            "below {below} > within {within_cells}"
+        );
+        let (segments, horizon) = fleet_segments(splines);
+        let candidates = candidate_pairs(&segments, horizon, within_cells);
+        let reach = below + PRUNE_SLACK;
+        let exact = |&(i, j, _): &(usize, usize, f64), within: f64, cap: f64| {
+            pair_min(i, j, &segments[i], &segments[j], within, cap)
+        };
+        let close: Vec<PairMin> = candidates
+            .par_iter()
+            .filter(|c| c.2 < reach)
+            .filter_map(|c| exact(c, below, below))
+            .filter(|m| m.distance < below)
+            .collect();
+        let min = if close.is_empty() {
+            let mut order = candidates;
+            order
+                .par_sort_unstable_by(|a, b| a.2.total_cmp(&b.2).then((a.0, a.1).cmp(&(b.0, b.1))));
+            let mut best: Option<PairMin> = None;
+            for batch in order.chunks(batch) {
+                let beyond =
+                    |c: &(usize, usize, f64)| best.is_some_and(|b| c.2 > b.distance + PRUNE_SLACK);
+                if beyond(&batch[0]) {
+                    break;
+                }
+                // Pairs that cannot beat the best so far need not be exact.
+                let cap = best.map_or(f64::INFINITY, |b| b.distance);
+                let found = batch
+                    .par_iter()
+                    .filter(|c| !beyond(c))
+                    .filter_map(|c| exact(c, within_cells, cap))
+                    .min_by(closer);
+                best = best.into_iter().chain(found).min_by(closer);
+            }
+            best
+        } else {
+            // The closest pair as the full search at `within_cells` gives it.
+            close
+                .par_iter()
+                .filter_map(|m| {
+                    let (a, b) = (&segments[m.i], &segments[m.j]);
+                    pair_min(m.i, m.j, a, b, within_cells, f64::INFINITY)
+                })
+                .min_by(closer)
+        };
+        Separation {
+            within: within_cells,
+            close,
+            min,
+        }
+    }
+
+    /// The radius the closest pair was searched within.
+    pub fn within(&self) -> f64 {
+        self.within
+    }
+
+    /// The closest pair, ties to the lowest (i, j); exact when nearer than
+    /// [`Separation::within`], `None` if no pair comes that near.
+    pub fn min(&self) -> Option<PairMin> {
+        self.min
+    }
+
+    /// Every pair closer than the `below` it was computed for, with where
+    /// it happens, ordered by (i, j).
+    pub fn close_pairs(&self) -> &[PairMin] {
+        &self.close
+    }
+}
+
 /// The exact closest approach over all pairs of paths, counting only times
 /// when both vehicles are outside the terminal cell. Pairs that never come
 /// within `within_cells` of each other are skipped (their distance is
@@ -277,7 +507,16 @@ pub fn min_separation(splines: &[&Spline], within_cells: f64) -> Option<PairMin>
     let (segments, horizon) = fleet_segments(splines);
     candidate_pairs(&segments, horizon, within_cells)
         .into_par_iter()
-        .filter_map(|(i, j)| pair_min(i, j, &segments[i], &segments[j], within_cells))
+        .filter_map(|(i, j, _)| {
+            pair_min(
+                i,
+                j,
+                &segments[i],
+                &segments[j],
+                within_cells,
+                f64::INFINITY,
+            )
+        })
         .min_by(closer)
 }
 
@@ -355,6 +594,32 @@ pub fn check_p1(
     epsilon: f64,
     rho: f64,
 ) -> P1Report {
+    let separation = Separation::new(splines, 0.0, p1_radius(epsilon, rho));
+    check_p1_with(waypoints, splines, epsilon, rho, &separation)
+}
+
+/// How far P1 looks for the closest pair (cells): beyond ρ + 2ε, so the
+/// report names the closest pair even when it is safe.
+pub fn p1_radius(epsilon: f64, rho: f64) -> f64 {
+    (rho + 2.0 * epsilon).max(1.0) + 1.0
+}
+
+/// [`check_p1`] with the pairwise separation already computed (by
+/// [`Separation::new`] on the same splines, within at least
+/// [`p1_radius`]), as the fleet solve has it from its last round.
+pub fn check_p1_with(
+    waypoints: &[&[[f64; 2]]],
+    splines: &[&Spline],
+    epsilon: f64,
+    rho: f64,
+    separation: &Separation,
+) -> P1Report {
+    assert!(
+        separation.within() >= p1_radius(epsilon, rho),
+        "P1 needs the separation within {}, got {}",
+        p1_radius(epsilon, rho),
+        separation.within()
+    );
     let mut violations = Vec::new();
     for (v, (w, s)) in waypoints.iter().zip(splines).enumerate() {
         let steps = w.len().saturating_sub(1);
@@ -429,7 +694,7 @@ pub fn check_p1(
         }
     }
     let required = rho + 2.0 * epsilon;
-    let min_separation = min_separation(splines, required.max(1.0) + 1.0);
+    let min_separation = separation.min();
     if let Some(m) = min_separation
         && m.distance < required
     {
@@ -453,7 +718,7 @@ pub fn close_pairs(splines: &[&Spline], below: f64) -> Vec<PairMin> {
     let (segments, horizon) = fleet_segments(splines);
     let mut out: Vec<PairMin> = candidate_pairs(&segments, horizon, below)
         .into_par_iter()
-        .filter_map(|(i, j)| pair_min(i, j, &segments[i], &segments[j], below))
+        .filter_map(|(i, j, _)| pair_min(i, j, &segments[i], &segments[j], below, below))
         .filter(|m| m.distance < below)
         .collect();
     out.sort_by_key(|m| (m.i, m.j));
@@ -603,6 +868,18 @@ mod tests {
                 want_close.sort_by_key(|m| (m.i, m.j));
                 close_seen += want_close.len();
                 assert_eq!(close_pairs(&splines, within), want_close, "seed {seed}");
+                // The shared computation gives both answers, for any radius
+                // of the closest-pair search beyond the close-pair bound.
+                // Small batches make the search in order of bound stop early.
+                for wider in [within, 2.0 * within + 0.5, 1e9] {
+                    let want_min = brute_all(&splines, wider).into_iter().min_by(closer);
+                    for batch in [1, 5, MIN_BATCH] {
+                        let sep = Separation::batched(&splines, within, wider, batch);
+                        let at = format!("seed {seed} {within} {wider} {batch}");
+                        assert_eq!(sep.close_pairs(), want_close, "{at}");
+                        assert_eq!(sep.min(), want_min, "{at}");
+                    }
+                }
             }
         }
         // The comparison covered pairs that come close, not only far ones.
@@ -637,8 +914,64 @@ mod tests {
         for within in [0.4, 2.0, 1e9] {
             let want = brute_all(&splines, within).into_iter().min_by(closer);
             assert_eq!(min_separation(&splines, within), want, "within {within}");
+            for below in [0.0f64, 0.4, 0.7] {
+                let sep = Separation::batched(&splines, below.min(within), within, 3);
+                assert_eq!(sep.min(), want, "below {below} within {within}");
+                assert_eq!(sep.close_pairs(), close_pairs(&splines, below.min(within)));
+            }
         }
         assert!(min_separation(&splines, 2.0).is_some());
+    }
+
+    #[test]
+    fn gap_below_is_the_hypot_comparison() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for k in 0..200_000 {
+            let dx: f64 = if k % 5 == 0 {
+                0.0
+            } else {
+                rng.random_range(0.0..2.0)
+            };
+            let dy: f64 = rng.random_range(0.0..2.0);
+            let h = gap(dx, dy);
+            // Bounds at, just around and away from the gap itself.
+            let near = [
+                h,
+                h.next_up(),
+                h.next_down(),
+                h * (1.0 + 1e-13),
+                h * 0.9,
+                h * 1.1,
+            ];
+            for bound in near
+                .into_iter()
+                .chain([rng.random_range(0.0..3.0), f64::INFINITY])
+            {
+                assert_eq!(gap_below(dx, dy, bound), h < bound, "{dx} {dy} {bound}");
+            }
+        }
+    }
+
+    #[test]
+    fn closest_pair_search_reads_past_a_loose_bound() {
+        // A and B run side by side 2 cells apart, but their boxes nearly
+        // touch (bound 0.1); C and D hover 1.5 apart (bound 1.5). The
+        // search meets A–B first and must still look at C–D.
+        let a = line([5.0, 5.0], [3.0, 5.0], 0.0, 1.0);
+        let b = line([3.0, 5.1], [1.0, 5.1], 0.0, 1.0);
+        let c = line([20.0, 20.0], [20.0, 20.0], 0.0, 1.0);
+        let d = line([21.5, 20.0], [21.5, 20.0], 0.0, 1.0);
+        let splines = [&a, &b, &c, &d];
+        let want = brute_all(&splines, 3.0).into_iter().min_by(closer).unwrap();
+        assert_eq!((want.i, want.j), (2, 3));
+        assert!((want.distance - 1.5).abs() < 1e-12, "{want:?}");
+        for batch in [1, 2, MIN_BATCH] {
+            assert_eq!(
+                Separation::batched(&splines, 0.0, 3.0, batch).min(),
+                Some(want)
+            );
+        }
     }
 
     #[test]

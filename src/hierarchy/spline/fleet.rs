@@ -6,7 +6,9 @@ use rayon::prelude::*;
 
 use super::{Constraints, Params, Problem, Solution, SplineError, solve_with};
 use crate::exit::{self, Coded};
-use crate::hierarchy::separation::{self, P1Report, P1Violation, close_pairs, separating_cuts};
+use crate::hierarchy::separation::{
+    self, P1Report, P1Violation, Separation, p1_radius, separating_cuts,
+};
 
 /// Every vehicle's spline and the fleet's P1 report (which holds).
 #[derive(Debug, Clone)]
@@ -81,11 +83,15 @@ pub fn solve_fleet(
         .collect::<Result<_, _>>()?;
     let mut rounds = 0;
     let mut cuts = 0;
-    loop {
+    // Each round's pairwise minima, computed once out to P1's radius: the
+    // close pairs come from it, and the last round's is P1's.
+    let within = p1_radius(params.epsilon, rho);
+    let separation = loop {
         let splines: Vec<_> = solutions.iter().map(|s| &s.spline).collect();
-        let close = close_pairs(&splines, required);
+        let separation = Separation::new(&splines, required, within);
+        let close = separation.close_pairs();
         if close.is_empty() {
-            break;
+            break separation;
         }
         if rounds == MAX_SEPARATION_ROUNDS {
             let worst = close
@@ -104,7 +110,7 @@ pub fn solve_fleet(
         }
         rounds += 1;
         let mut touched = vec![false; problems.len()];
-        for m in &close {
+        for m in close {
             let (ca, cb) = separating_cuts(splines[m.i], splines[m.j], m, target);
             extra[m.i].cuts.push(ca);
             extra[m.j].cuts.push(cb);
@@ -124,10 +130,10 @@ pub fn solve_fleet(
         for (i, s) in resolved {
             solutions[i] = s;
         }
-    }
+    };
     let waypoints: Vec<&[[f64; 2]]> = problems.iter().map(|p| p.waypoints.as_slice()).collect();
     let splines: Vec<_> = solutions.iter().map(|s| &s.spline).collect();
-    let p1 = separation::check_p1(&waypoints, &splines, params.epsilon, rho);
+    let p1 = separation::check_p1_with(&waypoints, &splines, params.epsilon, rho, &separation);
     if !p1.holds() {
         return Err(FleetError::Unsafe(p1.violations));
     }
