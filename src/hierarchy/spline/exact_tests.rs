@@ -371,13 +371,13 @@ fn random_paths_match_the_independent_optimum() {
     random_cases(0..12);
 }
 
-/// KNOWN GAP (reported): cases 12 and 22 of the same sequence have a knot
-/// disc or a rest next to the start where the fast path's active set cycles,
-/// so clarabel decides, and its refinement stalls 1.2e-5 and 1.5e-2 above
-/// the optimum. Run with `--ignored`.
+/// Cases 12..24 of the same sequence, where the fast path declines and
+/// clarabel decides: case 12 rests across an integer knot next to the start
+/// (the refinement used to stop on a numerical failure 1.2e-5 above the
+/// optimum), case 22 rests through a whole interval (a corner of F's domain
+/// where the rounds used to settle 1.5e-2 above it).
 #[test]
-#[ignore]
-fn random_paths_known_gap() {
+fn random_paths_where_clarabel_decides() {
     random_cases(12..24);
 }
 

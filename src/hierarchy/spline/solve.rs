@@ -25,13 +25,24 @@
 //! increases, and every returned path is feasible (it is a clarabel solution
 //! on its knot set). If the rounds reach a fixed point, the restricted
 //! objective touches F from above at z and is minimal there, so z meets F's
-//! optimality conditions: the optimum. They need not reach it: a round can
-//! stop with a solver status other than Solved on a refined knot set (then
-//! `refinement_status` says so), and where a rest spans several integer
-//! knots next to the start or a knot disc the rounds have been seen to stall
-//! up to 1.5e-2 above the optimum (exact_tests' `random_paths_known_gap`).
-//! The fast path, where it certifies, has no such gap; it is tried first.
-//! We stop when a round improves by less than 1e-8 relative.
+//! optimality conditions: the optimum. They need not reach it, and three
+//! things kept them from it (exact_tests' `random_paths_where_clarabel_decides`,
+//! once 1.2e-5 and 1.5e-2 above the optimum), each now handled:
+//! - a fixed point at a corner of F's domain, where F is not differentiable
+//!   and touching from above proves nothing: an interval at rest throughout,
+//!   or a rest that ends exactly at an integer knot. Such an interval gets a
+//!   knot at its middle in phase 1, so the next solve can move the rest's
+//!   end into it;
+//! - slow, linear convergence of the window ends (each solve on the old
+//!   knots moves them part of the way): every third round of phase 1 they
+//!   are extrapolated (Aitken's Δ²); a worse round is never kept, as below;
+//! - a numerical failure of clarabel on pieces far shorter than a step (a
+//!   window end 1e-3 from an integer knot): the round is retried with such
+//!   ends moved onto the knot.
+//! A round that still fails stops the refinement with the best path so far
+//! (then `refinement_status` says so). The fast path, where it certifies, has
+//! no gap; it is tried first. We stop when a round improves by less than
+//! 1e-8 relative.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -67,6 +78,9 @@ pub struct KnotBound {
 const MAX_ROUNDS: usize = 40;
 const REL_IMPROVEMENT_STOP: f64 = 1e-8;
 const MIN_KNOT_GAP: f64 = 1e-3;
+/// Window ends this near an integer knot are moved onto it when a refined
+/// solve fails numerically.
+const COARSE_GAP: f64 = 1e-2;
 
 /// Solves one vehicle's problem (no inter-vehicle constraints).
 pub fn solve(vehicle: usize, problem: &Problem, params: &Params) -> Result<Solution, SplineError> {
@@ -176,6 +190,7 @@ fn solve_inner(
     let mut best = current.clone();
     let mut refinements = 0;
     let mut refinement_status = None;
+    let mut history: Vec<Vec<[Option<(f64, f64)>; 2]>> = Vec::new();
     for pin in [false, true] {
         for round in 0..MAX_ROUNDS {
             let next = setup.rest_windows(&current.spline, pin);
@@ -184,8 +199,31 @@ fn solve_inner(
             if (moved < 1e-7 && !(pin && round == 0)) || (pin && !any_rest) {
                 break;
             }
+            // The window ends converge linearly to the optimum's (each
+            // solve on the old knots moves them part of the way): every
+            // third round of phase 1, extrapolate them (Aitken's Δ²).
+            history.push(next.clone());
+            let next = if !pin && history.len() == 3 {
+                let h = std::mem::take(&mut history);
+                extrapolate(&h[0], &h[1], &h[2])
+            } else {
+                next
+            };
             windows = next;
-            match setup.solve_on(&extra_knots, &windows, pin, cuts, bounds) {
+            let mut r = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds);
+            if r.is_err() {
+                // Pieces far shorter than a step (a window end next to an
+                // integer knot, a touching point) make the program badly
+                // conditioned: retry with those ends on the knot.
+                let coarse = coarsen(&windows);
+                if coarse != windows {
+                    r = setup.solve_on(&extra_knots, &coarse, pin, cuts, bounds);
+                    if r.is_ok() {
+                        windows = coarse;
+                    }
+                }
+            }
+            match r {
                 Ok(sol) => current = sol,
                 // A failed refinement leaves the best path so far, which is
                 // feasible; say so in the solution.
@@ -214,6 +252,58 @@ fn solve_inner(
         objective_one_cubic,
         ..best
     })
+}
+
+/// Aitken's Δ² on every window end of three successive rounds whose moves
+/// shrink in the same direction (same windows open in all three), kept
+/// inside the window's interval; other windows as in the last round.
+fn extrapolate(
+    w0: &[[Option<(f64, f64)>; 2]],
+    w1: &[[Option<(f64, f64)>; 2]],
+    w2: &[[Option<(f64, f64)>; 2]],
+) -> Vec<[Option<(f64, f64)>; 2]> {
+    let ahead = |x0: f64, x1: f64, x2: f64| {
+        let (d1, d2) = (x1 - x0, x2 - x1);
+        if d1 * d2 > 0.0 && d2.abs() < 0.9 * d1.abs() {
+            let r = d2 / d1;
+            x2 + d2 * r / (1.0 - r)
+        } else {
+            x2
+        }
+    };
+    (0..w2.len())
+        .map(|k| {
+            std::array::from_fn(|a| match (w0[k][a], w1[k][a], w2[k][a]) {
+                (Some(x), Some(y), Some(z)) => {
+                    let (lo, hi) = (k as f64, k as f64 + 1.0);
+                    let s = ahead(x.0, y.0, z.0).clamp(lo, hi);
+                    let e = ahead(x.1, y.1, z.1).clamp(lo, hi);
+                    Some((s.min(e), s.max(e)))
+                }
+                _ => w2[k][a],
+            })
+        })
+        .collect()
+}
+
+/// Windows with ends within `COARSE_GAP` of an integer knot moved onto it,
+/// and windows shorter than that dropped.
+fn coarsen(windows: &[[Option<(f64, f64)>; 2]]) -> Vec<[Option<(f64, f64)>; 2]> {
+    let snap = |t: f64| {
+        let r = t.round();
+        if (t - r).abs() < COARSE_GAP { r } else { t }
+    };
+    windows
+        .iter()
+        .map(|w| {
+            w.map(|win| {
+                win.and_then(|(a, b)| {
+                    let (a, b) = (snap(a), snap(b));
+                    (b - a >= COARSE_GAP).then_some((a, b))
+                })
+            })
+        })
+        .collect()
 }
 
 fn window_change(a: &[[Option<(f64, f64)>; 2]], b: &[[Option<(f64, f64)>; 2]]) -> f64 {
@@ -352,6 +442,13 @@ impl<'a> Setup<'a> {
                     let (va, vb) = ((d * sa.v[a]).max(0.0), (d * sb.v[a]).max(0.0));
                     let scale = va + vb;
                     if scale <= 1e-9 {
+                        // At rest all through the interval: a corner of F's
+                        // domain, where a fixed point of the rounds need not
+                        // be optimal. A knot at the middle lets the next
+                        // solve start (or end) moving inside the interval.
+                        if !genuine_only && delta <= 1e-9 {
+                            *slot = Some((k as f64 + 0.5, k as f64 + 0.5));
+                        }
                         continue;
                     }
                     // Tolerant: a cubic touching ẋ = 0 is the limit of a rest.
@@ -370,6 +467,18 @@ impl<'a> Setup<'a> {
                         let (lo, hi) = ((1.0 - t2).max(0.0), t1.min(1.0));
                         t1 = lo.min(hi);
                         t2 = 1.0 - lo.max(hi);
+                        // Touching at an end of the interval (a rest that
+                        // ends, or starts, exactly at the integer knot): knots
+                        // there add nothing, so give the next solve room to
+                        // carry the rest into the interval (a knot at its
+                        // middle), else the rounds stall at that knot.
+                        if !genuine_only && 1.0 - t2 - t1 < MIN_KNOT_GAP {
+                            if t1 < MIN_KNOT_GAP {
+                                t2 = 0.5;
+                            } else if 1.0 - t2 > 1.0 - MIN_KNOT_GAP {
+                                t1 = 0.5;
+                            }
+                        }
                     }
                     // Never start a rest at t = 0 unless the vehicle starts at rest.
                     let can_snap_start = k > 0 || self.v0[a] == 0.0;
