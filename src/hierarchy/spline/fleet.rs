@@ -76,11 +76,7 @@ pub fn solve_fleet(
     // A small margin so the re-solved pair clears the bound, not just touches it.
     let target = required + 1e-3 + 0.02 * required;
     let mut extra = vec![Constraints::default(); problems.len()];
-    let mut solutions: Vec<Solution> = problems
-        .par_iter()
-        .enumerate()
-        .map(|(i, p)| solve_with(i, p, params, &extra[i]))
-        .collect::<Result<_, _>>()?;
+    let mut solutions = solve_all(problems, params, &extra)?;
     let mut rounds = 0;
     let mut cuts = 0;
     // Each round's pairwise minima, computed once out to P1's radius: the
@@ -143,6 +139,25 @@ pub fn solve_fleet(
         separation_rounds: rounds,
         cuts,
     })
+}
+
+/// Every vehicle solved in parallel, longest paths first so that the last
+/// ones to finish on each core are short (a 300-step path solved last would
+/// leave the other core idle); the error reported is the lowest vehicle's.
+fn solve_all(
+    problems: &[Problem],
+    params: &Params,
+    extra: &[Constraints],
+) -> Result<Vec<Solution>, SplineError> {
+    let mut order: Vec<usize> = (0..problems.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(problems[i].waypoints.len()));
+    let mut solved: Vec<(usize, Result<Solution, SplineError>)> = order
+        .par_iter()
+        .with_max_len(1)
+        .map(|&i| (i, solve_with(i, &problems[i], params, &extra[i])))
+        .collect();
+    solved.sort_by_key(|(i, _)| *i);
+    solved.into_iter().map(|(_, r)| r).collect()
 }
 
 #[cfg(test)]
