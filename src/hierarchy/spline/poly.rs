@@ -96,8 +96,7 @@ fn small_roots(c: &[f64], a: f64, b: f64, out: &mut [f64; SMALL]) -> usize {
     let nc = small_roots(&d[..c.len() - 1], a, b, &mut crit);
     let mut n = 0;
     let mut lo = a;
-    for k in 0..=nc {
-        let hi = if k < nc { crit[k] } else { b };
+    for &hi in crit[..nc].iter().chain([&b]) {
         if let Some(r) = monotone_root(c, lo, hi)
             && (n == 0 || r > out[n - 1])
         {

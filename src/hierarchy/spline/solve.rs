@@ -39,6 +39,7 @@
 //! - a numerical failure of clarabel on pieces far shorter than a step (a
 //!   window end 1e-3 from an integer knot): the round is retried with such
 //!   ends moved onto the knot.
+//!
 //! A round that still fails stops the refinement with the best path so far
 //! (then `refinement_status` says so). The fast path, where it certifies, has
 //! no gap; it is tried first. We stop when a round improves by less than
@@ -190,7 +191,7 @@ fn solve_inner(
     let mut best = current.clone();
     let mut refinements = 0;
     let mut refinement_status = None;
-    let mut history: Vec<Vec<[Option<(f64, f64)>; 2]>> = Vec::new();
+    let mut history: Vec<Windows> = Vec::new();
     for pin in [false, true] {
         for round in 0..MAX_ROUNDS {
             let next = setup.rest_windows(&current.spline, pin);
@@ -253,6 +254,9 @@ fn solve_inner(
         ..best
     })
 }
+
+/// Per interval and axis, the rest window [a, b] the next solve refines at.
+type Windows = Vec<[Option<(f64, f64)>; 2]>;
 
 /// Aitken's Δ² on every window end of three successive rounds whose moves
 /// shrink in the same direction (same windows open in all three), kept
