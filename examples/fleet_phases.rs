@@ -1,0 +1,137 @@
+//! Where a fleet's end-to-end time goes, phase by phase (a profiling aid,
+//! not a benchmark: speed claims live in benches/level1.rs). The fleet is
+//! the bench's: `fleets::random_fleet(7, N, R)` under `hold`. It also checks
+//! that the shared separation gives what the stand-alone checks give.
+//!
+//!     cargo run --release --example fleet_phases -- 1000 60
+//!     SEPARATION_ONLY=1 cargo run --release --example fleet_phases -- 1000 60
+//!
+//! (the second repeats only the separation and P1, for a profiler).
+
+use std::time::Instant;
+
+use mavdock::hierarchy::discrete::{self, Policy, fleets};
+use mavdock::hierarchy::separation::{Separation, check_p1, check_p1_with, close_pairs, p1_radius};
+use mavdock::hierarchy::spline::{Constraints, EndCondition, Params, Problem, solve_with};
+use rayon::prelude::*;
+
+/// CPU seconds used by this process so far (all threads): steadier than the
+/// wall clock on a shared machine.
+fn cpu_s() -> f64 {
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: getrusage only writes the struct it is given.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+fn main() {
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|a| a.parse().unwrap())
+        .collect();
+    let (n, radius) = (
+        args.first().copied().unwrap_or(1000),
+        args.get(1).copied().unwrap_or(60),
+    );
+    let params = Params {
+        tau: 100.0,
+        epsilon: 0.1,
+        end: EndCondition::Dock,
+    };
+    let vehicles = fleets::random_fleet(7, n, radius as u32);
+    for rep in 0..3 {
+        let t = Instant::now();
+        let plan = discrete::plan(&vehicles, Policy::Hold).unwrap();
+        let t_l2 = t.elapsed();
+        let problems: Vec<Problem> = plan
+            .paths
+            .iter()
+            .map(|p| {
+                let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
+                Problem {
+                    p0: w[0],
+                    v0: [0.0, 0.0],
+                    waypoints: w,
+                }
+            })
+            .collect();
+        let t = Instant::now();
+        let sols: Vec<_> = problems
+            .par_iter()
+            .enumerate()
+            .map(|(i, p)| solve_with(i, p, &params, &Constraints::default()).unwrap())
+            .collect();
+        let t_solve = t.elapsed();
+        let splines: Vec<_> = sols.iter().map(|s| &s.spline).collect();
+        let waypoints0: Vec<&[[f64; 2]]> =
+            problems.iter().map(|p| p.waypoints.as_slice()).collect();
+        if std::env::var_os("SEPARATION_ONLY").is_some() {
+            let (t, c) = (Instant::now(), cpu_s());
+            for _ in 0..10 {
+                std::hint::black_box(Separation::new(&splines, 0.4, p1_radius(0.1, 0.2)));
+            }
+            eprintln!(
+                "10 x Separation::new: {:?} wall, {:.3} s CPU",
+                t.elapsed(),
+                cpu_s() - c
+            );
+            let (t, c) = (Instant::now(), cpu_s());
+            for _ in 0..10 {
+                std::hint::black_box(close_pairs(&splines, 0.4));
+                std::hint::black_box(check_p1(&waypoints0, &splines, 0.1, 0.2));
+            }
+            eprintln!(
+                "10 x close_pairs + check_p1, each alone: {:?} wall, {:.3} s CPU",
+                t.elapsed(),
+                cpu_s() - c
+            );
+            let waypoints: Vec<&[[f64; 2]]> =
+                problems.iter().map(|p| p.waypoints.as_slice()).collect();
+            let sep = Separation::new(&splines, 0.4, p1_radius(0.1, 0.2));
+            let (t, c) = (Instant::now(), cpu_s());
+            for _ in 0..10 {
+                std::hint::black_box(check_p1_with(&waypoints, &splines, 0.1, 0.2, &sep));
+            }
+            eprintln!(
+                "10 x check_p1_with: {:?} wall, {:.3} s CPU",
+                t.elapsed(),
+                cpu_s() - c
+            );
+            return;
+        }
+        let waypoints: Vec<&[[f64; 2]]> = problems.iter().map(|p| p.waypoints.as_slice()).collect();
+        // Separation as solve_fleet does it: once, shared by the close pairs and P1.
+        let t = Instant::now();
+        let sep = Separation::new(&splines, 0.4, p1_radius(0.1, 0.2));
+        let close = sep.close_pairs().to_vec();
+        let p1 = check_p1_with(&waypoints, &splines, 0.1, 0.2, &sep);
+        let t_shared = t.elapsed();
+        // The two stand-alone checks, each computing its own.
+        let t = Instant::now();
+        let close2 = close_pairs(&splines, 0.4);
+        let t_close = t.elapsed();
+        let t = Instant::now();
+        let p1b = check_p1(&waypoints, &splines, 0.1, 0.2);
+        let t_p1 = t.elapsed();
+        let t = Instant::now();
+        let s2 = Separation::new(&splines, 0.0, p1_radius(0.1, 0.2));
+        let t_sep2 = t.elapsed();
+        let t = Instant::now();
+        let s04 = Separation::new(&splines, 0.4, 0.4);
+        let t_sep04 = t.elapsed();
+        eprintln!(
+            "  Separation::new: within 2 {t_sep2:?} min {:?}, within 0.4 {t_sep04:?} min {:?}",
+            s2.min(),
+            s04.min()
+        );
+        assert_eq!(close, close2);
+        assert_eq!(p1, p1b);
+        let steps: usize = problems.iter().map(|p| p.waypoints.len() - 1).sum();
+        eprintln!(
+            "rep {rep}: n {n} r {radius} steps {steps}: level2 {t_l2:?} solves {t_solve:?} separation shared {t_shared:?} (alone: close_pairs {t_close:?} ({} close), check_p1 {t_p1:?}; P1 holds {})",
+            close.len(),
+            p1.holds()
+        );
+    }
+}
