@@ -17,7 +17,12 @@
 //!   can always wait at its start until the way is clear. A heuristic: the
 //!   total may exceed the minimum. Levels that satisfy Assumption 3.1 and lie
 //!   beyond every held path's reach keep their constructive paths without
-//!   reservations, so huge, mostly feasible fleets stay cheap.
+//!   reservations, so huge, mostly feasible fleets stay cheap. Cost: a BFS
+//!   is O(rows × ⌈width/64⌉ × steps) word operations for a vehicle's box of
+//!   (|x| + 1) × (|y| + 1) cells — the reservations are bitsets per closed
+//!   quadrant, so one word holds 64 cells of a box row — instead of one
+//!   lookup per cell and step (same paths: the cell-by-cell planner is
+//!   kept as the test oracle `hold_reference.rs`).
 //!
 //! [`holds_lower_bound`] (four docks per step) bounds any plan's total from
 //! below; a heuristic result that meets it is optimal. Measured: on 62
