@@ -9,8 +9,9 @@
 //! vehicles at four per step takes ≥ 250 steps, so long held paths are
 //! inherent, not an artefact of the generator.
 //!
-//! Where the 1,000 fleet's time goes (see README, Level 1): the per-vehicle
-//! solves, then Level 2; the pairwise separation is pruned by boxes.
+//! Where the 1,000 fleet's time goes (see README, Level 1, and
+//! `examples/fleet_phases.rs`): almost all in the per-vehicle solves; Level
+//! 2 and the pairwise separation are a few percent each.
 //!
 //!     cargo bench -p mavdock --bench level1
 
