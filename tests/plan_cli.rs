@@ -309,7 +309,8 @@ fn closed_stdout_ends_quietly_without_panic() {
 /// the limits raised the same plan is within them.
 #[test]
 fn a_plan_beyond_the_vehicle_limits_is_exit_4_naming_vehicle_demand_and_limit() {
-    let p = tmp("fast.toml");
+    let dir = TempDir::new("limits");
+    let p = dir.join("fast.toml");
     std::fs::write(&p, "[grid]\nstep_s = 2.0\n").unwrap();
     let (code, stdout, stderr) = mavdock(&["plan", "--scenario", p.to_str().unwrap()]);
     assert_eq!(code, 4, "{stdout}{stderr}");

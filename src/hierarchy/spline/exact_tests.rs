@@ -376,13 +376,14 @@ fn random_paths_match_the_independent_optimum() {
     random_cases(0..60, solve_with);
 }
 
-/// KNOWN GAP of the fallback (reported): clarabel alone, on cases 12, 22,
-/// 31 and 50 of the same sequence (a rest next to the start, a velocity
-/// released at the edge of a rest), stalls 1.2e-5 to 1.6e-2 above the
-/// optimum the default path certifies. Run with `--ignored` (it fails).
+/// Clarabel alone, on the cases of the same sequence where its refinement
+/// used to stall above the optimum the default path certifies: 12 rests
+/// across an integer knot next to the start (it stopped on a numerical
+/// failure 1.2e-5 above), 22 rests through a whole interval (a corner of
+/// F's domain where the rounds settled 1.5e-2 above), 31 and 50 release a
+/// velocity at the edge of a rest.
 #[test]
-#[ignore]
-fn random_paths_known_gap() {
+fn clarabel_alone_reaches_the_optimum_where_it_used_to_stall() {
     for case in [12, 22, 31, 50] {
         random_cases(case..case + 1, solve_conic);
     }
