@@ -10,8 +10,9 @@
 //! inherent, not an artefact of the generator.
 //!
 //! Where the 1,000 fleet's time goes (see README, Level 1, and
-//! `examples/fleet_phases.rs`): almost all in the per-vehicle solves; Level
-//! 2 and the pairwise separation are a few percent each.
+//! `examples/fleet_phases.rs`, idle machine): Level 2 about 30 ms, the
+//! per-vehicle solves about 115 ms and the shared separation (close pairs
+//! and P1) about 100-140 ms: separation is now as large as the solves.
 //!
 //!     cargo bench -p mavdock --bench level1
 
