@@ -111,14 +111,7 @@ fn fleet_end_to_end(c: &mut Criterion) {
             let problems: Vec<Problem> = plan
                 .paths
                 .iter()
-                .map(|p| {
-                    let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
-                    Problem {
-                        p0: w[0],
-                        v0: [0.0, 0.0],
-                        waypoints: w,
-                    }
-                })
+                .map(|p| Problem::at_rest(p.cells().map(|c| c.centre()).collect()))
                 .collect();
             solve_fleet(&problems, &params(), 0.2).unwrap()
         };

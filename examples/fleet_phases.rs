@@ -47,14 +47,7 @@ fn main() {
         let problems: Vec<Problem> = plan
             .paths
             .iter()
-            .map(|p| {
-                let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
-                Problem {
-                    p0: w[0],
-                    v0: [0.0, 0.0],
-                    waypoints: w,
-                }
-            })
+            .map(|p| Problem::at_rest(p.cells().map(|c| c.centre()).collect()))
             .collect();
         let t = Instant::now();
         let sols: Vec<_> = problems

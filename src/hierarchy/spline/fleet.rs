@@ -167,11 +167,7 @@ mod tests {
     use crate::hierarchy::spline::{EndCondition, solve};
 
     fn at_centre(w: Vec<[f64; 2]>) -> Problem {
-        Problem {
-            p0: w[0],
-            v0: [0.0, 0.0],
-            waypoints: w,
-        }
+        Problem::at_rest(w)
     }
 
     /// A valid discrete plan (distinct cells at every step) with a corner

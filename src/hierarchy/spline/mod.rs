@@ -326,6 +326,18 @@ pub struct Problem {
     pub v0: [f64; 2],
 }
 
+impl Problem {
+    /// A vehicle at rest on its first waypoint (the benches' and tests'
+    /// fleets, which have no measured state).
+    pub fn at_rest(waypoints: Vec<[f64; 2]>) -> Problem {
+        Problem {
+            p0: waypoints[0],
+            v0: [0.0, 0.0],
+            waypoints,
+        }
+    }
+}
+
 /// A solved vehicle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Solution {
