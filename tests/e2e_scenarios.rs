@@ -1,7 +1,8 @@
 //! End to end beyond the default fleet: a vehicle that goes silent
-//! mid-flight, a blocked scenario flown with holds, and the dense feasible
-//! scenario. The SITL and the bridge over loopback UDP at a speed-up;
-//! assertions from the SITL's ground truth.
+//! mid-flight, a vehicle too weak for its plan held past ε, a sluggish one
+//! kept on schedule by speed corrections, a blocked scenario flown with
+//! holds, and the dense feasible scenario. The SITL and the bridge over
+//! loopback UDP at a speed-up; assertions from the SITL's ground truth.
 
 mod e2e_common;
 
@@ -138,4 +139,48 @@ fn a_sluggish_autopilot_gets_speed_corrections_and_still_docks_on_plan() {
     assert!(v16["max_tracking_error_cells"].as_f64().unwrap() < cfg.safety.epsilon_cells);
     e2e_common::assert_docked_on_plan(&cfg, &d);
     assert_eq!(d.outcome.code, 0, "{table}");
+}
+
+#[test]
+fn a_vehicle_past_epsilon_is_held_with_its_dependents_and_nobody_collides() {
+    let cfg = Config::load(None, None).unwrap();
+    // Vehicle 16 is weaker than `[limits]` says: 1 m/s² where its plan asks
+    // up to 3.75. It cannot keep to its spline, passes ε, and must be held
+    // (BRAKE) before it can break the guarantee; the run ends blocked.
+    let mut weak = mavdock::bridge::demo::sitl_config(&cfg, &opts()).limits;
+    weak.max_accel_mps2 = 1.0;
+    let d = fly(
+        &cfg,
+        DemoOptions {
+            vehicle_limits: vec![(16, weak)],
+            ..opts()
+        },
+    );
+    let flight = d.outcome.flight.as_ref().expect("flown");
+    let table = d.outcome.report.table();
+    let v16 = flight.vehicles.iter().find(|v| v.sysid == 16).unwrap();
+    assert_eq!(v16.status, Status::Held, "{table}");
+    assert!(
+        v16.events.iter().any(|e| e.contains("tracking error")),
+        "held for {:?}",
+        v16.events
+    );
+    assert_eq!(d.outcome.code, 3, "exit code says held:\n{table}");
+    // Anyone else held was held for a vehicle it passes near; everyone
+    // docked is on plan by ground truth; nobody came closer than ρ.
+    for v in flight.vehicles.iter().filter(|v| v.sysid != 16) {
+        match v.status {
+            Status::Held => assert!(
+                v.events.iter().any(|e| e.contains("passes near vehicle")),
+                "vehicle {} held for {:?}",
+                v.sysid,
+                v.events
+            ),
+            Status::Docked => e2e_common::assert_path_on_plan(&cfg, &d, v.sysid),
+            s => panic!("vehicle {} ended {s:?}:\n{table}", v.sysid),
+        }
+    }
+    let min_m = e2e_common::true_min_separation_m(&cfg, &d);
+    let rho_m = cfg.safety.rho_cells * cfg.grid.cell_m;
+    assert!(min_m > rho_m, "true min separation {min_m} m <= {rho_m} m");
 }
