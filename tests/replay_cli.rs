@@ -101,7 +101,13 @@ fn to_resends_every_frame_byte_for_byte_in_order_with_scaled_timing() {
     let mut first = None;
     let mut buf = [0u8; 600];
     while got.len() < frames.len() {
-        let n = sock.recv(&mut buf).expect("a frame within 10 s");
+        // A socket with SO_RCVTIMEO returns EINTR, never restarted, after
+        // the process is stopped and resumed (signal(7)), as on a shared
+        // CI machine: try again.
+        let n = match sock.recv(&mut buf) {
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            r => r.expect("a frame within 10 s"),
+        };
         first.get_or_insert_with(Instant::now);
         got.push(buf[..n].to_vec());
     }
