@@ -2,7 +2,7 @@
 //! over loopback UDP: 100-item missions to 1 and to 20 vehicles through one
 //! `udpin` socket at 0 %, 10 % and 30 % packet loss each way, each verified
 //! by download; and a vehicle that stops answering mid-upload gives a clear
-//! timeout error.
+//! timeout error; a vehicle-side abort whose cancel is lost is retried.
 
 use std::time::Duration;
 
@@ -262,12 +262,13 @@ async fn commands_fly_the_uploaded_mission() {
     fleet.shutdown().await.expect("sitl shutdown");
 }
 
-/// A UDP relay between the hub and one SITL vehicle that drops the
-/// vehicle's first MISSION_ACK (the final ACK of the first upload) and
-/// forwards everything else both ways; returns its hub-side address and a
-/// count of the MISSION_ACK results it passed on, by result.
-async fn relay_losing_the_first_mission_ack(
+/// A UDP relay between the hub and one SITL vehicle: forwards everything
+/// from the hub, and from the vehicle whatever `drop` does not claim (it
+/// sees each decoded message). Returns its hub-side address and the
+/// MISSION_ACK results it passed on, in order.
+async fn relay(
     vehicle: std::net::SocketAddr,
+    mut drop: impl FnMut(&mavdock::link::Msg) -> bool + Send + 'static,
 ) -> (
     std::net::SocketAddr,
     std::sync::Arc<std::sync::Mutex<Vec<u32>>>,
@@ -280,7 +281,7 @@ async fn relay_losing_the_first_mission_ack(
     let passed = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
     let acks = passed.clone();
     tokio::spawn(async move {
-        let (mut hub, mut dropped) = (None, false);
+        let mut hub = None;
         let (mut a, mut b) = ([0u8; 2048], [0u8; 2048]);
         loop {
             tokio::select! {
@@ -290,19 +291,17 @@ async fn relay_losing_the_first_mission_ack(
                 }
                 Ok((n, _)) = vehicle_side.recv_from(&mut b) => {
                     let mut slot = RawSlot::default();
-                    let ack = match check_frame_into(&b[..n], &mut slot) {
-                        SlotCheck::Valid(_) => match slot.decode() {
-                            Ok(mavdock::link::Msg::MISSION_ACK(d)) => Some(d.mavtype as u32),
-                            _ => None,
-                        },
+                    let msg = match check_frame_into(&b[..n], &mut slot) {
+                        SlotCheck::Valid(_) => slot.decode().ok(),
                         _ => None,
                     };
-                    if let Some(result) = ack {
-                        if !dropped {
-                            dropped = true;
+                    if let Some(m) = &msg {
+                        if drop(m) {
                             continue;
                         }
-                        acks.lock().unwrap().push(result);
+                        if let mavdock::link::Msg::MISSION_ACK(d) = m {
+                            acks.lock().unwrap().push(d.mavtype as u32);
+                        }
                     }
                     if let Some(h) = hub {
                         let _ = hub_side.send_to(&b[..n], h).await;
@@ -312,6 +311,25 @@ async fn relay_losing_the_first_mission_ack(
         }
     });
     (addr, passed)
+}
+
+/// A relay that drops the vehicle's first MISSION_ACK (the final ACK of
+/// the first upload).
+async fn relay_losing_the_first_mission_ack(
+    vehicle: std::net::SocketAddr,
+) -> (
+    std::net::SocketAddr,
+    std::sync::Arc<std::sync::Mutex<Vec<u32>>>,
+) {
+    let mut dropped = false;
+    relay(vehicle, move |m| {
+        if matches!(m, mavdock::link::Msg::MISSION_ACK(_)) && !dropped {
+            dropped = true;
+            return true;
+        }
+        false
+    })
+    .await
 }
 
 /// The final MISSION_ACK of an upload is lost, the vehicle holds the whole
@@ -382,5 +400,82 @@ async fn a_lost_final_ack_is_confirmed_by_download() {
     for (a, b) in m.items.iter().zip(&back.items) {
         assert!(a.same_on_vehicle(b), "{a:?} vs {b:?}");
     }
+    fleet.shutdown().await.expect("sitl shutdown");
+}
+
+/// The vehicle gives up on an upload half way (its 8 s without progress)
+/// and its OPERATION_CANCELLED is lost: our next re-sent item is answered
+/// MAV_MISSION_ERROR, ArduPilot's answer while not receiving. That is the
+/// vehicle's abort, not a refusal: the hub starts a fresh attempt and the
+/// mission lands. (Seen in CI at 30 % loss on a loaded machine.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_vehicle_side_abort_whose_cancel_is_lost_is_retried() {
+    use mavdock::link::Msg;
+    let mut cfg = FleetConfig::grid(1, 5.0);
+    cfg.speedup = 20.0;
+    cfg.telemetry_hz = 1.0;
+    cfg.physics_hz = 10.0;
+    let origin = cfg.origin;
+    let fleet = Fleet::start(cfg).await.expect("sitl");
+    // From the vehicle's request for item 10 on, drop its mission traffic
+    // (requests, INVALID_SEQUENCE answers) until its cancel has been
+    // dropped too; then pass everything.
+    let (mut blackout, mut over) = (false, false);
+    let (addr, passed) = relay(fleet.vehicles()[0].addr, move |m| {
+        if over {
+            return false;
+        }
+        match m {
+            Msg::MISSION_REQUEST_INT(r) if r.seq == 10 => blackout = true,
+            Msg::MISSION_ACK(a)
+                if blackout
+                    && a.mavtype
+                        == mavlink::dialects::ardupilotmega::MavMissionResult::MAV_MISSION_OPERATION_CANCELLED =>
+            {
+                over = true;
+                return true;
+            }
+            _ => {}
+        }
+        blackout && matches!(m, Msg::MISSION_REQUEST_INT(_) | Msg::MISSION_ACK(_))
+    })
+    .await;
+    let hub = Hub::open(LinkSettings {
+        endpoints: vec![format!("udpout:{addr}")],
+        // Item re-sends for 2 s of wall time: well past the vehicle's abort
+        // (8 s of simulated time, 0.4 s here).
+        ..settings(MissionTransferSettings {
+            ack_timeout_s: 0.2,
+            item_timeout_s: 0.05,
+            retries: 40,
+            upload_attempts: 2,
+        })
+    })
+    .await
+    .expect("hub");
+    hub.wait_for_vehicle(1, Duration::from_secs(10))
+        .await
+        .expect("vehicle 1");
+    let m = mission(origin.lat_deg, origin.lon_deg);
+    let report = hub
+        .upload(1, &m, UploadOptions::default(), None)
+        .await
+        .expect("a second attempt after the vehicle's abort");
+    assert_eq!(
+        (report.items, report.attempts),
+        (ITEMS + 1, 2),
+        "{report:?}"
+    );
+    // The abort really was answered with MAV_MISSION_ERROR (result 1).
+    assert!(
+        passed.lock().unwrap().contains(&1),
+        "{:?}",
+        passed.lock().unwrap()
+    );
+    let back = hub
+        .download(1, Duration::from_secs(5), None)
+        .await
+        .expect("download");
+    assert_eq!(back.items.len(), ITEMS);
     fleet.shutdown().await.expect("sitl shutdown");
 }

@@ -507,8 +507,16 @@ impl Hub {
                         _ => return Err(e),
                     }
                 }
+                // The vehicle gave up on the transfer (its own timeout):
+                // OPERATION_CANCELLED, or — that ACK lost — MAV_MISSION_ERROR,
+                // ArduPilot's answer to an item once it is no longer
+                // receiving. A fresh attempt starts over; a vehicle that
+                // really fails with ERROR fails every attempt.
                 Err(MissionError::Rejected {
-                    nack: MissionNack::OperationCancelled | MissionNack::InvalidSequence,
+                    nack:
+                        MissionNack::OperationCancelled
+                        | MissionNack::InvalidSequence
+                        | MissionNack::Error,
                     ..
                 }) if !last => continue,
                 // Silent on the mission but still sending telemetry: the
