@@ -20,9 +20,6 @@ fn default_fleet_docks_on_plan_by_ground_truth() {
 }
 
 #[test]
-#[ignore = "marginal (issue 6): max error 0.086-0.093 cells against eps 0.1 (GPS error \
-            alone takes up to 0.05); passed 5 of 5 under load, then failed once in a clean CI \
-            run (vehicle 14 one cell late at step 2). Run with --ignored"]
 fn wind_and_gps_noise_within_epsilon_still_dock_on_plan() {
     let cfg = Config::load(None, None).unwrap();
     let d = fly(

@@ -2,7 +2,8 @@
 //! its time_boot_ms minus its start), measures the tracking error against
 //! its spline at the same time, checks P0 live (the planned cell at each
 //! step, separation > ρ between the latest positions), sends speed
-//! corrections when the error approaches ε, and holds (BRAKE) a vehicle
+//! corrections once the error passes 0.45ε (re-sent as each mission leg
+//! begins, whose own speed item would end them), and holds (BRAKE) a vehicle
 //! whose error exceeds ε or whose link is lost, together with the vehicles
 //! whose remaining plan passes near it. At the end the full P0 checker
 //! ([`crate::hierarchy::flight::p0`]) gives the verdict on the recorded tracks.
@@ -26,6 +27,12 @@ use crate::link::{Hub, Inbound, Msg};
 
 use super::run::{Start, in_terminal};
 use super::sync::UtcFix;
+
+/// Fraction of the hold error at which speed corrections start. Above the
+/// default fleet's calm-air error (about 0.3ε, the velocity loop's lag), so
+/// they answer disturbances, and low enough that wind and GPS noise leave
+/// room to act before ε (at 0.6ε, 3 m/s wind reached 0.086–0.103 cells).
+const CORRECT_FROM: f64 = 0.45;
 
 /// Per vehicle, its telemetry clock against the hub's: the first and the
 /// latest (hub time s, time_boot_ms) pair; and its latest SYSTEM_TIME with
@@ -183,6 +190,8 @@ struct Watch<'a> {
     /// The corrected speed last sent, m/s, while one is in force (the
     /// mission's own speeds resume at its next DO_CHANGE_SPEED).
     correcting_mps: Option<f64>,
+    /// The mission item the vehicle last reported as current.
+    mission_seq: Option<u16>,
     next_step: u32,
     events: Vec<String>,
 }
@@ -258,6 +267,7 @@ pub async fn monitor(
             corrections: 0,
             last_correction_t: f64::NEG_INFINITY,
             correcting_mps: None,
+            mission_seq: None,
             next_step: 1,
             events: Vec::new(),
         })
@@ -291,7 +301,25 @@ pub async fn monitor(
         tokio::select! {
             r = inbound.recv() => match r {
                 Ok(ib) => {
-                    if let Msg::GLOBAL_POSITION_INT(d) = &ib.msg
+                    if let Msg::MISSION_CURRENT(d) = &ib.msg
+                        && let Some(&i) = u8::try_from(ib.header.system_id).ok().and_then(|s| index.get(&s))
+                    {
+                        // A new leg has begun, and with it the mission's own
+                        // speed item for it, which ends any correction: one
+                        // in force is re-sent at once, so that it holds for
+                        // the whole leg rather than until the next re-aim.
+                        let v = &mut w[i];
+                        if v.mission_seq.replace(d.seq) != Some(d.seq)
+                            && v.active()
+                            && let Some(mps) = v.correcting_mps
+                        {
+                            let hub = hub.clone();
+                            let sysid = v.sysid;
+                            tokio::spawn(async move {
+                                let _ = hub.command(sysid, change_speed(mps as f32)).await;
+                            });
+                        }
+                    } else if let Msg::GLOBAL_POSITION_INT(d) = &ib.msg
                         && let Some(&i) = u8::try_from(ib.header.system_id).ok().and_then(|s| index.get(&s))
                         && (d.lat != 0 || d.lon != 0)
                     {
@@ -326,7 +354,7 @@ pub async fn monitor(
                         }
                         if err > hold_err && !in_terminal(pos) {
                             to_hold.push((i, format!("tracking error {err:.3} cells > {hold_err} at t = {t:.2} steps")));
-                        } else if (err > 0.6 * hold_err || v.correcting_mps.is_some())
+                        } else if (err > CORRECT_FROM * hold_err || v.correcting_mps.is_some())
                             && t - v.last_correction_t > reaim_steps
                             && t < v.spline.end_time()
                         {
