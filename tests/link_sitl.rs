@@ -313,23 +313,35 @@ async fn relay(
     (addr, passed)
 }
 
-/// A relay that drops the vehicle's first MISSION_ACK (the final ACK of
-/// the first upload).
-async fn relay_losing_the_first_mission_ack(
-    vehicle: std::net::SocketAddr,
+/// One SITL vehicle behind a [`relay`] dropping what `drop` claims, and a
+/// hub talking to it through the relay with `transfer`; returns them with
+/// the test mission and the MISSION_ACK results the relay passed on.
+async fn one_vehicle_behind_a_relay(
+    drop: impl FnMut(&mavdock::link::Msg) -> bool + Send + 'static,
+    transfer: MissionTransferSettings,
 ) -> (
-    std::net::SocketAddr,
+    Fleet,
+    Hub,
+    Mission,
     std::sync::Arc<std::sync::Mutex<Vec<u32>>>,
 ) {
-    let mut dropped = false;
-    relay(vehicle, move |m| {
-        if matches!(m, mavdock::link::Msg::MISSION_ACK(_)) && !dropped {
-            dropped = true;
-            return true;
-        }
-        false
+    let mut cfg = FleetConfig::grid(1, 5.0);
+    cfg.speedup = 20.0;
+    cfg.telemetry_hz = 1.0;
+    cfg.physics_hz = 10.0;
+    let origin = cfg.origin;
+    let fleet = Fleet::start(cfg).await.expect("sitl");
+    let (addr, passed) = relay(fleet.vehicles()[0].addr, drop).await;
+    let hub = Hub::open(LinkSettings {
+        endpoints: vec![format!("udpout:{addr}")],
+        ..settings(transfer)
     })
     .await
+    .expect("hub");
+    hub.wait_for_vehicle(1, Duration::from_secs(10))
+        .await
+        .expect("vehicle 1");
+    (fleet, hub, mission(origin.lat_deg, origin.lon_deg), passed)
 }
 
 /// The final MISSION_ACK of an upload is lost, the vehicle holds the whole
@@ -341,28 +353,23 @@ async fn relay_losing_the_first_mission_ack(
 /// item of which went out.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lost_final_ack_is_confirmed_by_download() {
-    let mut cfg = FleetConfig::grid(1, 5.0);
-    cfg.speedup = 20.0;
-    cfg.telemetry_hz = 1.0;
-    cfg.physics_hz = 10.0;
-    let origin = cfg.origin;
-    let fleet = Fleet::start(cfg).await.expect("sitl");
-    let (relay, passed) = relay_losing_the_first_mission_ack(fleet.vehicles()[0].addr).await;
-    let hub = Hub::open(LinkSettings {
-        endpoints: vec![format!("udpout:{relay}")],
-        ..settings(MissionTransferSettings {
+    // The vehicle's first MISSION_ACK: the final ACK of the first upload.
+    let mut dropped = false;
+    let lose_the_first_ack = move |m: &mavdock::link::Msg| {
+        let first = matches!(m, mavdock::link::Msg::MISSION_ACK(_)) && !dropped;
+        dropped |= first;
+        first
+    };
+    let (fleet, hub, m, passed) = one_vehicle_behind_a_relay(
+        lose_the_first_ack,
+        MissionTransferSettings {
             ack_timeout_s: 0.2,
             item_timeout_s: 0.05,
             retries: 3,
             upload_attempts: 1,
-        })
-    })
-    .await
-    .expect("hub");
-    hub.wait_for_vehicle(1, Duration::from_secs(10))
-        .await
-        .expect("vehicle 1");
-    let m = mission(origin.lat_deg, origin.lon_deg);
+        },
+    )
+    .await;
     for verify in [true, false] {
         passed.lock().unwrap().clear();
         let report = hub
@@ -411,17 +418,11 @@ async fn a_lost_final_ack_is_confirmed_by_download() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_vehicle_side_abort_whose_cancel_is_lost_is_retried() {
     use mavdock::link::Msg;
-    let mut cfg = FleetConfig::grid(1, 5.0);
-    cfg.speedup = 20.0;
-    cfg.telemetry_hz = 1.0;
-    cfg.physics_hz = 10.0;
-    let origin = cfg.origin;
-    let fleet = Fleet::start(cfg).await.expect("sitl");
     // From the vehicle's request for item 10 on, drop its mission traffic
     // (requests, INVALID_SEQUENCE answers) until its cancel has been
     // dropped too; then pass everything.
     let (mut blackout, mut over) = (false, false);
-    let (addr, passed) = relay(fleet.vehicles()[0].addr, move |m| {
+    let abort_unheard = move |m: &Msg| {
         if over {
             return false;
         }
@@ -438,25 +439,19 @@ async fn a_vehicle_side_abort_whose_cancel_is_lost_is_retried() {
             _ => {}
         }
         blackout && matches!(m, Msg::MISSION_REQUEST_INT(_) | Msg::MISSION_ACK(_))
-    })
-    .await;
-    let hub = Hub::open(LinkSettings {
-        endpoints: vec![format!("udpout:{addr}")],
-        // Item re-sends for 2 s of wall time: well past the vehicle's abort
-        // (8 s of simulated time, 0.4 s here).
-        ..settings(MissionTransferSettings {
+    };
+    // Item re-sends for 2 s of wall time: well past the vehicle's abort
+    // (8 s of simulated time, 0.4 s here).
+    let (fleet, hub, m, passed) = one_vehicle_behind_a_relay(
+        abort_unheard,
+        MissionTransferSettings {
             ack_timeout_s: 0.2,
             item_timeout_s: 0.05,
             retries: 40,
             upload_attempts: 2,
-        })
-    })
-    .await
-    .expect("hub");
-    hub.wait_for_vehicle(1, Duration::from_secs(10))
-        .await
-        .expect("vehicle 1");
-    let m = mission(origin.lat_deg, origin.lon_deg);
+        },
+    )
+    .await;
     let report = hub
         .upload(1, &m, UploadOptions::default(), None)
         .await
