@@ -109,12 +109,11 @@ fn the_dense_scenario_docks_on_plan() {
 fn a_sluggish_autopilot_gets_speed_corrections_and_still_docks_on_plan() {
     let cfg = Config::load(None, None).unwrap();
     // Vehicle 16 (six steps from (3, 3)) answers velocity commands with a
-    // 0.45 s lag instead of the fleet's 0.3 s: a disturbance the plan does
-    // not model. Its error passes 0.6 ε, so the monitor corrects its speed
-    // (measured with corrections off: it peaks at 0.096 cells, so near ε;
-    // with a 0.6 s lag it is held even corrected).
+    // 0.6 s lag instead of the fleet's 0.3 s: a disturbance the plan does
+    // not model. Its error passes 0.45 ε, so the monitor corrects its speed
+    // (measured with corrections off: it passes ε, 0.103 cells, and is held).
     let mut sluggish = mavdock::bridge::demo::sitl_config(&cfg, &opts()).limits;
-    sluggish.velocity_tau_s = 0.45;
+    sluggish.velocity_tau_s = 0.6;
     let d = fly(
         &cfg,
         DemoOptions {
