@@ -1001,12 +1001,45 @@ mod tests {
     use crate::hierarchy::separation::check_p1;
     use crate::hierarchy::spline::{Constraints, Method, Params, solve_conic, solve_with};
 
+    /// Solves `problem` both ways; where the fast path certifies, clarabel
+    /// alone must reach its optimum to `tol` relative (never below it, by
+    /// more than rounding), and both results pass the independent P1 checker.
+    /// Returns the two objectives and whether it certified.
+    fn both_ways(label: &str, problem: &Problem, params: &Params, tol: f64) -> (f64, f64, bool) {
+        let w = problem.waypoints.as_slice();
+        let sol = solve_with(0, problem, params, &Constraints::default()).unwrap();
+        let conic = solve_conic(0, problem, params, &Constraints::default()).unwrap();
+        for (how, s) in [("default", &sol), ("clarabel", &conic)] {
+            let report = check_p1(&[w], &[&s.spline], params.epsilon, 0.0);
+            assert!(report.holds(), "{label} {how}: {:?}", report.violations);
+        }
+        let certified = sol.method == Method::Certified;
+        let rel = (conic.objective - sol.objective) / sol.objective;
+        eprintln!(
+            "{label}: {:?} {:.9}, clarabel {:.9} ({} refinements, {:?}), rel {rel:.2e}",
+            sol.method, sol.objective, conic.objective, conic.refinements, conic.refinement_status
+        );
+        if certified {
+            assert!(
+                (-1e-9..=tol).contains(&rel),
+                "{label}: certified {} vs clarabel {} (rel {rel:e})",
+                sol.objective,
+                conic.objective
+            );
+        } else {
+            assert!(sol.objective <= conic.objective * (1.0 + 1e-9), "{label}");
+        }
+        (sol.objective, conic.objective, certified)
+    }
+
     #[test]
-    fn staircases_are_feasible_and_no_worse_than_clarabel() {
+    fn clarabel_alone_reaches_the_certified_optimum_on_staircases() {
         // 2-D paths (both axes move, holds on each axis while the other
-        // moves): the certified result passes the independent P1 checker and
-        // its objective is at most clarabel's (which it must be, being the
-        // optimum; clarabel's refinement can stall above it).
+        // moves): the certified result and clarabel's both pass the P1
+        // checker, and clarabel's refinement reaches the certified optimum
+        // to 1e-6 (it used to stall up to 10 % above it on longer ones).
+        // At τ = 10 the first and third have a knot disc active with both
+        // axes moving: clarabel decides, nothing to compare with.
         let paths: [&[[f64; 2]]; 3] = [
             &[
                 [-3.0, -2.0],
@@ -1034,41 +1067,86 @@ mod tests {
                 [0.0, 0.0],
             ],
         ];
+        let mut certified = 0;
         for (i, w) in paths.iter().enumerate() {
-            let problem = Problem {
-                waypoints: w.to_vec(),
-                p0: w[0],
-                v0: [0.0, 0.0],
-            };
+            let problem = Problem::at_rest(w.to_vec());
             for tau in [10.0, 100.0, 1000.0] {
                 let params = Params {
                     tau,
                     epsilon: 0.1,
                     end: EndCondition::Dock,
                 };
-                let sol = solve_with(i, &problem, &params, &Constraints::default()).unwrap();
-                let conic = solve_conic(i, &problem, &params, &Constraints::default()).unwrap();
-                let report = check_p1(&[w], &[&sol.spline], params.epsilon, 0.0);
-                assert!(
-                    report.holds(),
-                    "path {i} tau {tau}: {:?}",
-                    report.violations
-                );
-                assert!(
-                    sol.objective <= conic.objective * (1.0 + 1e-9),
-                    "path {i} tau {tau}: {:?} {} vs clarabel {}",
-                    sol.method,
-                    sol.objective,
-                    conic.objective
-                );
-                if sol.method == Method::Certified {
-                    eprintln!(
-                        "path {i} tau {tau}: certified {:.9}, clarabel {:.9}",
-                        sol.objective, conic.objective
-                    );
-                }
+                let label = format!("staircase {i} tau {tau}");
+                certified += usize::from(both_ways(&label, &problem, &params, 1e-6).2);
             }
         }
+        assert_eq!(certified, 7, "which staircases certify changed");
+    }
+
+    /// A random monotone cell path to the terminal from a cell up to `r`
+    /// away on each axis: each step moves one axis one cell, or holds.
+    fn random_staircase(rng: &mut rand_chacha::ChaCha8Rng, r: i32) -> Vec<[f64; 2]> {
+        use rand::RngExt;
+        let mut c = [0i32; 2];
+        while c == [0, 0] {
+            c = [rng.random_range(-r..=r), rng.random_range(-r..=r)];
+        }
+        let mut cells = vec![c];
+        while c != [0, 0] {
+            let a = rng.random_range(0..2usize);
+            if rng.random_range(0..5) == 0 {
+                // hold
+            } else if c[a] != 0 {
+                c[a] -= c[a].signum();
+            } else {
+                c[1 - a] -= c[1 - a].signum();
+            }
+            cells.push(c);
+        }
+        cells
+            .iter()
+            .map(|c| [f64::from(c[0]), f64::from(c[1])])
+            .collect()
+    }
+
+    #[test]
+    fn clarabel_alone_reaches_the_certified_optimum_on_random_2d_paths() {
+        // Seeded: 2-D staircases of up to 24 steps with holds, τ from 5 to
+        // 5000, starting at rest. Where the fast path certifies (a knot disc
+        // active with both axes moving, it declines), clarabel alone must
+        // match it to 1e-6.
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut certified = 0;
+        let cases = 24;
+        for case in 0..cases {
+            let w = random_staircase(&mut rng, 8);
+            let params = Params {
+                tau: [5.0, 50.0, 500.0, 5000.0][case % 4],
+                epsilon: rng.random_range(0.0..0.2),
+                end: EndCondition::Dock,
+            };
+            let label = format!(
+                "random 2-D case {case} tau {} ({} steps)",
+                params.tau,
+                w.len() - 1
+            );
+            // Known gaps, left: 6 and 22 (2.3e-6, 2.0e-5 above), where the
+            // interior-point method fails (InsufficientProgress) on the
+            // refined knots of a late round and no fallback knot set
+            // (coarsened, blended) solves either. Held to their present gap
+            // so they cannot get worse unnoticed.
+            let tol = match case {
+                6 => 5e-6,
+                22 => 4e-5,
+                _ => 1e-6,
+            };
+            certified += usize::from(both_ways(&label, &Problem::at_rest(w), &params, tol).2);
+        }
+        assert!(
+            certified >= cases * 2 / 3,
+            "only {certified} of {cases} certified"
+        );
     }
 
     #[test]

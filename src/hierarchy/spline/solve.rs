@@ -30,20 +30,35 @@
 //! once 1.2e-5 and 1.5e-2 above the optimum), each now handled:
 //! - a fixed point at a corner of F's domain, where F is not differentiable
 //!   and touching from above proves nothing: an interval at rest throughout,
-//!   or a rest that ends exactly at an integer knot. Such an interval gets a
-//!   knot at its middle in phase 1, so the next solve can move the rest's
-//!   end into it;
+//!   or a rest that ends exactly at an integer knot. Such an interval gets
+//!   knots at 0.1 and 0.9 of it (a rest ending at a knot: at its middle) in
+//!   phase 1, so the next solve can move the rest's ends into it;
 //! - slow, linear convergence of the window ends (each solve on the old
-//!   knots moves them part of the way): every third round of phase 1 they
-//!   are extrapolated (Aitken's Δ²); a worse round is never kept, as below;
+//!   knots moves them part of the way): every third round they are
+//!   extrapolated (Aitken's Δ²); a worse round is never kept, as below;
 //! - a numerical failure of clarabel on pieces far shorter than a step (a
 //!   window end 1e-3 from an integer knot): the round is retried with such
-//!   ends moved onto the knot.
+//!   ends moved onto the knot, and if that fails too, with the windows
+//!   halfway from the last ones that solved (such a round never counts as
+//!   a stall).
 //!
-//! A round that still fails stops the refinement with the best path so far
-//! (then `refinement_status` says so). The fast path, where it certifies, has
-//! no gap; it is tried first. We stop when a round improves by less than
-//! 1e-8 relative.
+//! In 2-D (an axis resting while the other moves, the staircases) the
+//! refinement was also held back by scale, not by the windows: in absolute
+//! cells the objective carries τΣ|ξ_k|² as a constant (1e7 on a 100-step
+//! path), clarabel's relative gap is measured against it, and refined
+//! rounds stopped early or failed, leaving paths up to 10 % above the
+//! optimum. The program is now solved for the deviation from the waypoints'
+//! piecewise-linear interpolation (`Builder::off`).
+//!
+//! Measured (fast.rs's tests `clarabel_alone_reaches_the_certified_optimum_*`):
+//! on the 7 staircases that certify and 17 of the 19 seeded random 2-D paths
+//! that do (τ 5 to 5000) this reaches the certified optimum to 1e-6 relative
+//! (mostly 1e-9; before, up to 2.9e-5 on the staircases); on two, a
+//! late round fails numerically on every fallback knot set and it stops
+//! 2.3e-6 and 2.0e-5 above. A round that still fails stops the refinement
+//! with the best path so far (then `refinement_status` says so). The fast
+//! path, where it certifies, has no gap; it is tried first. We stop when a
+//! round improves by less than 1e-8 relative.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -193,6 +208,7 @@ fn solve_inner(
     let mut refinement_status = None;
     let mut history: Vec<Windows> = Vec::new();
     for pin in [false, true] {
+        history.clear();
         for round in 0..MAX_ROUNDS {
             let next = setup.rest_windows(&current.spline, pin);
             let moved = window_change(&next, &windows);
@@ -202,15 +218,16 @@ fn solve_inner(
             }
             // The window ends converge linearly to the optimum's (each
             // solve on the old knots moves them part of the way): every
-            // third round of phase 1, extrapolate them (Aitken's Δ²).
+            // third round of either phase, extrapolate them (Aitken's Δ²).
             history.push(next.clone());
-            let next = if !pin && history.len() == 3 {
+            let next = if history.len() == 3 {
                 let h = std::mem::take(&mut history);
                 extrapolate(&h[0], &h[1], &h[2])
             } else {
                 next
             };
-            windows = next;
+            let prev = std::mem::replace(&mut windows, next);
+            let mut rescued = false;
             let mut r = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds);
             if r.is_err() {
                 // Pieces far shorter than a step (a window end next to an
@@ -221,6 +238,19 @@ fn solve_inner(
                     r = setup.solve_on(&extra_knots, &coarse, pin, cuts, bounds);
                     if r.is_ok() {
                         windows = coarse;
+                    }
+                }
+            }
+            if r.is_err() {
+                // Still failing (cones at their apex the interior-point
+                // method cannot settle on these knots): halfway from the
+                // last knots that solved, which are usually fine.
+                let blend = coarsen(&blend(&prev, &windows));
+                if blend != windows {
+                    rescued = true;
+                    r = setup.solve_on(&extra_knots, &blend, pin, cuts, bounds);
+                    if r.is_ok() {
+                        windows = blend;
                     }
                 }
             }
@@ -241,7 +271,8 @@ fn solve_inner(
             // Phase 1 may need a round or two before a touching point opens
             // into a rest; the polish is kept only while it improves.
             let stalled = improvement <= REL_IMPROVEMENT_STOP * best.objective.max(1e-12);
-            if stalled && (pin || round >= 2) {
+            // A round on blended knots is a detour, not a verdict.
+            if stalled && (pin || round >= 2) && !rescued {
                 break;
             }
         }
@@ -285,6 +316,19 @@ fn extrapolate(
                     Some((s.min(e), s.max(e)))
                 }
                 _ => w2[k][a],
+            })
+        })
+        .collect()
+}
+
+/// Halfway from the windows `a` to `b` where both have one, else `b`'s.
+fn blend(a: &[[Option<(f64, f64)>; 2]], b: &[[Option<(f64, f64)>; 2]]) -> Windows {
+    a.iter()
+        .zip(b)
+        .map(|(wa, wb)| {
+            std::array::from_fn(|i| match (wa[i], wb[i]) {
+                (Some(x), Some(y)) => Some((0.5 * (x.0 + y.0), 0.5 * (x.1 + y.1))),
+                _ => wb[i],
             })
         })
         .collect()
@@ -448,10 +492,12 @@ impl<'a> Setup<'a> {
                     if scale <= 1e-9 {
                         // At rest all through the interval: a corner of F's
                         // domain, where a fixed point of the rounds need not
-                        // be optimal. A knot at the middle lets the next
-                        // solve start (or end) moving inside the interval.
+                        // be optimal. Knots near both ends let the next
+                        // solve carry a rest's start (end) into the
+                        // interval, where the optimum usually has it (a
+                        // middle knot alone left 2-D staircases 2e-5 above).
                         if !genuine_only && delta <= 1e-9 {
-                            *slot = Some((k as f64 + 0.5, k as f64 + 0.5));
+                            *slot = Some((k as f64 + 0.1, k as f64 + 0.9));
                         }
                         continue;
                     }
@@ -560,6 +606,37 @@ impl<'a> Setup<'a> {
         let n = 4 * (m + 1) + 2 * m;
 
         let mut b = Builder::new(n);
+        // Solve for the deviation from the waypoints' piecewise-linear
+        // interpolation (positions) and its slopes (velocities): in absolute
+        // cells the objective carries τΣ|ξ_k|² (1e7 on a 100-step path) as a
+        // constant, the relative gap tolerance is measured against it, and
+        // clarabel stopped early or failed (InsufficientProgress) with the
+        // path 10 % above its optimum.
+        let w = &self.problem.waypoints;
+        let slope = |k: usize, a: usize| w[k + 1][a] - w[k][a];
+        for (j, &t) in knots.iter().enumerate() {
+            let k = (t.floor() as usize).min(p - 1);
+            let at_knot = t == k as f64 || t == (k + 1) as f64;
+            for a in 0..2 {
+                b.off[xi(j, a)] = w[k][a] + (t - k as f64) * slope(k, a);
+                b.off[vi(j, a)] = if !at_knot {
+                    slope(k, a)
+                } else {
+                    let kk = t as usize;
+                    let left = if kk > 0 {
+                        slope(kk - 1, a)
+                    } else {
+                        slope(0, a)
+                    };
+                    let right = if kk < p {
+                        slope(kk, a)
+                    } else {
+                        slope(p - 1, a)
+                    };
+                    0.5 * (left + right)
+                };
+            }
+        }
         let tau = self.params.tau;
         // Energy: per piece and axis, two squared linear forms.
         for j in 0..m {
@@ -802,6 +879,8 @@ struct Builder {
     zero: Vec<Row>,
     nonneg: Vec<Row>,
     soc: Vec<[Row; 3]>,
+    /// The program is solved for x − off (see `solve_on`).
+    off: Vec<f64>,
 }
 
 impl Builder {
@@ -815,6 +894,7 @@ impl Builder {
             zero: Vec::new(),
             nonneg: Vec::new(),
             soc: Vec::new(),
+            off: vec![0.0; n],
         }
     }
 
@@ -850,8 +930,20 @@ impl Builder {
         self.soc.push(rows.clone());
     }
 
-    fn solve(self, vehicle: usize) -> Result<Vec<f64>, SplineError> {
+    fn solve(mut self, vehicle: usize) -> Result<Vec<f64>, SplineError> {
         let n = self.n;
+        // x = x̃ + off: ½x̃ᵀPx̃ + (q + P·off)ᵀx̃ + const, and b − A·off.
+        let off = std::mem::take(&mut self.off);
+        for ((&i, &j), &v) in self.p_i.iter().zip(&self.p_j).zip(&self.p_v) {
+            self.q[i] += v * off[j];
+            if i != j {
+                self.q[j] += v * off[i];
+            }
+        }
+        let shift = |r: &mut Row| r.1 -= r.0.iter().map(|&(j, a)| a * off[j]).sum::<f64>();
+        self.zero.iter_mut().for_each(shift);
+        self.nonneg.iter_mut().for_each(shift);
+        self.soc.iter_mut().flatten().for_each(shift);
         let p = CscMatrix::new_from_triplets(n, n, self.p_i, self.p_j, self.p_v);
         let mut ai = Vec::new();
         let mut aj = Vec::new();
@@ -911,7 +1003,13 @@ impl Builder {
             })?;
         solver.solve();
         match solver.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver
+                .solution
+                .x
+                .iter()
+                .zip(&off)
+                .map(|(x, o)| x + o)
+                .collect()),
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                 Err(SplineError::Infeasible {
                     vehicle,
