@@ -1131,17 +1131,7 @@ mod tests {
                 params.tau,
                 w.len() - 1
             );
-            // Known gaps, left: 6 and 22 (2.3e-6, 2.0e-5 above), where the
-            // interior-point method fails (InsufficientProgress) on the
-            // refined knots of a late round and no fallback knot set
-            // (coarsened, blended) solves either. Held to their present gap
-            // so they cannot get worse unnoticed.
-            let tol = match case {
-                6 => 5e-6,
-                22 => 4e-5,
-                _ => 1e-6,
-            };
-            certified += usize::from(both_ways(&label, &Problem::at_rest(w), &params, tol).2);
+            certified += usize::from(both_ways(&label, &Problem::at_rest(w), &params, 1e-6).2);
         }
         assert!(
             certified >= cases * 2 / 3,

@@ -39,8 +39,9 @@
 //! - a numerical failure of clarabel on pieces far shorter than a step (a
 //!   window end 1e-3 from an integer knot): the round is retried with such
 //!   ends moved onto the knot, and if that fails too, with the windows
-//!   halfway from the last ones that solved (such a round never counts as
-//!   a stall).
+//!   halfway from the last ones that solved; if nothing solves, clarabel's
+//!   last iterate on the new knots (never kept, never returned) guides the
+//!   next round's windows. Such rounds never count as a stall.
 //!
 //! In 2-D (an axis resting while the other moves, the staircases) the
 //! refinement was also held back by scale, not by the windows: in absolute
@@ -51,14 +52,15 @@
 //! piecewise-linear interpolation (`Builder::off`).
 //!
 //! Measured (fast.rs's tests `clarabel_alone_reaches_the_certified_optimum_*`):
-//! on the 7 staircases that certify and 17 of the 19 seeded random 2-D paths
-//! that do (τ 5 to 5000) this reaches the certified optimum to 1e-6 relative
-//! (mostly 1e-9; before, up to 2.9e-5 on the staircases); on two, a
-//! late round fails numerically on every fallback knot set and it stops
-//! 2.3e-6 and 2.0e-5 above. A round that still fails stops the refinement
-//! with the best path so far (then `refinement_status` says so). The fast
-//! path, where it certifies, has no gap; it is tried first. We stop when a
-//! round improves by less than 1e-8 relative.
+//! on the 7 staircases that certify and the 19 seeded random 2-D paths that
+//! do (τ 5 to 5000) this reaches the certified optimum to 1e-6 relative
+//! (1e-8 but one at 7e-8; before, up to 2.9e-5 on the staircases, 1e-6 to
+//! 2e-5 on the random paths, 10 % on the bench's 100-step path). It is a
+//! measurement, not a certificate: a round that fails even with the
+//! fallbacks, or an Infeasible/Solver error inside the rounds, stops the
+//! refinement with the best path so far (then `refinement_status` says
+//! so). The fast path, where it certifies, has no gap; it is tried first.
+//! We stop when a round improves by less than 1e-8 relative.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -200,7 +202,7 @@ fn solve_inner(
     // (velocity 0, position constant), which removes the cones at their apex
     // where the interior-point method is slow to converge.
     let mut windows: Vec<[Option<(f64, f64)>; 2]> = vec![[None, None]; p];
-    let first = setup.solve_on(&extra_knots, &windows, false, cuts, bounds)?;
+    let first = setup.solve_on(&extra_knots, &windows, false, cuts, bounds, false)?;
     let objective_one_cubic = first.objective;
     let mut current = first;
     let mut best = current.clone();
@@ -228,14 +230,14 @@ fn solve_inner(
             };
             let prev = std::mem::replace(&mut windows, next);
             let mut rescued = false;
-            let mut r = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds);
+            let mut r = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds, false);
             if r.is_err() {
                 // Pieces far shorter than a step (a window end next to an
                 // integer knot, a touching point) make the program badly
                 // conditioned: retry with those ends on the knot.
                 let coarse = coarsen(&windows);
                 if coarse != windows {
-                    r = setup.solve_on(&extra_knots, &coarse, pin, cuts, bounds);
+                    r = setup.solve_on(&extra_knots, &coarse, pin, cuts, bounds, false);
                     if r.is_ok() {
                         windows = coarse;
                     }
@@ -248,11 +250,22 @@ fn solve_inner(
                 let blend = coarsen(&blend(&prev, &windows));
                 if blend != windows {
                     rescued = true;
-                    r = setup.solve_on(&extra_knots, &blend, pin, cuts, bounds);
+                    r = setup.solve_on(&extra_knots, &blend, pin, cuts, bounds, false);
                     if r.is_ok() {
                         windows = blend;
                     }
                 }
+            }
+            // Nothing solved: clarabel's last iterate on the new knots, not
+            // accurate enough to keep (nor to return), still says well
+            // where the windows go next; it guides one more round.
+            let mut guide = false;
+            if r.is_err()
+                && let Ok(sol) = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds, true)
+            {
+                guide = true;
+                rescued = true;
+                r = Ok(sol);
             }
             match r {
                 Ok(sol) => current = sol,
@@ -265,7 +278,7 @@ fn solve_inner(
             }
             refinements += 1;
             let improvement = best.objective - current.objective;
-            if improvement > 0.0 {
+            if improvement > 0.0 && !guide {
                 best = current.clone();
             }
             // Phase 1 may need a round or two before a touching point opens
@@ -557,6 +570,7 @@ impl<'a> Setup<'a> {
         pin: bool,
         cuts: &[Cut],
         bounds: &[KnotBound],
+        rough: bool,
     ) -> Result<Solution, SplineError> {
         let p = self.p;
         let mut knots: Vec<f64> = Vec::with_capacity(p + 1 + extra.len() + 4 * p);
@@ -800,6 +814,7 @@ impl<'a> Setup<'a> {
             b.nonneg(&[(xi(j, kb.axis), -1.0)], kb.bound);
         }
 
+        b.rough = rough;
         let x = b.solve(self.vehicle)?;
         // Read the path back; clip the solver's last-digit cone violations of
         // the knot velocities (|error| ~ 1e-9) so the exact check holds.
@@ -881,6 +896,8 @@ struct Builder {
     soc: Vec<[Row; 3]>,
     /// The program is solved for x − off (see `solve_on`).
     off: Vec<f64>,
+    /// Also return the last iterate of a solve that stopped short.
+    rough: bool,
 }
 
 impl Builder {
@@ -895,6 +912,7 @@ impl Builder {
             nonneg: Vec::new(),
             soc: Vec::new(),
             off: vec![0.0; n],
+            rough: false,
         }
     }
 
@@ -1002,7 +1020,20 @@ impl Builder {
                 }
             })?;
         solver.solve();
+        let stopped_short = matches!(
+            solver.solution.status,
+            SolverStatus::InsufficientProgress
+                | SolverStatus::NumericalError
+                | SolverStatus::MaxIterations
+        );
         match solver.solution.status {
+            _ if self.rough && stopped_short => Ok(solver
+                .solution
+                .x
+                .iter()
+                .zip(&off)
+                .map(|(x, o)| x + o)
+                .collect()),
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver
                 .solution
                 .x
