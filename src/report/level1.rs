@@ -319,7 +319,7 @@ mod tests {
     }
 
     #[test]
-    fn the_fast_path_certifies_every_vehicle_that_starts_at_rest() {
+    fn the_fast_path_certifies_every_vehicle_at_rest_or_moving() {
         // The configured fleets start at rest on their cell centres; the
         // random fleets also from random states inside the first cell, where
         // both axes move and a knot disc can be active.
@@ -351,16 +351,18 @@ mod tests {
                 starts,
             ));
         }
-        // Every vehicle starting at rest on its cell centre certifies; from
-        // moving starts the counts are reported (the rest fall back).
+        // Every vehicle certifies, from rest on its cell centre and from the
+        // moving starts (14 of those 240 used to fall back: a small offset
+        // across an axis whose waypoints are all 0, and one corner the
+        // fast path stepped off too coarsely).
         let mut missed = Vec::new();
-        for (i, (name, cfg, fleet, starts)) in cases.iter().chain(&moving).enumerate() {
+        for (name, cfg, fleet, starts) in cases.iter().chain(&moving) {
             let [n, alone, conic, in_fleet] = certified(cfg, fleet, starts);
             eprintln!(
                 "{name}: {n} vehicles: alone {alone} certified, {conic} clarabel; \
                  {in_fleet} certified in the fleet plan"
             );
-            if alone < n && i < cases.len() {
+            if alone < n {
                 missed.push(format!("{name}: {alone} of {n}"));
             }
         }

@@ -18,7 +18,12 @@
 //! exactly, which joins the active set (a ratio test, as in a primal
 //! active-set QP method); at a face's minimum every bound with a wrong-sign
 //! multiplier is released at once, and only the most violated one when
-//! that made no progress.
+//! that made no progress. A singular Hessian (iterates crowding the wall of
+//! an interval about to close, Δ ~ 1e-12 with an end velocity ~ 1e-6, as
+//! when an axis whose waypoints are all 0 starts a little off its line) is
+//! treated like a stalled face: variables that all but reached a bound are
+//! snapped onto it, an all but closed interval with slow ends (≤ 1e-4)
+//! becoming a rest, and the multipliers release any wrong guess.
 //!
 //! Certificate (else `None`, and the caller runs clarabel): the Newton
 //! decrement on the free variables is below 1e-13·F (so F is within that of
@@ -40,6 +45,8 @@ const NEWTON_ITERS: usize = 80;
 const OUTER_ITERS: usize = 400;
 const DECREMENT_REL: f64 = 1e-13;
 const SNAP_U: f64 = 1e-7;
+/// End velocities of an all but closed interval snapped to 0 (see `snap`).
+const SNAP_U_CLOSING: f64 = 1e-4;
 const SNAP_DELTA: f64 = 1e-8;
 
 /// E*(Δ, ua, ub) on a unit interval with its gradient and Hessian in
@@ -281,7 +288,12 @@ impl Axis<'_> {
                 return Some(true);
             }
             let neg: Vec<f64> = g.iter().map(|x| -x).collect();
-            let d = h.solve(neg)?;
+            // Singular: variables crowding a bound (an interval closing
+            // with a velocity at 1e-11, whose rest-branch curvature blows
+            // up) — the caller snaps them onto it, as after a stall.
+            let Some(d) = h.solve(neg) else {
+                return Some(false);
+            };
             let dec: f64 = -g.iter().zip(&d).map(|(a, b)| a * b).sum::<f64>();
             if !dec.is_finite() {
                 return None;
@@ -431,6 +443,31 @@ impl Axis<'_> {
                 self.fix_u[k] = true;
                 self.u[k] = 0.0;
                 changed = true;
+            }
+        }
+        // An interval all but closed (Δ at rounding level) whose end
+        // velocities are small but not yet at the snap level: Newton
+        // approaches such a wall geometrically (the rest branch's curvature
+        // ~ u³/Δ³ turns the Hessian singular first), so guess the rest; the
+        // multipliers release it if that is wrong.
+        for k in 0..p {
+            let closing = self.y[k + 1] - self.y[k] <= SNAP_DELTA;
+            // Fixed velocities (the measured start, the dock) stay as they are.
+            let slow = [k, k + 1].map(|j| {
+                if self.fix_u[j] {
+                    self.u[j] == 0.0
+                } else {
+                    self.u[j] <= SNAP_U_CLOSING
+                }
+            });
+            if !self.rest[k] && closing && slow[0] && slow[1] {
+                for j in [k, k + 1] {
+                    if !self.fix_u[j] {
+                        self.fix_u[j] = true;
+                        self.u[j] = 0.0;
+                        changed = true;
+                    }
+                }
             }
         }
         for k in 0..p {
@@ -604,7 +641,10 @@ impl Axis<'_> {
     /// u_k = t, Δ = ρ·t (the far side of each opened interval moving away),
     /// choosing among a few ρ and t the point where F is least; if none
     /// lowers F, stay (the round then makes no progress and the caller
-    /// releases one bound at a time, then gives up to clarabel).
+    /// releases one bound at a time, then gives up to clarabel). Small ρ
+    /// matter: when moving the far side costs G to first order, the descent
+    /// needs ρ below |∂F/∂u_k|/G (1e-3 on a moving start seen in the
+    /// coverage test).
     fn leave_corners(&mut self) {
         let corners = std::mem::take(&mut self.corners);
         for (k, opened) in corners {
@@ -630,7 +670,7 @@ impl Axis<'_> {
             };
             let mut best: Option<(f64, Vec<f64>, Vec<f64>)> = None;
             for moves in options.iter().filter(|m| movable(m)) {
-                for rho in [0.3, 0.1, 0.03, 0.01] {
+                for rho in [0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4] {
                     let mut t = 1.0;
                     for _ in 0..30 {
                         let mut y = self.y.clone();
@@ -1137,6 +1177,31 @@ mod tests {
             certified >= cases * 2 / 3,
             "only {certified} of {cases} certified"
         );
+    }
+
+    #[test]
+    fn a_small_offset_across_an_all_zero_axis_certifies() {
+        // The y waypoints are all 0 but the vehicle starts a little off
+        // that line: y must close the offset and then rest at 0, and the
+        // Newton iterates crowd the wall of an all but closed interval
+        // (Δ ~ 1e-12, end velocity 1e-6), where the Hessian turned singular
+        // and the fast path gave up. Now it certifies, and clarabel agrees.
+        let w: Vec<[f64; 2]> = (0..=6).map(|k| [f64::from(k) - 6.0, 0.0]).collect();
+        for (dy, vy) in [(0.1, 0.0), (-0.1, 0.0), (0.05, 0.0), (0.13, 0.0)] {
+            let problem = Problem {
+                p0: [-6.0, dy],
+                v0: [0.0, vy],
+                waypoints: w.clone(),
+            };
+            let params = Params {
+                tau: 100.0,
+                epsilon: 0.1,
+                end: EndCondition::Dock,
+            };
+            let label = format!("offset {dy}");
+            let (_, _, certified) = both_ways(&label, &problem, &params, 1e-6);
+            assert!(certified, "{label}: fell back to clarabel");
+        }
     }
 
     #[test]
