@@ -1078,9 +1078,10 @@ mod tests {
         // moves): the certified result and clarabel's both pass the P1
         // checker, and clarabel's refinement reaches the certified optimum
         // to 1e-6 (it used to stall up to 10 % above it on longer ones).
-        // At τ = 10 the first and third have a knot disc active with both
-        // axes moving: clarabel decides, nothing to compare with.
-        let paths: [&[[f64; 2]]; 3] = [
+        // At τ = 10 the first, third and fourth do not certify (the first
+        // and third: a knot disc active with both axes moving): clarabel
+        // decides, nothing to compare with.
+        let paths: [&[[f64; 2]]; 4] = [
             &[
                 [-3.0, -2.0],
                 [-2.0, -2.0],
@@ -1106,6 +1107,18 @@ mod tests {
                 [0.0, 1.0],
                 [0.0, 0.0],
             ],
+            // A hold at the start (a fleet vehicle waiting its turn), where
+            // clarabel's phase 1 stopped after one round that did not
+            // improve, 0.6 % above.
+            &[
+                [1.0, -3.0],
+                [1.0, -3.0],
+                [1.0, -3.0],
+                [1.0, -2.0],
+                [1.0, -1.0],
+                [1.0, 0.0],
+                [0.0, 0.0],
+            ],
         ];
         let mut certified = 0;
         for (i, w) in paths.iter().enumerate() {
@@ -1120,7 +1133,7 @@ mod tests {
                 certified += usize::from(both_ways(&label, &problem, &params, 1e-6).2);
             }
         }
-        assert_eq!(certified, 7, "which staircases certify changed");
+        assert_eq!(certified, 9, "which staircases certify changed");
     }
 
     /// A random monotone cell path to the terminal from a cell up to `r`

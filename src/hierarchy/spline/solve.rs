@@ -49,14 +49,19 @@
 //! path), clarabel's relative gap is measured against it, and refined
 //! rounds stopped early or failed, leaving paths up to 10 % above the
 //! optimum. The program is now solved for the deviation from the waypoints'
-//! piecewise-linear interpolation (`Builder::off`).
+//! piecewise-linear interpolation (`Builder::off`; a solve that fails so
+//! is retried in absolute cells, which long holds from the start need).
 //!
 //! Measured (fast.rs's tests `clarabel_alone_reaches_the_certified_optimum_*`):
-//! on the 7 staircases that certify and the 19 seeded random 2-D paths that
+//! on the 9 staircases that certify and the 19 seeded random 2-D paths that
 //! do (τ 5 to 5000) this reaches the certified optimum to 1e-6 relative
-//! (1e-8 but one at 7e-8; before, up to 2.9e-5 on the staircases, 1e-6 to
-//! 2e-5 on the random paths, 10 % on the bench's 100-step path). It is a
-//! measurement, not a certificate: a round that fails even with the
+//! (1e-8 but one at 6e-8; before, up to 2.9e-5 and 0.6 % on the staircases,
+//! 1e-6 to 2e-5 on the random paths, 10 % on the bench's 100-step path).
+//! Not yet everywhere: on the 856 vehicles of the fleets in report/level1's
+//! coverage test that certify, clarabel alone is above the certified
+//! optimum by more than 1e-6 on 13 (worst 5.2 %, paths starting with long
+//! holds; 113 and 27 % before). That is why it is the fallback. The
+//! refinement is a measurement, not a certificate: a round that fails even with the
 //! fallbacks, or an Infeasible/Solver error inside the rounds, stops the
 //! refinement with the best path so far (then `refinement_status` says
 //! so). The fast path, where it certifies, has no gap; it is tried first.
@@ -211,6 +216,13 @@ fn solve_inner(
     let mut history: Vec<Windows> = Vec::new();
     for pin in [false, true] {
         history.clear();
+        // Phase 1 rounds need not improve (new windows replace old knots,
+        // a corner probe can cost a round): it stops after two in a row
+        // that do not (stopping after one left paths that start with a hold
+        // up to 5 % above the optimum: 42 of the 856 certified vehicles of
+        // the coverage test's fleets above 1e-6, with two 13).
+        let mut stalls = 0;
+        let stall_limit = if pin { 1 } else { 2 };
         for round in 0..MAX_ROUNDS {
             let next = setup.rest_windows(&current.spline, pin);
             let moved = window_change(&next, &windows);
@@ -285,7 +297,8 @@ fn solve_inner(
             // into a rest; the polish is kept only while it improves.
             let stalled = improvement <= REL_IMPROVEMENT_STOP * best.objective.max(1e-12);
             // A round on blended knots is a detour, not a verdict.
-            if stalled && (pin || round >= 2) && !rescued {
+            stalls = if stalled && !rescued { stalls + 1 } else { 0 };
+            if stalls >= stall_limit && (pin || round >= 2) {
                 break;
             }
         }
@@ -948,21 +961,50 @@ impl Builder {
         self.soc.push(rows.clone());
     }
 
-    fn solve(mut self, vehicle: usize) -> Result<Vec<f64>, SplineError> {
-        let n = self.n;
-        // x = x̃ + off: ½x̃ᵀPx̃ + (q + P·off)ᵀx̃ + const, and b − A·off.
-        let off = std::mem::take(&mut self.off);
-        for ((&i, &j), &v) in self.p_i.iter().zip(&self.p_j).zip(&self.p_v) {
-            self.q[i] += v * off[j];
-            if i != j {
-                self.q[j] += v * off[i];
+    fn solve(self, vehicle: usize) -> Result<Vec<f64>, SplineError> {
+        let r = self.solve_shifted(vehicle, &self.off);
+        if matches!(r, Err(SplineError::Solver { .. })) {
+            // The shift helps long paths (see `solve_on`) but is not always
+            // what the interior-point method likes best (long holds from
+            // the start, many cones at their apex): absolute cells again.
+            let zero = vec![0.0; self.n];
+            if let Ok(x) = self.solve_shifted(vehicle, &zero) {
+                return Ok(x);
             }
         }
-        let shift = |r: &mut Row| r.1 -= r.0.iter().map(|&(j, a)| a * off[j]).sum::<f64>();
-        self.zero.iter_mut().for_each(shift);
-        self.nonneg.iter_mut().for_each(shift);
-        self.soc.iter_mut().flatten().for_each(shift);
-        let p = CscMatrix::new_from_triplets(n, n, self.p_i, self.p_j, self.p_v);
+        r
+    }
+
+    fn solve_shifted(&self, vehicle: usize, off: &[f64]) -> Result<Vec<f64>, SplineError> {
+        let n = self.n;
+        // x = x̃ + off: ½x̃ᵀPx̃ + (q + P·off)ᵀx̃ + const, and b − A·off.
+        let mut q = self.q.clone();
+        for ((&i, &j), &v) in self.p_i.iter().zip(&self.p_j).zip(&self.p_v) {
+            q[i] += v * off[j];
+            if i != j {
+                q[j] += v * off[i];
+            }
+        }
+        let shift = |r: &Row| {
+            (
+                r.0.clone(),
+                r.1 - r.0.iter().map(|&(j, a)| a * off[j]).sum::<f64>(),
+            )
+        };
+        let zero: Vec<Row> = self.zero.iter().map(shift).collect();
+        let nonneg: Vec<Row> = self.nonneg.iter().map(shift).collect();
+        let soc: Vec<[Row; 3]> = self
+            .soc
+            .iter()
+            .map(|b| [shift(&b[0]), shift(&b[1]), shift(&b[2])])
+            .collect();
+        let p = CscMatrix::new_from_triplets(
+            n,
+            n,
+            self.p_i.clone(),
+            self.p_j.clone(),
+            self.p_v.clone(),
+        );
         let mut ai = Vec::new();
         let mut aj = Vec::new();
         let mut av = Vec::new();
@@ -977,18 +1019,18 @@ impl Builder {
             bv.push(r.1);
             row += 1;
         };
-        self.zero.iter().for_each(&mut push);
-        self.nonneg.iter().for_each(&mut push);
-        for block in &self.soc {
+        zero.iter().for_each(&mut push);
+        nonneg.iter().for_each(&mut push);
+        for block in &soc {
             block.iter().for_each(&mut push);
         }
         let mut cones = vec![
-            SupportedConeT::ZeroConeT(self.zero.len()),
-            SupportedConeT::NonnegativeConeT(self.nonneg.len()),
+            SupportedConeT::ZeroConeT(zero.len()),
+            SupportedConeT::NonnegativeConeT(nonneg.len()),
         ];
         cones.extend(std::iter::repeat_n(
             SupportedConeT::SecondOrderConeT(3),
-            self.soc.len(),
+            soc.len(),
         ));
         let a = CscMatrix::new_from_triplets(row, n, ai, aj, av);
         // Tighter than clarabel's defaults (1e-8 gap and feasibility): at
@@ -1011,14 +1053,13 @@ impl Builder {
             reduced_tol_ktratio: 1e-6,
             ..DefaultSettings::default()
         };
-        let mut solver =
-            DefaultSolver::new(&p, &self.q, &a, &bv, &cones, settings).map_err(|e| {
-                SplineError::Solver {
-                    vehicle,
-                    status: "SetupError".into(),
-                    context: e.to_string(),
-                }
-            })?;
+        let mut solver = DefaultSolver::new(&p, &q, &a, &bv, &cones, settings).map_err(|e| {
+            SplineError::Solver {
+                vehicle,
+                status: "SetupError".into(),
+                context: e.to_string(),
+            }
+        })?;
         solver.solve();
         let stopped_short = matches!(
             solver.solution.status,
@@ -1031,14 +1072,14 @@ impl Builder {
                 .solution
                 .x
                 .iter()
-                .zip(&off)
+                .zip(off)
                 .map(|(x, o)| x + o)
                 .collect()),
             SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver
                 .solution
                 .x
                 .iter()
-                .zip(&off)
+                .zip(off)
                 .map(|(x, o)| x + o)
                 .collect()),
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
