@@ -18,7 +18,12 @@
 //! exactly, which joins the active set (a ratio test, as in a primal
 //! active-set QP method); at a face's minimum every bound with a wrong-sign
 //! multiplier is released at once, and only the most violated one when
-//! that made no progress.
+//! that made no progress. A singular Hessian (iterates crowding the wall of
+//! an interval about to close, Δ ~ 1e-12 with an end velocity ~ 1e-6, as
+//! when an axis whose waypoints are all 0 starts a little off its line) is
+//! treated like a stalled face: variables that all but reached a bound are
+//! snapped onto it, an all but closed interval with slow ends (≤ 1e-4)
+//! becoming a rest, and the multipliers release any wrong guess.
 //!
 //! Certificate (else `None`, and the caller runs clarabel): the Newton
 //! decrement on the free variables is below 1e-13·F (so F is within that of
@@ -40,6 +45,8 @@ const NEWTON_ITERS: usize = 80;
 const OUTER_ITERS: usize = 400;
 const DECREMENT_REL: f64 = 1e-13;
 const SNAP_U: f64 = 1e-7;
+/// End velocities of an all but closed interval snapped to 0 (see `snap`).
+const SNAP_U_CLOSING: f64 = 1e-4;
 const SNAP_DELTA: f64 = 1e-8;
 
 /// E*(Δ, ua, ub) on a unit interval with its gradient and Hessian in
@@ -281,7 +288,12 @@ impl Axis<'_> {
                 return Some(true);
             }
             let neg: Vec<f64> = g.iter().map(|x| -x).collect();
-            let d = h.solve(neg)?;
+            // Singular: variables crowding a bound (an interval closing
+            // with a velocity at 1e-11, whose rest-branch curvature blows
+            // up) — the caller snaps them onto it, as after a stall.
+            let Some(d) = h.solve(neg) else {
+                return Some(false);
+            };
             let dec: f64 = -g.iter().zip(&d).map(|(a, b)| a * b).sum::<f64>();
             if !dec.is_finite() {
                 return None;
@@ -431,6 +443,31 @@ impl Axis<'_> {
                 self.fix_u[k] = true;
                 self.u[k] = 0.0;
                 changed = true;
+            }
+        }
+        // An interval all but closed (Δ at rounding level) whose end
+        // velocities are small but not yet at the snap level: Newton
+        // approaches such a wall geometrically (the rest branch's curvature
+        // ~ u³/Δ³ turns the Hessian singular first), so guess the rest; the
+        // multipliers release it if that is wrong.
+        for k in 0..p {
+            let closing = self.y[k + 1] - self.y[k] <= SNAP_DELTA;
+            // Fixed velocities (the measured start, the dock) stay as they are.
+            let slow = [k, k + 1].map(|j| {
+                if self.fix_u[j] {
+                    self.u[j] == 0.0
+                } else {
+                    self.u[j] <= SNAP_U_CLOSING
+                }
+            });
+            if !self.rest[k] && closing && slow[0] && slow[1] {
+                for j in [k, k + 1] {
+                    if !self.fix_u[j] {
+                        self.fix_u[j] = true;
+                        self.u[j] = 0.0;
+                        changed = true;
+                    }
+                }
             }
         }
         for k in 0..p {
@@ -604,7 +641,10 @@ impl Axis<'_> {
     /// u_k = t, Δ = ρ·t (the far side of each opened interval moving away),
     /// choosing among a few ρ and t the point where F is least; if none
     /// lowers F, stay (the round then makes no progress and the caller
-    /// releases one bound at a time, then gives up to clarabel).
+    /// releases one bound at a time, then gives up to clarabel). Small ρ
+    /// matter: when moving the far side costs G to first order, the descent
+    /// needs ρ below |∂F/∂u_k|/G (1e-3 on a moving start seen in the
+    /// coverage test).
     fn leave_corners(&mut self) {
         let corners = std::mem::take(&mut self.corners);
         for (k, opened) in corners {
@@ -630,7 +670,7 @@ impl Axis<'_> {
             };
             let mut best: Option<(f64, Vec<f64>, Vec<f64>)> = None;
             for moves in options.iter().filter(|m| movable(m)) {
-                for rho in [0.3, 0.1, 0.03, 0.01] {
+                for rho in [0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4] {
                     let mut t = 1.0;
                     for _ in 0..30 {
                         let mut y = self.y.clone();
@@ -1001,13 +1041,47 @@ mod tests {
     use crate::hierarchy::separation::check_p1;
     use crate::hierarchy::spline::{Constraints, Method, Params, solve_conic, solve_with};
 
+    /// Solves `problem` both ways; where the fast path certifies, clarabel
+    /// alone must reach its optimum to `tol` relative (never below it, by
+    /// more than rounding), and both results pass the independent P1 checker.
+    /// Returns the two objectives and whether it certified.
+    fn both_ways(label: &str, problem: &Problem, params: &Params, tol: f64) -> (f64, f64, bool) {
+        let w = problem.waypoints.as_slice();
+        let sol = solve_with(0, problem, params, &Constraints::default()).unwrap();
+        let conic = solve_conic(0, problem, params, &Constraints::default()).unwrap();
+        for (how, s) in [("default", &sol), ("clarabel", &conic)] {
+            let report = check_p1(&[w], &[&s.spline], params.epsilon, 0.0);
+            assert!(report.holds(), "{label} {how}: {:?}", report.violations);
+        }
+        let certified = sol.method == Method::Certified;
+        let rel = (conic.objective - sol.objective) / sol.objective;
+        eprintln!(
+            "{label}: {:?} {:.9}, clarabel {:.9} ({} refinements, {:?}), rel {rel:.2e}",
+            sol.method, sol.objective, conic.objective, conic.refinements, conic.refinement_status
+        );
+        if certified {
+            assert!(
+                (-1e-9..=tol).contains(&rel),
+                "{label}: certified {} vs clarabel {} (rel {rel:e})",
+                sol.objective,
+                conic.objective
+            );
+        } else {
+            assert!(sol.objective <= conic.objective * (1.0 + 1e-9), "{label}");
+        }
+        (sol.objective, conic.objective, certified)
+    }
+
     #[test]
-    fn staircases_are_feasible_and_no_worse_than_clarabel() {
+    fn clarabel_alone_reaches_the_certified_optimum_on_staircases() {
         // 2-D paths (both axes move, holds on each axis while the other
-        // moves): the certified result passes the independent P1 checker and
-        // its objective is at most clarabel's (which it must be, being the
-        // optimum; clarabel's refinement can stall above it).
-        let paths: [&[[f64; 2]]; 3] = [
+        // moves): the certified result and clarabel's both pass the P1
+        // checker, and clarabel's refinement reaches the certified optimum
+        // to 1e-6 (it used to stall up to 10 % above it on longer ones).
+        // At τ = 10 the first, third and fourth do not certify (the first
+        // and third: a knot disc active with both axes moving): clarabel
+        // decides, nothing to compare with.
+        let paths: [&[[f64; 2]]; 4] = [
             &[
                 [-3.0, -2.0],
                 [-2.0, -2.0],
@@ -1033,41 +1107,113 @@ mod tests {
                 [0.0, 1.0],
                 [0.0, 0.0],
             ],
+            // A hold at the start (a fleet vehicle waiting its turn), where
+            // clarabel's phase 1 stopped after one round that did not
+            // improve, 0.6 % above.
+            &[
+                [1.0, -3.0],
+                [1.0, -3.0],
+                [1.0, -3.0],
+                [1.0, -2.0],
+                [1.0, -1.0],
+                [1.0, 0.0],
+                [0.0, 0.0],
+            ],
         ];
+        let mut certified = 0;
         for (i, w) in paths.iter().enumerate() {
-            let problem = Problem {
-                waypoints: w.to_vec(),
-                p0: w[0],
-                v0: [0.0, 0.0],
-            };
+            let problem = Problem::at_rest(w.to_vec());
             for tau in [10.0, 100.0, 1000.0] {
                 let params = Params {
                     tau,
                     epsilon: 0.1,
                     end: EndCondition::Dock,
                 };
-                let sol = solve_with(i, &problem, &params, &Constraints::default()).unwrap();
-                let conic = solve_conic(i, &problem, &params, &Constraints::default()).unwrap();
-                let report = check_p1(&[w], &[&sol.spline], params.epsilon, 0.0);
-                assert!(
-                    report.holds(),
-                    "path {i} tau {tau}: {:?}",
-                    report.violations
-                );
-                assert!(
-                    sol.objective <= conic.objective * (1.0 + 1e-9),
-                    "path {i} tau {tau}: {:?} {} vs clarabel {}",
-                    sol.method,
-                    sol.objective,
-                    conic.objective
-                );
-                if sol.method == Method::Certified {
-                    eprintln!(
-                        "path {i} tau {tau}: certified {:.9}, clarabel {:.9}",
-                        sol.objective, conic.objective
-                    );
-                }
+                let label = format!("staircase {i} tau {tau}");
+                certified += usize::from(both_ways(&label, &problem, &params, 1e-6).2);
             }
+        }
+        assert_eq!(certified, 9, "which staircases certify changed");
+    }
+
+    /// A random monotone cell path to the terminal from a cell up to `r`
+    /// away on each axis: each step moves one axis one cell, or holds.
+    fn random_staircase(rng: &mut rand_chacha::ChaCha8Rng, r: i32) -> Vec<[f64; 2]> {
+        use rand::RngExt;
+        let mut c = [0i32; 2];
+        while c == [0, 0] {
+            c = [rng.random_range(-r..=r), rng.random_range(-r..=r)];
+        }
+        let mut cells = vec![c];
+        while c != [0, 0] {
+            let a = rng.random_range(0..2usize);
+            if rng.random_range(0..5) == 0 {
+                // hold
+            } else if c[a] != 0 {
+                c[a] -= c[a].signum();
+            } else {
+                c[1 - a] -= c[1 - a].signum();
+            }
+            cells.push(c);
+        }
+        cells
+            .iter()
+            .map(|c| [f64::from(c[0]), f64::from(c[1])])
+            .collect()
+    }
+
+    #[test]
+    fn clarabel_alone_reaches_the_certified_optimum_on_random_2d_paths() {
+        // Seeded: 2-D staircases of up to 24 steps with holds, τ from 5 to
+        // 5000, starting at rest. Where the fast path certifies (a knot disc
+        // active with both axes moving, it declines), clarabel alone must
+        // match it to 1e-6.
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut certified = 0;
+        let cases = 24;
+        for case in 0..cases {
+            let w = random_staircase(&mut rng, 8);
+            let params = Params {
+                tau: [5.0, 50.0, 500.0, 5000.0][case % 4],
+                epsilon: rng.random_range(0.0..0.2),
+                end: EndCondition::Dock,
+            };
+            let label = format!(
+                "random 2-D case {case} tau {} ({} steps)",
+                params.tau,
+                w.len() - 1
+            );
+            certified += usize::from(both_ways(&label, &Problem::at_rest(w), &params, 1e-6).2);
+        }
+        assert!(
+            certified >= cases * 2 / 3,
+            "only {certified} of {cases} certified"
+        );
+    }
+
+    #[test]
+    fn a_small_offset_across_an_all_zero_axis_certifies() {
+        // The y waypoints are all 0 but the vehicle starts a little off
+        // that line: y must close the offset and then rest at 0, and the
+        // Newton iterates crowd the wall of an all but closed interval
+        // (Δ ~ 1e-12, end velocity 1e-6), where the Hessian turned singular
+        // and the fast path gave up. Now it certifies, and clarabel agrees.
+        let w: Vec<[f64; 2]> = (0..=6).map(|k| [f64::from(k) - 6.0, 0.0]).collect();
+        for (dy, vy) in [(0.1, 0.0), (-0.1, 0.0), (0.05, 0.0), (0.13, 0.0)] {
+            let problem = Problem {
+                p0: [-6.0, dy],
+                v0: [0.0, vy],
+                waypoints: w.clone(),
+            };
+            let params = Params {
+                tau: 100.0,
+                epsilon: 0.1,
+                end: EndCondition::Dock,
+            };
+            let label = format!("offset {dy}");
+            let (_, _, certified) = both_ways(&label, &problem, &params, 1e-6);
+            assert!(certified, "{label}: fell back to clarabel");
         }
     }
 

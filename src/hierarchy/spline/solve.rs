@@ -30,20 +30,42 @@
 //! once 1.2e-5 and 1.5e-2 above the optimum), each now handled:
 //! - a fixed point at a corner of F's domain, where F is not differentiable
 //!   and touching from above proves nothing: an interval at rest throughout,
-//!   or a rest that ends exactly at an integer knot. Such an interval gets a
-//!   knot at its middle in phase 1, so the next solve can move the rest's
-//!   end into it;
+//!   or a rest that ends exactly at an integer knot. Such an interval gets
+//!   knots at 0.1 and 0.9 of it (a rest ending at a knot: at its middle) in
+//!   phase 1, so the next solve can move the rest's ends into it;
 //! - slow, linear convergence of the window ends (each solve on the old
-//!   knots moves them part of the way): every third round of phase 1 they
-//!   are extrapolated (Aitken's Δ²); a worse round is never kept, as below;
+//!   knots moves them part of the way): every third round they are
+//!   extrapolated (Aitken's Δ²); a worse round is never kept, as below;
 //! - a numerical failure of clarabel on pieces far shorter than a step (a
 //!   window end 1e-3 from an integer knot): the round is retried with such
-//!   ends moved onto the knot.
+//!   ends moved onto the knot, and if that fails too, with the windows
+//!   halfway from the last ones that solved; if nothing solves, clarabel's
+//!   last iterate on the new knots (never kept, never returned) guides the
+//!   next round's windows. Such rounds never count as a stall.
 //!
-//! A round that still fails stops the refinement with the best path so far
-//! (then `refinement_status` says so). The fast path, where it certifies, has
-//! no gap; it is tried first. We stop when a round improves by less than
-//! 1e-8 relative.
+//! In 2-D (an axis resting while the other moves, the staircases) the
+//! refinement was also held back by scale, not by the windows: in absolute
+//! cells the objective carries τΣ|ξ_k|² as a constant (1e7 on a 100-step
+//! path), clarabel's relative gap is measured against it, and refined
+//! rounds stopped early or failed, leaving paths up to 10 % above the
+//! optimum. The program is now solved for the deviation from the waypoints'
+//! piecewise-linear interpolation (`Builder::off`; a solve that fails so
+//! is retried in absolute cells, which long holds from the start need).
+//!
+//! Measured (fast.rs's tests `clarabel_alone_reaches_the_certified_optimum_*`):
+//! on the 9 staircases that certify and the 19 seeded random 2-D paths that
+//! do (τ 5 to 5000) this reaches the certified optimum to 1e-6 relative
+//! (1e-8 but one at 6e-8; before, up to 2.9e-5 and 0.6 % on the staircases,
+//! 1e-6 to 2e-5 on the random paths, 10 % on the bench's 100-step path).
+//! Not yet everywhere: on the 856 vehicles of the fleets in report/level1's
+//! coverage test that certify, clarabel alone is above the certified
+//! optimum by more than 1e-6 on 13 (worst 5.2 %, paths starting with long
+//! holds; 113 and 27 % before). That is why it is the fallback. The
+//! refinement is a measurement, not a certificate: a round that fails even with the
+//! fallbacks, or an Infeasible/Solver error inside the rounds, stops the
+//! refinement with the best path so far (then `refinement_status` says
+//! so). The fast path, where it certifies, has no gap; it is tried first.
+//! We stop when a round improves by less than 1e-8 relative.
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
@@ -185,7 +207,7 @@ fn solve_inner(
     // (velocity 0, position constant), which removes the cones at their apex
     // where the interior-point method is slow to converge.
     let mut windows: Vec<[Option<(f64, f64)>; 2]> = vec![[None, None]; p];
-    let first = setup.solve_on(&extra_knots, &windows, false, cuts, bounds)?;
+    let first = setup.solve_on(&extra_knots, &windows, false, cuts, bounds, false)?;
     let objective_one_cubic = first.objective;
     let mut current = first;
     let mut best = current.clone();
@@ -193,6 +215,14 @@ fn solve_inner(
     let mut refinement_status = None;
     let mut history: Vec<Windows> = Vec::new();
     for pin in [false, true] {
+        history.clear();
+        // Phase 1 rounds need not improve (new windows replace old knots,
+        // a corner probe can cost a round): it stops after two in a row
+        // that do not (stopping after one left paths that start with a hold
+        // up to 5 % above the optimum: 42 of the 856 certified vehicles of
+        // the coverage test's fleets above 1e-6, with two 13).
+        let mut stalls = 0;
+        let stall_limit = if pin { 1 } else { 2 };
         for round in 0..MAX_ROUNDS {
             let next = setup.rest_windows(&current.spline, pin);
             let moved = window_change(&next, &windows);
@@ -202,27 +232,52 @@ fn solve_inner(
             }
             // The window ends converge linearly to the optimum's (each
             // solve on the old knots moves them part of the way): every
-            // third round of phase 1, extrapolate them (Aitken's Δ²).
+            // third round of either phase, extrapolate them (Aitken's Δ²).
             history.push(next.clone());
-            let next = if !pin && history.len() == 3 {
+            let next = if history.len() == 3 {
                 let h = std::mem::take(&mut history);
                 extrapolate(&h[0], &h[1], &h[2])
             } else {
                 next
             };
-            windows = next;
-            let mut r = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds);
+            let prev = std::mem::replace(&mut windows, next);
+            let mut rescued = false;
+            let mut r = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds, false);
             if r.is_err() {
                 // Pieces far shorter than a step (a window end next to an
                 // integer knot, a touching point) make the program badly
                 // conditioned: retry with those ends on the knot.
                 let coarse = coarsen(&windows);
                 if coarse != windows {
-                    r = setup.solve_on(&extra_knots, &coarse, pin, cuts, bounds);
+                    r = setup.solve_on(&extra_knots, &coarse, pin, cuts, bounds, false);
                     if r.is_ok() {
                         windows = coarse;
                     }
                 }
+            }
+            if r.is_err() {
+                // Still failing (cones at their apex the interior-point
+                // method cannot settle on these knots): halfway from the
+                // last knots that solved, which are usually fine.
+                let blend = coarsen(&blend(&prev, &windows));
+                if blend != windows {
+                    rescued = true;
+                    r = setup.solve_on(&extra_knots, &blend, pin, cuts, bounds, false);
+                    if r.is_ok() {
+                        windows = blend;
+                    }
+                }
+            }
+            // Nothing solved: clarabel's last iterate on the new knots, not
+            // accurate enough to keep (nor to return), still says well
+            // where the windows go next; it guides one more round.
+            let mut guide = false;
+            if r.is_err()
+                && let Ok(sol) = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds, true)
+            {
+                guide = true;
+                rescued = true;
+                r = Ok(sol);
             }
             match r {
                 Ok(sol) => current = sol,
@@ -235,13 +290,15 @@ fn solve_inner(
             }
             refinements += 1;
             let improvement = best.objective - current.objective;
-            if improvement > 0.0 {
+            if improvement > 0.0 && !guide {
                 best = current.clone();
             }
             // Phase 1 may need a round or two before a touching point opens
             // into a rest; the polish is kept only while it improves.
             let stalled = improvement <= REL_IMPROVEMENT_STOP * best.objective.max(1e-12);
-            if stalled && (pin || round >= 2) {
+            // A round on blended knots is a detour, not a verdict.
+            stalls = if stalled && !rescued { stalls + 1 } else { 0 };
+            if stalls >= stall_limit && (pin || round >= 2) {
                 break;
             }
         }
@@ -285,6 +342,19 @@ fn extrapolate(
                     Some((s.min(e), s.max(e)))
                 }
                 _ => w2[k][a],
+            })
+        })
+        .collect()
+}
+
+/// Halfway from the windows `a` to `b` where both have one, else `b`'s.
+fn blend(a: &[[Option<(f64, f64)>; 2]], b: &[[Option<(f64, f64)>; 2]]) -> Windows {
+    a.iter()
+        .zip(b)
+        .map(|(wa, wb)| {
+            std::array::from_fn(|i| match (wa[i], wb[i]) {
+                (Some(x), Some(y)) => Some((0.5 * (x.0 + y.0), 0.5 * (x.1 + y.1))),
+                _ => wb[i],
             })
         })
         .collect()
@@ -448,10 +518,12 @@ impl<'a> Setup<'a> {
                     if scale <= 1e-9 {
                         // At rest all through the interval: a corner of F's
                         // domain, where a fixed point of the rounds need not
-                        // be optimal. A knot at the middle lets the next
-                        // solve start (or end) moving inside the interval.
+                        // be optimal. Knots near both ends let the next
+                        // solve carry a rest's start (end) into the
+                        // interval, where the optimum usually has it (a
+                        // middle knot alone left 2-D staircases 2e-5 above).
                         if !genuine_only && delta <= 1e-9 {
-                            *slot = Some((k as f64 + 0.5, k as f64 + 0.5));
+                            *slot = Some((k as f64 + 0.1, k as f64 + 0.9));
                         }
                         continue;
                     }
@@ -511,6 +583,7 @@ impl<'a> Setup<'a> {
         pin: bool,
         cuts: &[Cut],
         bounds: &[KnotBound],
+        rough: bool,
     ) -> Result<Solution, SplineError> {
         let p = self.p;
         let mut knots: Vec<f64> = Vec::with_capacity(p + 1 + extra.len() + 4 * p);
@@ -560,6 +633,37 @@ impl<'a> Setup<'a> {
         let n = 4 * (m + 1) + 2 * m;
 
         let mut b = Builder::new(n);
+        // Solve for the deviation from the waypoints' piecewise-linear
+        // interpolation (positions) and its slopes (velocities): in absolute
+        // cells the objective carries τΣ|ξ_k|² (1e7 on a 100-step path) as a
+        // constant, the relative gap tolerance is measured against it, and
+        // clarabel stopped early or failed (InsufficientProgress) with the
+        // path 10 % above its optimum.
+        let w = &self.problem.waypoints;
+        let slope = |k: usize, a: usize| w[k + 1][a] - w[k][a];
+        for (j, &t) in knots.iter().enumerate() {
+            let k = (t.floor() as usize).min(p - 1);
+            let at_knot = t == k as f64 || t == (k + 1) as f64;
+            for a in 0..2 {
+                b.off[xi(j, a)] = w[k][a] + (t - k as f64) * slope(k, a);
+                b.off[vi(j, a)] = if !at_knot {
+                    slope(k, a)
+                } else {
+                    let kk = t as usize;
+                    let left = if kk > 0 {
+                        slope(kk - 1, a)
+                    } else {
+                        slope(0, a)
+                    };
+                    let right = if kk < p {
+                        slope(kk, a)
+                    } else {
+                        slope(p - 1, a)
+                    };
+                    0.5 * (left + right)
+                };
+            }
+        }
         let tau = self.params.tau;
         // Energy: per piece and axis, two squared linear forms.
         for j in 0..m {
@@ -723,6 +827,7 @@ impl<'a> Setup<'a> {
             b.nonneg(&[(xi(j, kb.axis), -1.0)], kb.bound);
         }
 
+        b.rough = rough;
         let x = b.solve(self.vehicle)?;
         // Read the path back; clip the solver's last-digit cone violations of
         // the knot velocities (|error| ~ 1e-9) so the exact check holds.
@@ -802,6 +907,10 @@ struct Builder {
     zero: Vec<Row>,
     nonneg: Vec<Row>,
     soc: Vec<[Row; 3]>,
+    /// The program is solved for x − off (see `solve_on`).
+    off: Vec<f64>,
+    /// Also return the last iterate of a solve that stopped short.
+    rough: bool,
 }
 
 impl Builder {
@@ -815,6 +924,8 @@ impl Builder {
             zero: Vec::new(),
             nonneg: Vec::new(),
             soc: Vec::new(),
+            off: vec![0.0; n],
+            rough: false,
         }
     }
 
@@ -851,8 +962,49 @@ impl Builder {
     }
 
     fn solve(self, vehicle: usize) -> Result<Vec<f64>, SplineError> {
+        let r = self.solve_shifted(vehicle, &self.off);
+        if matches!(r, Err(SplineError::Solver { .. })) {
+            // The shift helps long paths (see `solve_on`) but is not always
+            // what the interior-point method likes best (long holds from
+            // the start, many cones at their apex): absolute cells again.
+            let zero = vec![0.0; self.n];
+            if let Ok(x) = self.solve_shifted(vehicle, &zero) {
+                return Ok(x);
+            }
+        }
+        r
+    }
+
+    fn solve_shifted(&self, vehicle: usize, off: &[f64]) -> Result<Vec<f64>, SplineError> {
         let n = self.n;
-        let p = CscMatrix::new_from_triplets(n, n, self.p_i, self.p_j, self.p_v);
+        // x = x̃ + off: ½x̃ᵀPx̃ + (q + P·off)ᵀx̃ + const, and b − A·off.
+        let mut q = self.q.clone();
+        for ((&i, &j), &v) in self.p_i.iter().zip(&self.p_j).zip(&self.p_v) {
+            q[i] += v * off[j];
+            if i != j {
+                q[j] += v * off[i];
+            }
+        }
+        let shift = |r: &Row| {
+            (
+                r.0.clone(),
+                r.1 - r.0.iter().map(|&(j, a)| a * off[j]).sum::<f64>(),
+            )
+        };
+        let zero: Vec<Row> = self.zero.iter().map(shift).collect();
+        let nonneg: Vec<Row> = self.nonneg.iter().map(shift).collect();
+        let soc: Vec<[Row; 3]> = self
+            .soc
+            .iter()
+            .map(|b| [shift(&b[0]), shift(&b[1]), shift(&b[2])])
+            .collect();
+        let p = CscMatrix::new_from_triplets(
+            n,
+            n,
+            self.p_i.clone(),
+            self.p_j.clone(),
+            self.p_v.clone(),
+        );
         let mut ai = Vec::new();
         let mut aj = Vec::new();
         let mut av = Vec::new();
@@ -867,18 +1019,18 @@ impl Builder {
             bv.push(r.1);
             row += 1;
         };
-        self.zero.iter().for_each(&mut push);
-        self.nonneg.iter().for_each(&mut push);
-        for block in &self.soc {
+        zero.iter().for_each(&mut push);
+        nonneg.iter().for_each(&mut push);
+        for block in &soc {
             block.iter().for_each(&mut push);
         }
         let mut cones = vec![
-            SupportedConeT::ZeroConeT(self.zero.len()),
-            SupportedConeT::NonnegativeConeT(self.nonneg.len()),
+            SupportedConeT::ZeroConeT(zero.len()),
+            SupportedConeT::NonnegativeConeT(nonneg.len()),
         ];
         cones.extend(std::iter::repeat_n(
             SupportedConeT::SecondOrderConeT(3),
-            self.soc.len(),
+            soc.len(),
         ));
         let a = CscMatrix::new_from_triplets(row, n, ai, aj, av);
         // Tighter than clarabel's defaults (1e-8 gap and feasibility): at
@@ -901,17 +1053,35 @@ impl Builder {
             reduced_tol_ktratio: 1e-6,
             ..DefaultSettings::default()
         };
-        let mut solver =
-            DefaultSolver::new(&p, &self.q, &a, &bv, &cones, settings).map_err(|e| {
-                SplineError::Solver {
-                    vehicle,
-                    status: "SetupError".into(),
-                    context: e.to_string(),
-                }
-            })?;
+        let mut solver = DefaultSolver::new(&p, &q, &a, &bv, &cones, settings).map_err(|e| {
+            SplineError::Solver {
+                vehicle,
+                status: "SetupError".into(),
+                context: e.to_string(),
+            }
+        })?;
         solver.solve();
+        let stopped_short = matches!(
+            solver.solution.status,
+            SolverStatus::InsufficientProgress
+                | SolverStatus::NumericalError
+                | SolverStatus::MaxIterations
+        );
         match solver.solution.status {
-            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver.solution.x.clone()),
+            _ if self.rough && stopped_short => Ok(solver
+                .solution
+                .x
+                .iter()
+                .zip(off)
+                .map(|(x, o)| x + o)
+                .collect()),
+            SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(solver
+                .solution
+                .x
+                .iter()
+                .zip(off)
+                .map(|(x, o)| x + o)
+                .collect()),
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
                 Err(SplineError::Infeasible {
                     vehicle,
