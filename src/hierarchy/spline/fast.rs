@@ -1218,6 +1218,99 @@ mod tests {
     }
 
     #[test]
+    fn clarabel_alone_reaches_the_certified_optimum_from_a_decelerating_start() {
+        // From report/level1's coverage fleets (random_fleet seeds 1 and 2,
+        // moving starts): both axes start moving, one must stop within 0.1
+        // of a step (the start is past the cell centre, the next waypoints
+        // hold), the other holds too or moves on. Clarabel's rounds used to
+        // settle on a later stop (5.2 % above the optimum on the first,
+        // 3.6e-4 and 6.5e-5 on the others): a rest window pinned from
+        // its start cannot start earlier, and the deceleration into it
+        // from the fixed initial velocity has no knot to stop at before it.
+        type Case<'a> = ([f64; 2], [f64; 2], &'a [[f64; 2]]);
+        let cases: [Case; 3] = [
+            (
+                [-1.8875656764692323, -6.005022853098749],
+                [0.2119872216256685, 0.17316274114011235],
+                &[
+                    [-2.0, -6.0],
+                    [-2.0, -6.0],
+                    [-2.0, -6.0],
+                    [-2.0, -5.0],
+                    [-2.0, -4.0],
+                    [-2.0, -3.0],
+                    [-2.0, -2.0],
+                    [-2.0, -1.0],
+                    [-1.0, -1.0],
+                    [0.0, -1.0],
+                    [0.0, 0.0],
+                ],
+            ),
+            (
+                [0.8736784122450324, -9.087160175227664],
+                [-0.054474758642719334, 0.10946492645083401],
+                &[
+                    [1.0, -9.0],
+                    [1.0, -9.0],
+                    [1.0, -9.0],
+                    [1.0, -9.0],
+                    [1.0, -9.0],
+                    [1.0, -9.0],
+                    [1.0, -9.0],
+                    [1.0, -8.0],
+                    [1.0, -7.0],
+                    [1.0, -6.0],
+                    [1.0, -5.0],
+                    [1.0, -4.0],
+                    [1.0, -3.0],
+                    [1.0, -2.0],
+                    [1.0, -1.0],
+                    [1.0, 0.0],
+                    [0.0, 0.0],
+                ],
+            ),
+            (
+                [0.14436285005670804, 9.863287146729112],
+                [-0.21553926250032532, -0.03508846397437158],
+                &[
+                    [0.0, 10.0],
+                    [0.0, 10.0],
+                    [0.0, 10.0],
+                    [0.0, 10.0],
+                    [0.0, 10.0],
+                    [0.0, 10.0],
+                    [0.0, 10.0],
+                    [0.0, 9.0],
+                    [0.0, 8.0],
+                    [0.0, 7.0],
+                    [0.0, 6.0],
+                    [0.0, 5.0],
+                    [0.0, 4.0],
+                    [0.0, 3.0],
+                    [0.0, 2.0],
+                    [0.0, 1.0],
+                    [0.0, 0.0],
+                ],
+            ),
+        ];
+        let params = Params {
+            tau: 100.0,
+            epsilon: 0.1,
+            end: EndCondition::Dock,
+        };
+        for (i, (p0, v0, w)) in cases.into_iter().enumerate() {
+            let problem = Problem {
+                p0,
+                v0,
+                waypoints: w.to_vec(),
+            };
+            let label = format!("decelerating start {i}");
+            let (_, _, certified) = both_ways(&label, &problem, &params, 1e-6);
+            assert!(certified, "{label}: fell back to clarabel");
+        }
+    }
+
+    #[test]
     fn transfer_is_c1_at_the_branch_switch() {
         let (va, vb): (f64, f64) = (1.3, 0.4);
         let delta = (va + vb - (va * vb).sqrt()) / 3.0;

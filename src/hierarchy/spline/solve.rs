@@ -57,10 +57,18 @@
 //! do (τ 5 to 5000) this reaches the certified optimum to 1e-6 relative
 //! (1e-8 but one at 6e-8; before, up to 2.9e-5 and 0.6 % on the staircases,
 //! 1e-6 to 2e-5 on the random paths, 10 % on the bench's 100-step path).
-//! Not yet everywhere: on the 856 vehicles of the fleets in report/level1's
-//! coverage test that certify, clarabel alone is above the certified
-//! optimum by more than 1e-6 on 13 (worst 5.2 %, paths starting with long
-//! holds; 113 and 27 % before). That is why it is the fallback. The
+//! Paths that start moving and must stop at once (an axis past its cell
+//! centre with holds ahead, 0.07 of a step into interval 0) stalled too, on
+//! 13 of the 856 vehicles of the fleets in report/level1's coverage test
+//! that certify (worst 5.2 %): a rest window pinned from s cannot start
+//! earlier, as the one piece decelerating into it needs Δ ≥ v_k(s − k)/3,
+//! and v_0 is fixed. Every window now also gets a knot halfway between
+//! its interval's start and its own (and between its end and the
+//! interval's), and an extrapolation that overshoots is not a stall: on
+//! those 856 clarabel alone is now within 8e-8 of the certified optimum
+//! (the three worst are fast.rs's
+//! `clarabel_alone_reaches_the_certified_optimum_from_a_decelerating_start`).
+//! It stays the fallback all the same: the
 //! refinement is a measurement, not a certificate: a round that fails even with the
 //! fallbacks, or an Infeasible/Solver error inside the rounds, stops the
 //! refinement with the best path so far (then `refinement_status` says
@@ -234,22 +242,27 @@ fn solve_inner(
             // solve on the old knots moves them part of the way): every
             // third round of either phase, extrapolate them (Aitken's Δ²).
             history.push(next.clone());
-            let next = if history.len() == 3 {
+            let extrapolated = history.len() == 3;
+            let next = if extrapolated {
                 let h = std::mem::take(&mut history);
                 extrapolate(&h[0], &h[1], &h[2])
             } else {
                 next
             };
             let prev = std::mem::replace(&mut windows, next);
+            let solve = |w: &Windows, rough: bool| {
+                let knots = setup.knots_beside_rests(&extra_knots, w);
+                setup.solve_on(&knots, w, pin, cuts, bounds, rough)
+            };
             let mut rescued = false;
-            let mut r = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds, false);
+            let mut r = solve(&windows, false);
             if r.is_err() {
                 // Pieces far shorter than a step (a window end next to an
                 // integer knot, a touching point) make the program badly
                 // conditioned: retry with those ends on the knot.
                 let coarse = coarsen(&windows);
                 if coarse != windows {
-                    r = setup.solve_on(&extra_knots, &coarse, pin, cuts, bounds, false);
+                    r = solve(&coarse, false);
                     if r.is_ok() {
                         windows = coarse;
                     }
@@ -262,7 +275,7 @@ fn solve_inner(
                 let blend = coarsen(&blend(&prev, &windows));
                 if blend != windows {
                     rescued = true;
-                    r = setup.solve_on(&extra_knots, &blend, pin, cuts, bounds, false);
+                    r = solve(&blend, false);
                     if r.is_ok() {
                         windows = blend;
                     }
@@ -273,7 +286,7 @@ fn solve_inner(
             // where the windows go next; it guides one more round.
             let mut guide = false;
             if r.is_err()
-                && let Ok(sol) = setup.solve_on(&extra_knots, &windows, pin, cuts, bounds, true)
+                && let Ok(sol) = solve(&windows, true)
             {
                 guide = true;
                 rescued = true;
@@ -296,7 +309,14 @@ fn solve_inner(
             // Phase 1 may need a round or two before a touching point opens
             // into a rest; the polish is kept only while it improves.
             let stalled = improvement <= REL_IMPROVEMENT_STOP * best.objective.max(1e-12);
-            // A round on blended knots is a detour, not a verdict.
+            // A round on blended knots is a detour, not a verdict; so is
+            // an extrapolation that overshot (it can put a rest's start
+            // past the optimum's, where a pinned rest cannot come back
+            // from): the next round goes on from the best path.
+            if stalled && extrapolated && !rescued {
+                current = best.clone();
+                continue;
+            }
             stalls = if stalled && !rescued { stalls + 1 } else { 0 };
             if stalls >= stall_limit && (pin || round >= 2) {
                 break;
@@ -500,6 +520,31 @@ impl<'a> Setup<'a> {
         })
     }
 
+    /// `extra` and, per rest window, a knot halfway between the interval's
+    /// start and the window's, and one halfway between the window's end and
+    /// the interval's. A deceleration from v_k into a pinned rest at s on
+    /// one piece needs Δ ≥ v_k(s − k)/3, so without a knot before s the
+    /// next solve cannot stop earlier, only later (and in phase 1 only down
+    /// to Δ = v_k(s − k)/4); from a fixed initial velocity in interval 0
+    /// that held rests 0.2 of a step in where the optimum stops at 0.07
+    /// (5 % above it). Likewise for the acceleration out of a rest.
+    fn knots_beside_rests(&self, extra: &[f64], windows: &[[Option<(f64, f64)>; 2]]) -> Vec<f64> {
+        let mut out = extra.to_vec();
+        for (k, w) in windows.iter().enumerate() {
+            let (lo, hi) = (k as f64, k as f64 + 1.0);
+            for a in 0..2 {
+                let Some((s, e)) = w[a] else { continue };
+                if s > lo + 4.0 * MIN_KNOT_GAP && (k > 0 || self.v0[a] != 0.0) {
+                    out.push(0.5 * (lo + s));
+                }
+                if e < hi - 4.0 * MIN_KNOT_GAP {
+                    out.push(0.5 * (e + hi));
+                }
+            }
+        }
+        out
+    }
+
     /// The rest windows [a, b] of every interval and axis whose current knot
     /// states put it on the rest branch of the closed form.
     fn rest_windows(&self, spline: &Spline, genuine_only: bool) -> Vec<[Option<(f64, f64)>; 2]> {
@@ -596,7 +641,7 @@ impl<'a> Setup<'a> {
                     .iter()
                     .flatten()
                     .flat_map(|&(a, b)| [a, b])
-                    .chain(if k == 0 { extra.to_vec() } else { Vec::new() })
+                    .chain(extra.iter().copied())
                     .filter(|&t| {
                         t > k as f64 + MIN_KNOT_GAP / 2.0 && t < k as f64 + 1.0 - MIN_KNOT_GAP / 2.0
                     })
