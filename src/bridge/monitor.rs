@@ -34,6 +34,15 @@ use super::sync::UtcFix;
 /// room to act before ε (at 0.6ε, 3 m/s wind reached 0.086–0.103 cells).
 const CORRECT_FROM: f64 = 0.45;
 
+/// Sends a DO_CHANGE_SPEED to `sysid` without waiting for its answer: a
+/// lost one is re-sent with the next correction.
+fn send_speed(hub: &Hub, sysid: u8, mps: f64) {
+    let hub = hub.clone();
+    tokio::spawn(async move {
+        let _ = hub.command(sysid, change_speed(mps as f32)).await;
+    });
+}
+
 /// Per vehicle, its telemetry clock against the hub's: the first and the
 /// latest (hub time s, time_boot_ms) pair; and its latest SYSTEM_TIME with
 /// a UTC, which maps UTC to its time_boot_ms.
@@ -301,8 +310,9 @@ pub async fn monitor(
         tokio::select! {
             r = inbound.recv() => match r {
                 Ok(ib) => {
+                    let watched = u8::try_from(ib.header.system_id).ok().and_then(|s| index.get(&s)).copied();
                     if let Msg::MISSION_CURRENT(d) = &ib.msg
-                        && let Some(&i) = u8::try_from(ib.header.system_id).ok().and_then(|s| index.get(&s))
+                        && let Some(i) = watched
                     {
                         // A new leg has begun, and with it the mission's own
                         // speed item for it, which ends any correction: one
@@ -313,14 +323,10 @@ pub async fn monitor(
                             && v.active()
                             && let Some(mps) = v.correcting_mps
                         {
-                            let hub = hub.clone();
-                            let sysid = v.sysid;
-                            tokio::spawn(async move {
-                                let _ = hub.command(sysid, change_speed(mps as f32)).await;
-                            });
+                            send_speed(hub, v.sysid, mps);
                         }
                     } else if let Msg::GLOBAL_POSITION_INT(d) = &ib.msg
-                        && let Some(&i) = u8::try_from(ib.header.system_id).ok().and_then(|s| index.get(&s))
+                        && let Some(i) = watched
                         && (d.lat != 0 || d.lon != 0)
                     {
                         let v = &mut w[i];
@@ -381,16 +387,10 @@ pub async fn monitor(
                             }
                             .clamp(0.2, 2.0 * planned_mps + 0.5);
                             let back = err < 0.3 * hold_err;
-                            {
-                                v.last_correction_t = t;
-                                v.corrections += 1;
-                                v.correcting_mps = (!back).then_some(mps);
-                                let hub = hub.clone();
-                                let sysid = v.sysid;
-                                tokio::spawn(async move {
-                                    let _ = hub.command(sysid, change_speed(mps as f32)).await;
-                                });
-                            }
+                            v.last_correction_t = t;
+                            v.corrections += 1;
+                            v.correcting_mps = (!back).then_some(mps);
+                            send_speed(hub, v.sysid, mps);
                         }
                         // Live separation against the others' latest positions.
                         let (me, my_t) = (pos, t);

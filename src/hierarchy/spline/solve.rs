@@ -691,21 +691,12 @@ impl<'a> Setup<'a> {
             let at_knot = t == k as f64 || t == (k + 1) as f64;
             for a in 0..2 {
                 b.off[xi(j, a)] = w[k][a] + (t - k as f64) * slope(k, a);
-                b.off[vi(j, a)] = if !at_knot {
-                    slope(k, a)
-                } else {
+                b.off[vi(j, a)] = if at_knot {
+                    // Mean of the slopes either side (one at the ends).
                     let kk = t as usize;
-                    let left = if kk > 0 {
-                        slope(kk - 1, a)
-                    } else {
-                        slope(0, a)
-                    };
-                    let right = if kk < p {
-                        slope(kk, a)
-                    } else {
-                        slope(p - 1, a)
-                    };
-                    0.5 * (left + right)
+                    0.5 * (slope(kk.saturating_sub(1), a) + slope(kk.min(p - 1), a))
+                } else {
+                    slope(k, a)
                 };
             }
         }
