@@ -69,6 +69,34 @@ pub struct GpsStatus {
     pub satellites: u8,
 }
 
+/// A geodetic point a vehicle reported (HOME_POSITION, GPS_GLOBAL_ORIGIN).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GeoPoint {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    /// Metres above mean sea level.
+    pub alt_amsl_m: f64,
+}
+
+/// SYS_STATUS sensor bits (MAV_SYS_STATUS_SENSOR).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SensorHealth {
+    pub present: u32,
+    pub enabled: u32,
+    pub health: u32,
+}
+
+/// MAV_SYS_STATUS_PREARM_CHECK: set in `health` once pre-arm checks pass.
+pub const SENSOR_PREARM_CHECK: u32 = 0x1000_0000;
+
+impl SensorHealth {
+    /// Whether the vehicle says it may be armed: its pre-arm bit is healthy,
+    /// or it does not report that bit at all (then only an ARM tells).
+    pub fn armable(&self) -> bool {
+        self.present & SENSOR_PREARM_CHECK == 0 || self.health & SENSOR_PREARM_CHECK != 0
+    }
+}
+
 /// Everything known about one system id.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VehicleState {
@@ -81,6 +109,19 @@ pub struct VehicleState {
     pub global: Option<GlobalPosition>,
     pub local: Option<LocalPositionNed>,
     pub gps: Option<GpsStatus>,
+    /// The latest SYS_STATUS sensor bits.
+    pub sensors: Option<SensorHealth>,
+    /// HOME_POSITION.
+    pub home: Option<GeoPoint>,
+    /// GPS_GLOBAL_ORIGIN: the EKF origin, which LOCAL_POSITION_NED and
+    /// local setpoints are relative to.
+    pub origin: Option<GeoPoint>,
+    /// The latest SYSTEM_TIME with a UTC: (µs since the Unix epoch, time_boot_ms).
+    pub utc: Option<(u64, u32)>,
+    /// The latest time_boot_ms of any message that carries one.
+    pub time_boot_ms: Option<u32>,
+    /// Times time_boot_ms went back by more than 5 s: the vehicle rebooted.
+    pub reboots: u32,
     /// When the last message from this system id arrived.
     pub last_seen: Duration,
     pub messages: u64,
@@ -124,6 +165,20 @@ pub fn is_vehicle_type(t: MavType) -> bool {
             | MAV_TYPE_GRIPPER
             | MAV_TYPE_RADIO
     )
+}
+
+/// time_boot_ms going back by more than this is a reboot, not reordering.
+const REBOOT_BACK_MS: u32 = 5_000;
+
+/// The time_boot_ms of the messages that carry one.
+pub fn time_boot_ms(msg: &Msg) -> Option<u32> {
+    Some(match msg {
+        Msg::GLOBAL_POSITION_INT(d) => d.time_boot_ms,
+        Msg::LOCAL_POSITION_NED(d) => d.time_boot_ms,
+        Msg::SYSTEM_TIME(d) => d.time_boot_ms,
+        Msg::ATTITUDE(d) => d.time_boot_ms,
+        _ => return None,
+    })
 }
 
 /// All vehicles heard, by system id.
@@ -174,6 +229,12 @@ impl Fleet {
                     global: None,
                     local: None,
                     gps: None,
+                    sensors: None,
+                    home: None,
+                    origin: None,
+                    utc: None,
+                    time_boot_ms: None,
+                    reboots: 0,
                     last_seen: now,
                     messages: 0,
                     unfixed_samples: 0,
@@ -182,6 +243,22 @@ impl Fleet {
         };
         v.last_seen = now;
         v.messages += 1;
+        if let Some(tb) = time_boot_ms(msg) {
+            if v.time_boot_ms
+                .is_some_and(|last| tb.saturating_add(REBOOT_BACK_MS) < last)
+            {
+                // Rebooted: what it said before no longer holds.
+                v.reboots += 1;
+                v.global = None;
+                v.local = None;
+                v.gps = None;
+                v.sensors = None;
+                v.home = None;
+                v.origin = None;
+                v.utc = None;
+            }
+            v.time_boot_ms = Some(tb);
+        }
         match msg {
             Msg::HEARTBEAT(hb) => {
                 v.component_id = header.component_id;
@@ -225,6 +302,30 @@ impl Fleet {
                     fix: g.fix_type,
                     satellites: g.satellites_visible,
                 });
+            }
+            Msg::SYS_STATUS(s) => {
+                v.sensors = Some(SensorHealth {
+                    present: s.onboard_control_sensors_present.bits(),
+                    enabled: s.onboard_control_sensors_enabled.bits(),
+                    health: s.onboard_control_sensors_health.bits(),
+                });
+            }
+            Msg::HOME_POSITION(h) => {
+                v.home = Some(GeoPoint {
+                    lat_deg: f64::from(h.latitude) * 1e-7,
+                    lon_deg: f64::from(h.longitude) * 1e-7,
+                    alt_amsl_m: f64::from(h.altitude) * 1e-3,
+                });
+            }
+            Msg::GPS_GLOBAL_ORIGIN(o) => {
+                v.origin = Some(GeoPoint {
+                    lat_deg: f64::from(o.latitude) * 1e-7,
+                    lon_deg: f64::from(o.longitude) * 1e-7,
+                    alt_amsl_m: f64::from(o.altitude) * 1e-3,
+                });
+            }
+            Msg::SYSTEM_TIME(t) if t.time_unix_usec != 0 => {
+                v.utc = Some((t.time_unix_usec, t.time_boot_ms));
             }
             _ => {}
         }

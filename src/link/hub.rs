@@ -13,10 +13,10 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
     HEARTBEAT_DATA, MavAutopilot, MavMissionType, MavModeFlag, MavState, MavType,
 };
-use mavlink::{MavHeader, Message};
 use tokio::sync::{broadcast, mpsc, watch};
 
 use super::command::{
@@ -33,6 +33,10 @@ use super::transfer::{Ids, MissionError, MissionNack, Progress, split_home, veri
 use super::upload::{Upload, UploadReport};
 use crate::exit::{self, Coded};
 use crate::mission::Mission;
+
+/// How long a requested stream may take to appear (ArduPilot: LOCAL_POSITION_NED
+/// only once the EKF has an origin) before it is requested again.
+const STREAM_GRACE: Duration = Duration::from_secs(3);
 
 /// Failures of the hub itself.
 #[derive(Debug, thiserror::Error)]
@@ -214,6 +218,9 @@ impl_machine!(Upload, Upload::progress);
 impl_machine!(Download, Download::progress);
 // A command has no item progress to report.
 impl_machine!(CommandExchange, |_: &CommandExchange| Progress::default());
+impl_machine!(super::param::ParamRead, |_: &super::param::ParamRead| {
+    Progress::default()
+});
 
 impl Hub {
     /// Validates the settings, opens every endpoint and starts the receive
@@ -650,19 +657,43 @@ impl Hub {
         self.command(system_id, set_mode(number)).await
     }
 
-    /// Requests the configured message rates from one vehicle.
+    /// Reads named parameters; a name the vehicle never answers for (it
+    /// has no such parameter) comes back as `None`.
+    pub async fn read_params(
+        &self,
+        system_id: u8,
+        names: &[&str],
+    ) -> Result<Vec<(String, Option<f32>)>, MissionError> {
+        let component = self.vehicle(system_id).map_or(1, |v| v.component_id);
+        let cmd = &self.inner.settings.command;
+        let mut r = super::param::ParamRead::new(
+            Ids::new(system_id, component),
+            names,
+            Duration::from_secs_f64(cmd.ack_timeout_s.max(0.5)),
+            cmd.retries,
+        );
+        self.drive(system_id, &mut r, |m, now| m.start(now), None)
+            .await?;
+        Ok(r.values())
+    }
+
+    /// Starts keeping the configured streams ([`LinkSettings::wanted_streams`])
+    /// flowing from every vehicle heard, from its first HEARTBEAT on.
+    pub fn keep_streams(&self) -> super::Streams {
+        super::Streams::spawn(self, self.inner.settings.wanted_streams(), STREAM_GRACE)
+    }
+
+    /// Requests the configured message rates from one vehicle, once.
     pub async fn request_rates(
         &self,
         system_id: u8,
     ) -> Vec<(String, Result<CommandOk, CommandError>)> {
         let mut out = Vec::new();
-        for (name, hz) in self.inner.settings.message_rates_hz.clone() {
-            if let Some(id) = Msg::message_id_from_name(&name) {
-                let r = self
-                    .command(system_id, super::command::message_interval(id, hz))
-                    .await;
-                out.push((name, r));
-            }
+        for (id, hz) in self.inner.settings.wanted_streams() {
+            let r = self
+                .command(system_id, super::command::message_interval(id, hz))
+                .await;
+            out.push((super::streams::message_name(id), r));
         }
         out
     }

@@ -3,7 +3,7 @@
 //!
 //! It knows nothing of planning (never imports `crate::hierarchy`). Protocol
 //! logic lives in I/O-free state machines ([`upload`], [`download`],
-//! [`command`]) that take a message or a tick with the current time and
+//! [`command`], [`streams`]) that take a message or a tick with the current time and
 //! return messages to send; [`hub`] is the thin async part that owns the
 //! sockets and drives them. Frames are framed, checked and signed by the
 //! `mavlink` crate ([`frame`], [`signing`]).
@@ -14,8 +14,13 @@ pub mod endpoint;
 pub mod fleet;
 pub mod frame;
 pub mod hub;
+pub mod keeper;
+pub mod param;
+pub mod readiness;
+pub mod setpoint;
 pub mod settings;
 pub mod signing;
+pub mod streams;
 #[cfg(test)]
 pub(crate) mod test_support;
 pub mod tlog;
@@ -24,5 +29,6 @@ pub mod upload;
 
 pub use frame::Msg;
 pub use hub::{FleetUpload, Hub, HubError, Inbound, UploadOptions};
+pub use keeper::Streams;
 pub use settings::LinkSettings;
 pub use transfer::{Ids, MissionError, Progress};

@@ -88,6 +88,20 @@ impl Default for CommandSettings {
     }
 }
 
+/// What a flight needs from every vehicle, requested on its first
+/// HEARTBEAT (message name, Hz): positions, the GPS fix, the health bits
+/// (pre-arm), the landed state, the UTC clock, home and the EKF origin.
+pub const STANDARD_RATES_HZ: [(&str, f64); 8] = [
+    ("GLOBAL_POSITION_INT", 10.0),
+    ("LOCAL_POSITION_NED", 10.0),
+    ("GPS_RAW_INT", 2.0),
+    ("SYS_STATUS", 1.0),
+    ("EXTENDED_SYS_STATE", 1.0),
+    ("SYSTEM_TIME", 2.0),
+    ("HOME_POSITION", 0.5),
+    ("GPS_GLOBAL_ORIGIN", 0.5),
+];
+
 /// The `[link]` section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -104,7 +118,8 @@ pub struct LinkSettings {
     /// Seconds of silence after which a vehicle is reported as lost.
     pub stale_after_s: f64,
     /// Messages to request from each vehicle (SET_MESSAGE_INTERVAL), by
-    /// MAVLink name, in Hz.
+    /// MAVLink name, in Hz: added to [`STANDARD_RATES_HZ`] (a rate given
+    /// here replaces the standard one; 0 stops it).
     pub message_rates_hz: BTreeMap<String, f64>,
     /// Optional MAVLink 2 signing secret, 64 hex digits. When set, outgoing
     /// frames are signed and unsigned or wrongly signed frames are dropped.
@@ -123,13 +138,7 @@ impl Default for LinkSettings {
             component_id: 190,
             heartbeat_period_s: 1.0,
             stale_after_s: 3.0,
-            message_rates_hz: [
-                ("GLOBAL_POSITION_INT".to_string(), 10.0),
-                ("LOCAL_POSITION_NED".to_string(), 10.0),
-                ("GPS_RAW_INT".to_string(), 2.0),
-            ]
-            .into_iter()
-            .collect(),
+            message_rates_hz: BTreeMap::new(),
             signing_key: None,
             signing_link_id: 0,
             mission: MissionTransferSettings::default(),
@@ -214,6 +223,19 @@ impl LinkSettings {
             })
     }
 
+    /// The streams to keep flowing, (message id, Hz): the standard set
+    /// with the configured rates laid over it (call after [`Self::validate`]).
+    pub fn wanted_streams(&self) -> Vec<(u32, f64)> {
+        let mut rates: BTreeMap<&str, f64> = STANDARD_RATES_HZ.iter().copied().collect();
+        for (name, hz) in &self.message_rates_hz {
+            rates.insert(name, *hz);
+        }
+        rates
+            .into_iter()
+            .filter_map(|(name, hz)| Msg::message_id_from_name(name).map(|id| (id, hz)))
+            .collect()
+    }
+
     pub fn stale_after(&self) -> Duration {
         Duration::from_secs_f64(self.stale_after_s)
     }
@@ -233,6 +255,28 @@ mod tests {
         assert_eq!((s.system_id, s.component_id), (255, 190));
         assert_eq!(s.mission.ack_timeout_s, 1.5);
         assert_eq!(s.mission.retries, 5);
+    }
+
+    #[test]
+    fn configured_rates_are_laid_over_the_standard_streams() {
+        let mut s = LinkSettings::default();
+        let ids = |s: &LinkSettings| s.wanted_streams();
+        assert_eq!(ids(&s).len(), STANDARD_RATES_HZ.len());
+        assert!(
+            ids(&s).contains(&(2, 2.0)),
+            "SYSTEM_TIME is always asked for"
+        );
+        s.message_rates_hz.insert("SYSTEM_TIME".into(), 5.0);
+        s.message_rates_hz.insert("ATTITUDE".into(), 4.0);
+        s.message_rates_hz.insert("GPS_RAW_INT".into(), 0.0);
+        let w = ids(&s);
+        assert!(w.contains(&(2, 5.0)));
+        assert!(w.contains(&(30, 4.0)));
+        assert!(
+            w.contains(&(24, 0.0)),
+            "0 = stop, kept for the keeper to skip"
+        );
+        assert_eq!(w.len(), STANDARD_RATES_HZ.len() + 1);
     }
 
     #[test]
