@@ -70,6 +70,9 @@ pub struct Config {
     /// `[mission]`: how the bridge flies Level 0 (altitude, take-off, timeouts).
     #[serde(default)]
     pub mission: MissionSection,
+    /// `[level0]`: how the vehicles are made to follow their splines.
+    #[serde(default)]
+    pub level0: Level0Section,
     /// `[limits]`: what the vehicles can fly (horizontal speed and
     /// acceleration); every plan is checked against it before upload.
     #[serde(default)]
@@ -223,6 +226,75 @@ impl MissionSection {
             return Err(invalid(
                 "mission.hold_error_cells",
                 format!("must be in (0, 0.5), got {h}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// How Level 0 flies the plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Level0Mode {
+    /// The bridge streams each spline's position, velocity and acceleration
+    /// to the vehicle's position controller (ArduPilot GUIDED, PX4
+    /// OFFBOARD), on the bridge's clock: the tracking law of the design.
+    #[default]
+    Setpoints,
+    /// The vehicles fly the uploaded waypoint missions alone, started
+    /// together at a UTC second (for links too poor to stream on; an
+    /// autopilot's waypoint navigation does not keep a schedule).
+    Mission,
+}
+
+/// What a vehicle does when its link is lost in setpoint mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OnLinkLoss {
+    /// Hold where it is (BRAKE is sent; ArduPilot GUIDED itself stops
+    /// after GUID_TIMEOUT without a new target).
+    #[default]
+    Hold,
+    /// Fly the uploaded mission on from the item of the current plan time
+    /// (MISSION_SET_CURRENT + AUTO are sent, for a link lost one way).
+    Mission,
+}
+
+/// `[level0]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Level0Section {
+    /// "setpoints" (default) or "mission".
+    pub mode: Level0Mode,
+    /// Setpoints per second of vehicle time (>= 4; default 10).
+    pub rate_hz: f64,
+    /// "hold" (default) or "mission".
+    pub on_link_loss: OnLinkLoss,
+    /// Send the setpoint of (now + the measured one-way link latency), so
+    /// that it is current when it arrives (default true).
+    pub latency_compensation: bool,
+}
+
+impl Default for Level0Section {
+    fn default() -> Self {
+        Level0Section {
+            mode: Level0Mode::default(),
+            rate_hz: 10.0,
+            on_link_loss: OnLinkLoss::default(),
+            latency_compensation: true,
+        }
+    }
+}
+
+impl Level0Section {
+    fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.rate_hz.is_finite() && (4.0..=100.0).contains(&self.rate_hz)) {
+            return Err(invalid(
+                "level0.rate_hz",
+                format!(
+                    "must be in [4, 100] setpoints per second, got {}",
+                    self.rate_hz
+                ),
             ));
         }
         Ok(())
@@ -442,6 +514,7 @@ impl Config {
         self.plan.validate()?;
         self.spline.validate()?;
         self.mission.validate()?;
+        self.level0.validate()?;
         for (field, v) in [
             ("limits.max_speed_mps", self.limits.max_speed_mps),
             ("limits.max_accel_mps2", self.limits.max_accel_mps2),

@@ -93,12 +93,14 @@ fn slow_near_rests(samples: &[EnuSample], radius_m: f64) -> Vec<Option<[f64; 2]>
 
 /// The mission of one vehicle from its samples: to the first sample (the
 /// plan's start) and hold there, wait for the shared start `start_utc_ms`
-/// (a whole UTC second), then fly the samples.
+/// (a whole UTC second) if one is given, then fly the samples. Without a
+/// start (setpoint mode, where the bridge is the clock) it is the on-board
+/// record of the plan and the fallback flown from any of its items.
 pub fn mission_from_samples(
     samples: &[EnuSample],
     frame: &LocalFrame,
     policy: MissionPolicy,
-    start_utc_ms: u64,
+    start_utc_ms: Option<u64>,
 ) -> Mission {
     let mut items = Vec::with_capacity(2 * samples.len() + 3);
     let alt = policy.alt_rel_m as f32;
@@ -127,7 +129,9 @@ pub fn mission_from_samples(
             point(start.enu_m),
         ));
     }
-    items.push(nav_delay_until_utc(start_utc_ms));
+    if let Some(t) = start_utc_ms {
+        items.push(nav_delay_until_utc(t));
+    }
     let mut last_speed: Option<f64> = None;
     let mut rest_s = 0.0;
     let mut here = samples.first().map(|s| s.enu_m);
@@ -224,7 +228,7 @@ mod tests {
             s(4.0, 10.0, 0.0, 0.0),
             s(6.0, 0.0, 0.0, 5.0),
         ];
-        let mut m = mission_from_samples(&samples, &frame(), POLICY, START_MS);
+        let mut m = mission_from_samples(&samples, &frame(), POLICY, Some(START_MS));
         // First to the start point, held there…
         let start = m.items.remove(0);
         assert_eq!(start.command, CMD_NAV_WAYPOINT);
@@ -287,7 +291,7 @@ mod tests {
             s(4.0, 10.0, 0.3, 0.3),
             s(5.0, 10.0, 2.0, 1.7),
         ];
-        let m = mission_from_samples(&samples, &frame(), POLICY, START_MS);
+        let m = mission_from_samples(&samples, &frame(), POLICY, Some(START_MS));
         let cmds: Vec<u16> = m.items[2..].iter().map(|i| i.command).collect();
         assert_eq!(
             cmds,
@@ -322,7 +326,7 @@ mod tests {
             s(2.0, 0.0, 24.0, 4.0),
             s(3.0, 0.0, 20.0, 4.0),
         ];
-        let m = mission_from_samples(&samples, &frame(), POLICY, START_MS);
+        let m = mission_from_samples(&samples, &frame(), POLICY, Some(START_MS));
         let speeds: Vec<f32> = m
             .items
             .iter()

@@ -4,6 +4,8 @@
 //! - [`mission`]: Level 0's map spline samples → MAVLink mission (pure).
 //! - [`run`]: wait for the fleet, snapshot, plan (Level 2 → Level 1 → P2/P1),
 //!   upload concurrently, take off, start every mission together.
+//! - [`setpoints`]: Level 0 in setpoint mode: the spline streamed to each
+//!   vehicle's position controller on the bridge's clock.
 //! - [`sync`]: the shared start T, a whole UTC second, on every vehicle's
 //!   clock (pure).
 //! - [`monitor`]: follow the flight on the vehicles' own clocks, tracking
@@ -22,6 +24,7 @@ pub mod monitor;
 pub mod replay;
 pub mod report;
 pub mod run;
+pub mod setpoints;
 pub mod sync;
 
 pub use run::{BridgeError, RunOptions, RunOutcome, run};

@@ -20,7 +20,7 @@ use crate::config::Config;
 use crate::exit;
 use crate::geo::LocalFrame;
 use crate::hierarchy::discrete::{DiscretePlan, VehiclePath};
-use crate::hierarchy::flight::{P0Params, P0Report, Track, TrackPoint, p0, z_cells};
+use crate::hierarchy::flight::{P0Params, P0Report, Track, TrackPoint, p0_abandoned, z_cells};
 use crate::hierarchy::spline::{FleetPlan, Spline};
 use crate::link::command::change_speed;
 use crate::link::{Hub, Inbound, Msg};
@@ -203,6 +203,8 @@ struct Watch<'a> {
     mission_seq: Option<u16>,
     next_step: u32,
     events: Vec<String>,
+    /// Plan time (steps) at which it was held.
+    held_at: Option<f64>,
 }
 
 impl Watch<'_> {
@@ -248,6 +250,7 @@ pub async fn monitor(
     level1: &FleetPlan,
     starts: &[Start],
     clocks: &Clocks,
+    stream: Option<&super::setpoints::SetpointFlight>,
     progress: bool,
 ) -> FlightResult {
     let cell_m = cfg.grid.cell_m;
@@ -279,6 +282,7 @@ pub async fn monitor(
             mission_seq: None,
             next_step: 1,
             events: Vec::new(),
+            held_at: None,
         })
         .collect();
     // Seed each track with its last position before the start (the
@@ -360,7 +364,8 @@ pub async fn monitor(
                         }
                         if err > hold_err && !in_terminal(pos) {
                             to_hold.push((i, format!("tracking error {err:.3} cells > {hold_err} at t = {t:.2} steps")));
-                        } else if (err > CORRECT_FROM * hold_err || v.correcting_mps.is_some())
+                        } else if stream.is_none()
+                            && (err > CORRECT_FROM * hold_err || v.correcting_mps.is_some())
                             && t - v.last_correction_t > reaim_steps
                             && t < v.spline.end_time()
                         {
@@ -421,6 +426,9 @@ pub async fn monitor(
                     if now.saturating_sub(state.last_seen) > stale {
                         v.status = Some(Status::Lost);
                         v.events.push(format!("link lost at t = {:.2} steps", v.now_t()));
+                        if let Some(s) = stream {
+                            s.release(v.sysid);
+                        }
                         to_hold.push((i, String::new()));
                         continue;
                     }
@@ -447,7 +455,7 @@ pub async fn monitor(
             }
         }
         if !to_hold.is_empty() {
-            hold(hub, &mut w, to_hold, rho + 2.0 * eps).await;
+            hold(hub, &mut w, to_hold, rho + 2.0 * eps, stream).await;
         }
         let t = w.iter().map(Watch::now_t).fold(0.0, f64::max);
         if w.iter().all(|v| !v.active()) || t > budget_steps {
@@ -462,7 +470,13 @@ pub async fn monitor(
             points: v.points.clone(),
         })
         .collect();
-    let report = p0(&tracks, Some(plan), P0Params { rho_cells: rho });
+    // A held vehicle's plan is abandoned from the moment it was held, not
+    // violated; everything it flew is still judged.
+    let abandoned: Vec<(u32, f64)> = w
+        .iter()
+        .filter_map(|v| v.held_at.map(|t| (u32::from(v.sysid), t)))
+        .collect();
+    let report = p0_abandoned(&tracks, Some(plan), P0Params { rho_cells: rho }, &abandoned);
     FlightResult {
         vehicles: w
             .into_iter()
@@ -487,7 +501,13 @@ pub async fn monitor(
 /// (or, for a lost vehicle, of its remaining plan, which it is presumed to
 /// keep flying) — unless holding it would leave it in a lost vehicle's way,
 /// in which case it flies on and that is reported.
-async fn hold(hub: &Hub, w: &mut [Watch<'_>], first: Vec<(usize, String)>, r: f64) {
+async fn hold(
+    hub: &Hub,
+    w: &mut [Watch<'_>],
+    first: Vec<(usize, String)>,
+    r: f64,
+    stream: Option<&super::setpoints::SetpointFlight>,
+) {
     let mut queue = first;
     while let Some((i, why)) = queue.pop() {
         let lost = w[i].status == Some(Status::Lost);
@@ -497,11 +517,16 @@ async fn hold(hub: &Hub, w: &mut [Watch<'_>], first: Vec<(usize, String)>, r: f6
             }
             w[i].status = Some(Status::Held);
             w[i].holds += 1;
-            w[i].events.push(format!("held: {why}"));
+            let t = w[i].now_t();
+            w[i].held_at = Some(t);
+            w[i].events.push(format!("held at t = {t:.2} steps: {why}"));
             let hub = hub.clone();
             let sysid = w[i].sysid;
+            if let Some(s) = stream {
+                s.release(sysid);
+            }
             tokio::spawn(async move {
-                let _ = hub.set_mode(sysid, "BRAKE").await;
+                super::run::hold_one(&hub, sysid).await;
             });
         }
         // A lost vehicle is presumed to fly on along its plan: what is left

@@ -35,6 +35,9 @@ pub struct VehicleReport {
     /// Plan time 0 on the vehicle's clock (time_boot_ms).
     pub mission_start_time_boot_ms: Option<f64>,
     pub violations: Vec<String>,
+    /// "held at t = ... steps": the plan from there on was abandoned, not
+    /// flown (so not judged); absent for a vehicle that was never held.
+    pub abandoned: Option<String>,
     pub events: Vec<String>,
 }
 
@@ -112,6 +115,13 @@ impl RunReport {
                                 .collect()
                         })
                         .unwrap_or_default(),
+                    abandoned: flight.and_then(|fl| {
+                        fl.p0
+                            .abandoned
+                            .iter()
+                            .find(|a| a.0 == path.sysid)
+                            .map(|a| format!("held at t = {:.2} steps", a.1))
+                    }),
                     events: f.map(|v| v.events.clone()).unwrap_or_default(),
                 }
             })
@@ -167,6 +177,11 @@ impl RunReport {
                 opt(v.min_separation_m, 2),
                 v.holds
             );
+        }
+        for v in &self.vehicles {
+            if let Some(a) = &v.abandoned {
+                let _ = writeln!(s, "vehicle {}: plan abandoned ({a})", v.sysid);
+            }
         }
         let _ = writeln!(
             s,

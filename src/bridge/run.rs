@@ -11,14 +11,16 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::config::Config;
+use crate::config::Level0Mode;
 use crate::exit::{self, Coded};
 use crate::geo::LocalFrame;
 use crate::hierarchy::discrete::{self, DiscretePlan, P2Report, Vehicle};
 use crate::hierarchy::grid::{self, TERMINAL};
 use crate::hierarchy::sample;
 use crate::hierarchy::spline::{FleetPlan, Problem, solve_fleet};
-use crate::link::command::{arm, mission_start, takeoff};
-use crate::link::{Hub, HubError, MissionError, UploadOptions};
+use crate::link::command::{ModeFamily, arm, mission_start, takeoff};
+use crate::link::readiness::{self, Needs};
+use crate::link::{Hub, HubError, MissionError, Streams, UploadOptions};
 use crate::mission::Mission;
 
 use super::mission::{MissionPolicy, mission_from_samples};
@@ -29,12 +31,11 @@ use super::sync::{self, UtcFix};
 /// What the bridge could not do.
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
-    #[error(
-        "vehicles {missing:?} not seen with a GPS position within {waited_s} s (heard: {heard:?})"
-    )]
+    #[error("vehicles not ready within {waited_s} s: {missing} (ready: {ready:?})")]
     FleetMissing {
-        missing: Vec<u8>,
-        heard: Vec<u8>,
+        /// Per vehicle, what it still lacked ([`readiness::describe`]).
+        missing: String,
+        ready: Vec<u8>,
         waited_s: f64,
     },
     #[error("vehicle {sysid}: {what}")]
@@ -138,15 +139,28 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         what: format!("terminal: {e}"),
     })?;
     let clocks = monitor::Clocks::spawn(hub);
+    // Ask every vehicle for its streams from its first HEARTBEAT on
+    // (ArduPilot sends nothing else until asked), and keep them flowing.
+    let streams = hub.keep_streams();
     let wanted: Vec<u8> = cfg.vehicles.iter().map(|v| v.sysid).collect();
-    let sysids = wait_fleet(hub, &wanted, opts.discover, cfg.mission.wait_fleet_s).await?;
-    // Streams at the configured rates; a vehicle that refuses keeps its own.
-    let mut rate_tasks = tokio::task::JoinSet::new();
-    for &s in &sysids {
-        let hub = hub.clone();
-        rate_tasks.spawn(async move { hub.request_rates(s).await });
-    }
-    while rate_tasks.join_next().await.is_some() {}
+    let needs = Needs {
+        utc_clock: cfg.level0.mode == Level0Mode::Mission,
+        origin: cfg.level0.mode == Level0Mode::Setpoints,
+        armable: cfg.mission.takeoff,
+    };
+    let sysids = wait_fleet(
+        hub,
+        &streams,
+        &wanted,
+        opts,
+        cfg.mission.wait_fleet_s,
+        needs,
+    )
+    .await?;
+    // The vehicles' own limits bound the plan as much as `[limits]` does.
+    let mut cfg = cfg.clone();
+    cfg.limits = vehicle_limits(hub, &sysids, &cfg, opts.progress).await;
+    let cfg = &cfg;
 
     let Uploaded {
         plan,
@@ -161,21 +175,52 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         Planned::Uploaded(up) => *up,
     };
     let flying = sysids_of(&jobs);
-    let starts = start_all(hub, &clocks, &flying, start_utc_ms, cfg).await?;
-    // Subscribed before T: the monitor sees every sample from plan time 0.
+    // Subscribed before the start: the monitor sees every sample from plan time 0.
     let inbound = hub.subscribe();
-    let flight = monitor::monitor(
-        hub,
-        inbound,
-        cfg,
-        &frame,
-        &plan,
-        &level1,
-        &starts,
-        &clocks,
-        opts.progress,
-    )
-    .await;
+    let flight = match (cfg.level0.mode, start_utc_ms) {
+        (Level0Mode::Mission, Some(t)) => {
+            let starts = start_all(hub, &clocks, &flying, t, cfg).await?;
+            monitor::monitor(
+                hub,
+                inbound,
+                cfg,
+                &frame,
+                &plan,
+                &level1,
+                &starts,
+                &clocks,
+                None,
+                opts.progress,
+            )
+            .await
+        }
+        _ => {
+            let splines: Vec<(u8, crate::hierarchy::spline::Spline)> = plan
+                .paths
+                .iter()
+                .zip(&level1.solutions)
+                .map(|(p, s)| (p.sysid as u8, s.spline.clone()))
+                .collect();
+            let stream =
+                super::setpoints::start(hub, &clocks, &streams, cfg, &frame, &splines).await?;
+            let flight = monitor::monitor(
+                hub,
+                inbound,
+                cfg,
+                &frame,
+                &plan,
+                &level1,
+                &stream.starts,
+                &clocks,
+                Some(&stream),
+                opts.progress,
+            )
+            .await;
+            tracing::info!("{} setpoints sent", stream.sent());
+            stream.stop().await;
+            flight
+        }
+    };
     let code = flight.exit_code();
     let report = RunReport::new(
         cfg,
@@ -213,8 +258,8 @@ pub struct Uploaded {
     pub level1: FleetPlan,
     /// Per vehicle, the mission it accepted.
     pub jobs: Vec<(u8, Mission)>,
-    /// The shared start T the missions wait for (UTC, ms).
-    pub start_utc_ms: u64,
+    /// The shared start T the missions wait for (UTC, ms), in mission mode.
+    pub start_utc_ms: Option<u64>,
 }
 
 /// From one snapshot of `sysids` to every mission acknowledged: Level 2 and
@@ -348,7 +393,7 @@ pub async fn plan_and_upload(
         )?;
         sampled.push((path.sysid as u8, samples));
     }
-    let build = |start_utc_ms: u64| -> Vec<(u8, Mission)> {
+    let build = |start_utc_ms: Option<u64>| -> Vec<(u8, Mission)> {
         sampled
             .iter()
             .map(|(sysid, samples)| {
@@ -360,7 +405,24 @@ pub async fn plan_and_upload(
             .collect()
     };
     let flying: Vec<u8> = sampled.iter().map(|j| j.0).collect();
-    let start_utc_ms = upload_and_take_off(hub, clocks, &flying, &build, &snap, cfg, opts).await?;
+    let start_utc_ms = match cfg.level0.mode {
+        Level0Mode::Mission => {
+            Some(upload_and_take_off(hub, clocks, &flying, &build, &snap, cfg, opts).await?)
+        }
+        // The bridge is the clock: upload (the on-board record and fallback,
+        // no NAV_DELAY), then take off; the stream starts them together.
+        Level0Mode::Setpoints => {
+            let jobs = build(None);
+            if let Some(dir) = &opts.plan_dir {
+                write_plans(dir, &jobs)?;
+            }
+            upload_all(hub, &jobs, cfg, opts.progress).await?;
+            if cfg.mission.takeoff {
+                take_off(hub, &flying, &snap, cfg).await?;
+            }
+            None
+        }
+    };
     let jobs = build(start_utc_ms);
     Ok(Planned::Uploaded(Box::new(Uploaded {
         snap,
@@ -377,53 +439,159 @@ fn sysids_of(jobs: &[(u8, Mission)]) -> Vec<u8> {
     jobs.iter().map(|j| j.0).collect()
 }
 
-/// A vehicle is ready once it has sent a HEARTBEAT and a GPS position
-/// (lat = lon = 0 before the fix is never used).
-fn ready(hub: &Hub, sysid: u8) -> bool {
-    hub.vehicle(sysid).is_some_and(|v| {
-        v.heartbeat.is_some()
-            && v.global
-                .is_some_and(|g| g.lat_deg != 0.0 || g.lon_deg != 0.0)
-    })
-}
-
-/// Waits for the configured vehicles (or, with `discover`, waits the whole
-/// `wait_s` and takes every vehicle ready then, configured or not: there is
-/// no telling when the last unconfigured one has been heard).
+/// Waits until every configured vehicle is ready for `needs` (its
+/// HEARTBEAT, its streams flowing, a 3-D fix and position, and what `needs`
+/// adds), saying every few seconds what each still lacks; the time-out
+/// names it. With `discover`, waits the whole `wait_s` and takes every
+/// vehicle ready then, configured or not: there is no telling when the
+/// last unconfigured one has been heard.
 async fn wait_fleet(
     hub: &Hub,
+    streams: &Streams,
     wanted: &[u8],
-    discover: bool,
+    opts: &RunOptions,
     wait_s: f64,
+    needs: Needs,
 ) -> Result<Vec<u8>, BridgeError> {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(wait_s);
+    let deadline = deadline_after(wait_s);
+    let mut last_say = tokio::time::Instant::now();
     loop {
-        let heard: Vec<u8> = hub
-            .fleet_view()
+        let heard: Vec<u8> = hub.fleet_view().iter().map(|v| v.state.system_id).collect();
+        let candidates: Vec<u8> = if opts.discover {
+            heard.clone()
+        } else {
+            wanted.to_vec()
+        };
+        let lacking: Vec<(u8, Vec<readiness::Missing>)> = candidates
             .iter()
-            .map(|v| v.state.system_id)
-            .filter(|&s| ready(hub, s))
+            .map(|&s| {
+                let state = hub.vehicle(s);
+                (
+                    s,
+                    readiness::missing(state.as_ref(), &streams.missing(s), needs),
+                )
+            })
             .collect();
-        let missing: Vec<u8> = wanted
+        let ready: Vec<u8> = lacking
             .iter()
-            .copied()
-            .filter(|s| !heard.contains(s))
+            .filter(|(_, m)| m.is_empty())
+            .map(|(s, _)| *s)
             .collect();
-        if missing.is_empty() && !discover {
+        if !opts.discover && ready.len() == wanted.len() {
             return Ok(wanted.to_vec());
         }
-        if tokio::time::Instant::now() >= deadline {
-            if discover && !heard.is_empty() {
-                return Ok(heard);
+        let now = tokio::time::Instant::now();
+        if now >= deadline {
+            if opts.discover && !ready.is_empty() {
+                return Ok(ready);
             }
             return Err(BridgeError::FleetMissing {
-                missing,
-                heard,
+                missing: if lacking.is_empty() {
+                    "no vehicle heard".into()
+                } else {
+                    readiness::describe(&lacking)
+                },
+                ready,
                 waited_s: wait_s,
             });
         }
+        if opts.progress && now - last_say >= Duration::from_secs(2) {
+            last_say = now;
+            eprintln!("waiting for vehicles: {}", readiness::describe(&lacking));
+        }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+/// The vehicles' own horizontal speed and acceleration limits (ArduPilot
+/// 4.8 WP_SPD / WP_ACC, earlier WPNAV_SPEED / WPNAV_ACCEL in cm; PX4
+/// MPC_XY_VEL_MAX / MPC_ACC_HOR), and `[limits]`: the smallest of all.
+async fn vehicle_limits(
+    hub: &Hub,
+    sysids: &[u8],
+    cfg: &Config,
+    progress: bool,
+) -> crate::hierarchy::capability::Limits {
+    let mut tasks = tokio::task::JoinSet::new();
+    for &s in sysids {
+        let hub = hub.clone();
+        tasks.spawn(async move {
+            let names: &[&str] = match super::setpoints::family_of(&hub, s) {
+                ModeFamily::Px4 => &["MPC_XY_VEL_MAX", "MPC_ACC_HOR"],
+                ModeFamily::ArduCopter => &["WP_SPD", "WP_ACC", "WPNAV_SPEED", "WPNAV_ACCEL"],
+            };
+            (s, hub.read_params(s, names).await.unwrap_or_default())
+        });
+    }
+    let mut limits = cfg.limits;
+    while let Some(Ok((sysid, values))) = tasks.join_next().await {
+        let get = |n: &str| {
+            values
+                .iter()
+                .find(|(k, _)| k == n)
+                .and_then(|(_, v)| *v)
+                .map(f64::from)
+                .filter(|v| v.is_finite() && *v > 0.0)
+        };
+        let speed = get("WP_SPD")
+            .or(get("WPNAV_SPEED").map(|cm| cm / 100.0))
+            .or(get("MPC_XY_VEL_MAX"));
+        let accel = get("WP_ACC")
+            .or(get("WPNAV_ACCEL").map(|cm| cm / 100.0))
+            .or(get("MPC_ACC_HOR"));
+        if progress {
+            let show = |v: Option<f64>| v.map_or("unknown".to_string(), |v| format!("{v}"));
+            eprintln!(
+                "vehicle {sysid}: its own limits {} m/s, {} m/s²",
+                show(speed),
+                show(accel)
+            );
+        }
+        if let Some(v) = speed {
+            limits.max_speed_mps = limits.max_speed_mps.min(v);
+        }
+        if let Some(a) = accel {
+            limits.max_accel_mps2 = limits.max_accel_mps2.min(a);
+        }
+    }
+    limits
+}
+
+/// Now plus `s` seconds; far in the future for an enormous `s` (never a
+/// panic on overflow).
+pub(crate) fn deadline_after(s: f64) -> tokio::time::Instant {
+    let now = tokio::time::Instant::now();
+    Duration::try_from_secs_f64(s.max(0.0))
+        .ok()
+        .and_then(|d| now.checked_add(d))
+        .unwrap_or_else(|| now + Duration::from_secs(100 * 365 * 86_400))
+}
+
+/// Tells every vehicle in `sysids` to hold where it is (ArduPilot BRAKE,
+/// PX4 AUTO.LOITER); returns those that did not confirm.
+pub(crate) async fn hold_all(hub: &Hub, sysids: &[u8]) -> Vec<u8> {
+    let mut holds = tokio::task::JoinSet::new();
+    for &sysid in sysids {
+        let hub = hub.clone();
+        holds.spawn(async move { (sysid, hold_one(&hub, sysid).await) });
+    }
+    let mut unheld = Vec::new();
+    while let Some(r) = holds.join_next().await {
+        if let Ok((sysid, false)) = r {
+            unheld.push(sysid);
+        }
+    }
+    unheld.sort_unstable();
+    unheld
+}
+
+/// Holds one vehicle; true when it confirmed.
+pub(crate) async fn hold_one(hub: &Hub, sysid: u8) -> bool {
+    let mode = match super::setpoints::family_of(hub, sysid) {
+        ModeFamily::ArduCopter => "BRAKE",
+        ModeFamily::Px4 => "AUTO.LOITER",
+    };
+    hub.set_mode(sysid, mode).await.is_ok()
 }
 
 /// One snapshot of every vehicle's position and velocity, in cells.
@@ -517,8 +685,16 @@ async fn upload_all(
     Ok(())
 }
 
-/// GUIDED, arm and NAV_TAKEOFF for every vehicle below the flight altitude,
-/// concurrently; then waits until all are up.
+/// Seconds between arm / take-off attempts while a vehicle refuses them.
+const ARM_RETRY_S: f64 = 1.0;
+
+/// GUIDED (ArduPilot), arm and NAV_TAKEOFF for every vehicle below the
+/// flight altitude, concurrently; then waits until all are up. A refusal is
+/// retried until `mission.wait_fleet_s` has passed: ArduPilot refuses to
+/// arm ("Need Position Estimate") and refuses a take-off right after arming
+/// (then disarms itself) until its EKF uses GPS, well after its pre-arm
+/// checks pass; a lossy link loses ACKs, and a re-sent command is then
+/// refused (already armed, already climbing) — whether it climbs decides.
 async fn take_off(
     hub: &Hub,
     sysids: &[u8],
@@ -534,6 +710,7 @@ async fn take_off(
                 .any(|v| v.sysid == *s && v.alt_rel_m < alt - 1.0)
         })
         .collect();
+    let give_up = deadline_after(cfg.mission.wait_fleet_s);
     let mut tasks = tokio::task::JoinSet::new();
     for &sysid in &low {
         let hub = hub.clone();
@@ -548,29 +725,37 @@ async fn take_off(
             let climbing = |hub: &Hub| {
                 hub.vehicle(sysid)
                     .and_then(|v| v.global)
-                    .is_some_and(|g| g.alt_rel_m > 0.1 || g.vel_ned_mps[2] < -0.1)
+                    .is_some_and(|g| g.alt_rel_m > 0.3 || g.vel_ned_mps[2] < -0.2)
             };
-            // A lossy link can lose an ACK: a re-sent command is then refused
-            // (already armed, already climbing). Whether the vehicle climbs
-            // decides; the whole sequence is retried a few times.
-            let mut attempt = 0;
+            let armed = |hub: &Hub| {
+                hub.vehicle(sysid)
+                    .and_then(|v| v.heartbeat)
+                    .is_some_and(|h| h.armed)
+            };
+            let px4 = super::setpoints::family_of(&hub, sysid) == ModeFamily::Px4;
             loop {
-                attempt += 1;
                 let r = async {
-                    cmd("GUIDED", hub.set_mode(sysid, "GUIDED").await)?;
-                    cmd("arm", hub.command(sysid, arm(true)).await)?;
+                    if !px4 {
+                        cmd("GUIDED", hub.set_mode(sysid, "GUIDED").await)?;
+                    }
+                    if !armed(&hub) {
+                        cmd("arm", hub.command(sysid, arm(true)).await)?;
+                    }
                     cmd("takeoff", hub.command(sysid, takeoff(alt as f32)).await)
                 }
                 .await;
                 if r.is_ok() {
                     return r;
                 }
-                tokio::time::sleep(Duration::from_millis(500)).await;
+                tokio::time::sleep(Duration::from_secs_f64(ARM_RETRY_S)).await;
                 if climbing(&hub) {
                     return Ok(());
                 }
-                if attempt >= 3 {
+                if tokio::time::Instant::now() >= give_up {
                     return r;
+                }
+                if let Err(e) = &r {
+                    tracing::info!("vehicle {sysid}: {e}; retrying");
                 }
             }
         });
@@ -583,7 +768,7 @@ async fn take_off(
     }
     // Climb at >= 0.3 m/s of vehicle time (the slowest SITL climb); the wall
     // clock budget is generous because vehicle time may run faster or slower.
-    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(alt / 0.3 + 30.0);
+    let deadline = deadline_after(alt / 0.3 + 30.0);
     loop {
         let still: Vec<u8> = low
             .iter()
@@ -686,7 +871,7 @@ async fn upload_and_take_off(
     hub: &Hub,
     clocks: &monitor::Clocks,
     sysids: &[u8],
-    build: &dyn Fn(u64) -> Vec<(u8, Mission)>,
+    build: &dyn Fn(Option<u64>) -> Vec<(u8, Mission)>,
     snap: &[Snapshot],
     cfg: &Config,
     opts: &RunOptions,
@@ -715,7 +900,7 @@ async fn upload_and_take_off(
         need_s = start_s + POSITIONING_VEHICLE_S * 1000.0 / rate.max(1.0);
         let ahead_s = need_s + before_s + climb_vehicle_s * 1000.0 / rate;
         let t_utc_ms = sync::choose_start_utc_ms(now_utc_ms, rate, ahead_s);
-        let jobs = build(t_utc_ms);
+        let jobs = build(Some(t_utc_ms));
         if let Some(dir) = &opts.plan_dir {
             write_plans(dir, &jobs)?;
         }
@@ -811,18 +996,7 @@ async fn start_all(
     }
     if !missed.is_empty() {
         missed.sort_unstable();
-        let mut holds = tokio::task::JoinSet::new();
-        for &sysid in sysids {
-            let hub = hub.clone();
-            holds.spawn(async move { (sysid, hub.set_mode(sysid, "BRAKE").await.is_ok()) });
-        }
-        let mut unheld = Vec::new();
-        while let Some(r) = holds.join_next().await {
-            if let Ok((sysid, false)) = r {
-                unheld.push(sysid);
-            }
-        }
-        unheld.sort_unstable();
+        let unheld = hold_all(hub, sysids).await;
         return Err(BridgeError::StartMissed { missed, unheld });
     }
     out.sort_by_key(|s| s.sysid);

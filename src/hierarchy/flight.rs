@@ -193,6 +193,9 @@ pub struct P0Report {
     pub min_separation: Option<Closest>,
     /// Per vehicle, the first step at which it was in the terminal cell.
     pub docked_step: Vec<(u32, Option<u32>)>,
+    /// Vehicles whose plan was abandoned (held) at a plan time, in steps:
+    /// their later steps are not judged against the plan (see [`p0_abandoned`]).
+    pub abandoned: Vec<(u32, f64)>,
 }
 
 impl P0Report {
@@ -295,6 +298,37 @@ pub fn p0_clocks(
     let (closest, close_calls) = separation(&good_common, params.rho_cells);
     report.min_separation = closest;
     report.violations.extend(close_calls);
+    report
+}
+
+/// P0 for a flight in which some vehicles were held: `abandoned` gives,
+/// per vehicle, the plan time (steps) at which its plan was given up. The
+/// plan's steps after that are abandoned, not violated: no approach, gap or
+/// dock finding is made for them. Everything the vehicle flew is still
+/// judged — its steps up to the hold, and its separation from the others
+/// over the whole track, since a held vehicle is still there.
+pub fn p0_abandoned(
+    tracks: &[Track],
+    plan: Option<&DiscretePlan>,
+    params: P0Params,
+    abandoned: &[(u32, f64)],
+) -> P0Report {
+    let mut report = p0(tracks, plan, params);
+    let after = |sysid: u32, step: u32| {
+        abandoned
+            .iter()
+            .any(|&(s, t)| s == sysid && f64::from(step) > t)
+    };
+    report.violations.retain(|v| match *v {
+        P0Violation::Approach { sysid, step, .. } | P0Violation::Gap { sysid, step } => {
+            !after(sysid, step)
+        }
+        P0Violation::Dock {
+            sysid, dock_step, ..
+        } => !after(sysid, dock_step),
+        _ => true,
+    });
+    report.abandoned = abandoned.to_vec();
     report
 }
 
@@ -603,6 +637,40 @@ mod tests {
     }
 
     const PARAMS: P0Params = P0Params { rho_cells: 0.5 };
+
+    #[test]
+    fn a_held_vehicle_s_remaining_steps_are_abandoned_not_violated() {
+        let fleet = [Vehicle {
+            sysid: 1,
+            cell: c(3, 0),
+        }];
+        let plan = plan(&fleet, Policy::Refuse).unwrap();
+        // Flew steps 0..1 on plan, then held in cell (2, 0) until the end.
+        let mut tr = follow(1, &[c(3, 0), c(2, 0)], 4);
+        tr.points.push(TrackPoint {
+            t_steps: 3.5,
+            pos_cells: [2.0, 0.0],
+        });
+        let plain = p0(std::slice::from_ref(&tr), Some(&plan), PARAMS);
+        assert!(
+            !plain.ok(),
+            "without the hold it fails: {:?}",
+            plain.violations
+        );
+        let held = p0_abandoned(std::slice::from_ref(&tr), Some(&plan), PARAMS, &[(1, 1.2)]);
+        assert!(held.ok(), "{:?}", held.violations);
+        assert_eq!(held.abandoned, vec![(1, 1.2)]);
+        // What it flew before the hold is still judged: off plan at step 1.
+        let off = follow(1, &[c(3, 0), c(3, 1)], 4);
+        let r = p0_abandoned(std::slice::from_ref(&off), Some(&plan), PARAMS, &[(1, 1.2)]);
+        assert!(
+            r.violations
+                .iter()
+                .any(|v| matches!(v, P0Violation::Approach { step: 1, .. })),
+            "{:?}",
+            r.violations
+        );
+    }
 
     #[test]
     fn a_flight_that_follows_its_plan_satisfies_p0() {
