@@ -51,6 +51,7 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::hierarchy::separation::P1Violation,
         crate::hierarchy::capability::CapabilityError,
         crate::hierarchy::sample::SampleError,
+        crate::hierarchy::start::StartError,
         crate::plot::PlotError,
         crate::link::settings::SettingsError,
         crate::link::signing::SigningError,

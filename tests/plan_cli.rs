@@ -161,10 +161,6 @@ fn bad_input_exits_2_with_a_named_cause() {
             "vehicle[1].sysid 1 is already used",
         ),
         (
-            "[[vehicle]]\nsysid = 1\ncell = [1, 1]\n[[vehicle]]\nsysid = 2\nenu_m = [9.0, 11.0]\n",
-            "start in the same cell (1, 1)",
-        ),
-        (
             "[[vehicle]]\nsysid = 1\nenu_m = [nan, 0.0]\n",
             "vehicle[0].enu_m must be finite",
         ),
@@ -188,6 +184,27 @@ fn bad_input_exits_2_with_a_named_cause() {
     let (code, _, stderr) = mavdock(&["plan", "--scenario", "no-such"]);
     assert_eq!(code, 2);
     assert!(stderr.contains("fig1a-quadrant"), "{stderr}");
+}
+
+/// Two vehicles in one cell are a physical state, not bad input: one keeps
+/// the cell, the other settles into a free neighbouring cell first.
+#[test]
+fn two_vehicles_in_one_cell_are_planned_with_a_settle_phase() {
+    let dir = TempDir::new("crowded");
+    let p = dir.join("crowded.toml");
+    std::fs::write(
+        &p,
+        "[[vehicle]]\nsysid = 1\ncell = [1, 1]\n[[vehicle]]\nsysid = 2\nenu_m = [9.0, 12.0]\n",
+    )
+    .unwrap();
+    let (code, stdout, stderr) = mavdock(&["plan", "--scenario", p.to_str().unwrap()]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(stdout.contains("settle phase:"), "{stdout}");
+    assert!(
+        stdout.contains("vehicle 2 settles") && stdout.contains("moves to the free cell"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("P1 holds"), "{stdout}");
 }
 
 #[test]

@@ -77,28 +77,34 @@ pub fn plan_fleet(
     starts: &HashMap<u32, StartState>,
     out: Outputs<'_>,
 ) -> anyhow::Result<u8> {
-    let plan = discrete::plan(fleet, policy)?;
-    let report = discrete::p2_for_fleet(&plan, fleet);
-    print!("{}", render(&plan, &report));
+    let measured = crate::report::level1::measured(fleet, starts);
+    let sp = crate::hierarchy::start::plan_from_states(
+        &measured,
+        &crate::report::level1::start_params(cfg, policy),
+    )?;
+    let plan = &sp.plan;
+    let report = discrete::p2_for_fleet(plan, &sp.fleet);
+    print!("{}", crate::report::level1::render_starts(cfg, &sp));
+    print!("{}", render(plan, &report));
     // Level 1 only on a plan that satisfies P2; a plan that cannot meet
     // rho + 2 eps is an error (exit 4) and nothing is written.
     let level1 = if report.violations.is_empty() {
-        crate::report::level1::plan_level1(cfg, &plan, starts)?
+        sp.level1.as_ref()
     } else {
         None
     };
-    if let Some((_, fleet)) = &level1 {
-        print!("{}", crate::report::level1::render(cfg, &plan, fleet));
+    if let Some((_, fleet)) = level1 {
+        print!("{}", crate::report::level1::render(cfg, plan, fleet));
     }
-    if let (Some(out), Some((problems, fleet))) = (out.svg, &level1) {
+    if let (Some(out), Some((problems, fleet))) = (out.svg, level1) {
         let waypoints: Vec<Vec<[f64; 2]>> = problems.iter().map(|p| p.waypoints.clone()).collect();
         let splines: Vec<_> = fleet.solutions.iter().map(|s| &s.spline).collect();
         crate::plot::fleet_svg(out, &waypoints, &splines)?;
     }
     if let Some(out) = out.json {
-        let mut json = PlanJson::new(&plan, &report, cfg.grid.cell_m, cfg.grid.step_s);
-        if let Some((_, fleet)) = &level1 {
-            crate::report::level1::add_to_json(&mut json, cfg, &plan, fleet);
+        let mut json = PlanJson::new(plan, &report, cfg.grid.cell_m, cfg.grid.step_s);
+        if let Some((_, fleet)) = level1 {
+            crate::report::level1::add_to_json(&mut json, cfg, plan, fleet);
         }
         let text = serde_json::to_string(&json)?;
         std::fs::write(out, text + "\n")
@@ -106,8 +112,10 @@ pub fn plan_fleet(
     }
     // A plan the vehicles cannot fly is written (to be looked at) but is
     // an error: exit 4, as `run` refuses to upload it.
-    if let Some((_, fleet)) = &level1 {
-        crate::report::level1::check_capability(cfg, &plan, fleet)?;
+    if level1.is_some()
+        && let Some(e) = sp.capability.clone()
+    {
+        return Err(e.into());
     }
     Ok(if !report.violations.is_empty() {
         exit::UNSAFE

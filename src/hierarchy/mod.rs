@@ -15,3 +15,4 @@ pub mod grid;
 pub mod sample;
 pub mod separation;
 pub mod spline;
+pub mod start;

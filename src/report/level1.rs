@@ -10,6 +10,7 @@ use crate::hierarchy::capability::{self, CapabilityError, Demand, Excess};
 use crate::hierarchy::discrete::DiscretePlan;
 use crate::hierarchy::separation::PairMin;
 use crate::hierarchy::spline::{FleetError, FleetPlan, Params, Piece, Problem, solve_fleet};
+use crate::hierarchy::start::{Measured, StartParams, StartPlan};
 use crate::report::plan::PlanJson;
 
 /// Level 1 parameters from the config.
@@ -19,6 +20,75 @@ pub fn params(cfg: &Config) -> Params {
         epsilon: cfg.safety.epsilon_cells,
         end: cfg.spline.end,
     }
+}
+
+/// The start-state planner's parameters from the config.
+pub fn start_params(cfg: &Config, policy: crate::hierarchy::discrete::Policy) -> StartParams {
+    StartParams {
+        policy,
+        level1: params(cfg),
+        rho_cells: cfg.safety.rho_cells,
+        limits: cfg.limits,
+        cell_m: cfg.grid.cell_m,
+        step_s: cfg.grid.step_s,
+    }
+}
+
+/// The measured fleet for [`crate::hierarchy::start::plan_from_states`]:
+/// each vehicle's state from `starts`, or at rest on its cell centre.
+pub fn measured(
+    fleet: &[crate::hierarchy::discrete::Vehicle],
+    starts: &HashMap<u32, StartState>,
+) -> Vec<Measured> {
+    fleet
+        .iter()
+        .map(|v| {
+            starts
+                .get(&v.sysid)
+                .map_or(Measured::at_centre(*v), |s| Measured {
+                    sysid: v.sysid,
+                    pos_cells: s.pos_cells,
+                    vel_cells_per_step: s.vel_cells_per_step,
+                })
+        })
+        .collect()
+}
+
+/// The start-state lines of the print-out: hazards, the settle phase and
+/// who settles why.
+pub fn render_starts(cfg: &Config, sp: &StartPlan) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    for h in &sp.hazards {
+        let _ = writeln!(s, "{h}");
+    }
+    if sp.settle_steps > 0 {
+        let _ = writeln!(
+            s,
+            "settle phase: {} step(s) ({:.1} s) before plan time 0, each vehicle inside its own cell;              the plan takes {} steps ({:.1} s) in all",
+            sp.settle_steps,
+            f64::from(sp.settle_steps) * cfg.grid.step_s,
+            sp.total_steps(),
+            f64::from(sp.total_steps()) * cfg.grid.step_s
+        );
+        for st in sp.starts.iter() {
+            if let Some(why) = &st.settle {
+                let _ = writeln!(
+                    s,
+                    "  vehicle {} settles to the centre of {}: {why}",
+                    st.measured.sysid, st.cell
+                );
+            }
+        }
+        if let Some(r) = &sp.p1 {
+            let _ = writeln!(
+                s,
+                "settle phase certified: every vehicle stays in its cells, no pair comes closer than min(rho + 2 eps, its start distance) ({} check(s) passed)",
+                if r.holds() { "all" } else { "NOT all" }
+            );
+        }
+    }
+    s
 }
 
 /// Each vehicle's configured start position in cells (not just its cell):

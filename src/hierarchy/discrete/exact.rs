@@ -91,6 +91,16 @@ impl Graph {
 /// Solves one level exactly. `cells` must be distinct cells of one level
 /// d ≥ 1; otherwise the result is `Blocked { max_disjoint: 0 }`.
 pub fn solve_level(cells: &[Cell]) -> LevelSolution {
+    solve_level_forced(cells, &[])
+}
+
+/// [`solve_level`] with start constraints: `forced[i]`, when `Some(c)`,
+/// is the only cell vehicle i may move to at step 1 (a vehicle whose in-cell
+/// offset is past the disc of its row or column must first move on that
+/// axis). `forced` may be shorter than `cells` (missing = free). Still
+/// exact: the start cells of one level are left only by their own vehicle,
+/// so dropping a start's other arc removes exactly the paths it forbids.
+pub fn solve_level_forced(cells: &[Cell], forced: &[Option<Cell>]) -> LevelSolution {
     if cells.is_empty() {
         return LevelSolution::Paths(Vec::new());
     }
@@ -127,10 +137,18 @@ pub fn solve_level(cells: &[Cell]) -> LevelSolution {
     };
     for (i, &c) in order.iter().enumerate() {
         g.add(2 * i, 2 * i + 1);
-        if c.level() == 1 {
+        let only = if i < cells.len() {
+            forced.get(i).copied().flatten()
+        } else {
+            None
+        };
+        if c.level() == 1 && only.is_none_or(|o| o == TERMINAL) {
             g.add(2 * i + 1, t);
         }
         for nb in c.inward_neighbours() {
+            if only.is_some_and(|o| o != nb) {
+                continue;
+            }
             if let Some(&j) = index.get(&nb) {
                 g.add(2 * i + 1, 2 * j);
             }
@@ -198,5 +216,115 @@ mod tests {
             solve_level(&[Cell::new(3, 0), Cell::new(1, 1)]),
             LevelSolution::Blocked { max_disjoint: 0 }
         );
+    }
+
+    /// Every geodesic path from `c` to the terminal.
+    fn all_paths(c: Cell) -> Vec<Vec<Cell>> {
+        if c == TERMINAL {
+            return vec![vec![TERMINAL]];
+        }
+        c.inward_neighbours()
+            .flat_map(|n| {
+                all_paths(n).into_iter().map(move |mut p| {
+                    p.insert(0, c);
+                    p
+                })
+            })
+            .collect()
+    }
+
+    /// The brute-force reference: some choice of one allowed path per
+    /// vehicle with no shared non-terminal cell at any step.
+    fn brute_force(cells: &[Cell], forced: &[Option<Cell>]) -> bool {
+        let options: Vec<Vec<Vec<Cell>>> = cells
+            .iter()
+            .zip(forced)
+            .map(|(&c, f)| {
+                all_paths(c)
+                    .into_iter()
+                    .filter(|p| f.is_none_or(|f| p[1] == f))
+                    .collect()
+            })
+            .collect();
+        fn go(options: &[Vec<Vec<Cell>>], chosen: &mut Vec<Vec<Cell>>) -> bool {
+            let Some((first, rest)) = options.split_first() else {
+                return true;
+            };
+            for p in first {
+                let clash = chosen
+                    .iter()
+                    .any(|q| p.iter().zip(q).any(|(a, b)| a == b && *a != TERMINAL));
+                if !clash {
+                    chosen.push(p.clone());
+                    if go(rest, chosen) {
+                        return true;
+                    }
+                    chosen.pop();
+                }
+            }
+            false
+        }
+        go(&options, &mut Vec::new())
+    }
+
+    #[test]
+    fn forced_first_moves_agree_with_brute_force_on_levels_1_to_4() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5eed_0016);
+        let mut checked = [0usize; 2];
+        for _ in 0..4000 {
+            let d: i32 = rng.random_range(1..=4);
+            let mut level: Vec<Cell> = Vec::new();
+            for i in 0..d {
+                level.extend([
+                    Cell::new(d - i, i),
+                    Cell::new(-i, d - i),
+                    Cell::new(-(d - i), -i),
+                    Cell::new(i, -(d - i)),
+                ]);
+            }
+            let n = rng.random_range(1..=5usize.min(level.len()));
+            let mut cells = Vec::new();
+            while cells.len() < n {
+                let c = level[rng.random_range(0..level.len())];
+                if !cells.contains(&c) {
+                    cells.push(c);
+                }
+            }
+            let forced: Vec<Option<Cell>> = cells
+                .iter()
+                .map(|c| {
+                    let nbs: Vec<Cell> = c.inward_neighbours().collect();
+                    match rng.random_range(0..3) {
+                        0 => None,
+                        k => nbs.get(k - 1).copied(),
+                    }
+                })
+                .collect();
+            let reference = brute_force(&cells, &forced);
+            match solve_level_forced(&cells, &forced) {
+                LevelSolution::Paths(ps) => {
+                    assert!(reference, "{cells:?} {forced:?}: max-flow found {ps:?}");
+                    for (p, f) in ps.iter().zip(&forced) {
+                        assert!(f.is_none_or(|f| p[1] == f), "{p:?} ignores {f:?}");
+                    }
+                    for (a, pa) in ps.iter().enumerate() {
+                        for pb in &ps[a + 1..] {
+                            assert!(
+                                pa.iter().zip(pb).all(|(x, y)| x != y || *x == TERMINAL),
+                                "{pa:?} and {pb:?} meet"
+                            );
+                        }
+                    }
+                    checked[0] += 1;
+                }
+                LevelSolution::Blocked { .. } => {
+                    assert!(!reference, "{cells:?} {forced:?}: brute force has paths");
+                    checked[1] += 1;
+                }
+            }
+        }
+        // Both answers occur often enough for the comparison to mean something.
+        assert!(checked[0] > 500 && checked[1] > 200, "{checked:?}");
     }
 }
