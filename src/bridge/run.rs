@@ -6,17 +6,16 @@
 //! pre-agreed UTC second T (each mission waits for it in a NAV_DELAY; see
 //! [`super::sync`]), then hands over to [`super::monitor`].
 
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::config::Config;
 use crate::exit::{self, Coded};
 use crate::geo::LocalFrame;
-use crate::hierarchy::discrete::{self, DiscretePlan, P2Report, Vehicle};
-use crate::hierarchy::grid::{self, TERMINAL};
+use crate::hierarchy::discrete::{self, DiscretePlan, P2Report};
+use crate::hierarchy::grid::TERMINAL;
 use crate::hierarchy::sample;
-use crate::hierarchy::spline::{FleetPlan, Problem, solve_fleet};
+use crate::hierarchy::spline::{FleetPlan, Problem};
 use crate::link::command::{arm, mission_start, takeoff};
 use crate::link::{Hub, HubError, MissionError, UploadOptions};
 use crate::mission::Mission;
@@ -75,6 +74,8 @@ pub enum BridgeError {
     #[error(transparent)]
     Level1(#[from] crate::hierarchy::spline::FleetError),
     #[error(transparent)]
+    Start(#[from] crate::hierarchy::start::StartError),
+    #[error(transparent)]
     Sample(#[from] crate::hierarchy::sample::SampleError),
     #[error("{what}: {reason}")]
     Write { what: String, reason: String },
@@ -94,6 +95,7 @@ impl Coded for BridgeError {
             BridgeError::Hub(e) => e.exit_code(),
             BridgeError::Plan(e) => e.exit_code(),
             BridgeError::Level1(e) => e.exit_code(),
+            BridgeError::Start(e) => e.exit_code(),
             BridgeError::Sample(e) => e.exit_code(),
             BridgeError::Write { .. } => exit::FAILURE,
         }
@@ -231,28 +233,21 @@ pub async fn plan_and_upload(
     opts: &RunOptions,
 ) -> Result<Planned, BridgeError> {
     let snap = snapshot(hub, sysids, frame, cfg)?;
-    let fleet: Vec<Vehicle> = snap
+    // From where the vehicles really are (offsets, velocities, crowded
+    // cells): Level 2, the settle phase and Level 1 in the core.
+    let measured: Vec<crate::hierarchy::start::Measured> = snap
         .iter()
-        .map(|s| {
-            grid::z_enu(
-                s.pos_cells[0] * cfg.grid.cell_m,
-                s.pos_cells[1] * cfg.grid.cell_m,
-                cfg.grid.cell_m,
-                &format!("vehicle {}", s.sysid),
-            )
-            .map(|cell| Vehicle {
-                sysid: u32::from(s.sysid),
-                cell,
-            })
-            .map_err(|e| BridgeError::Vehicle {
-                sysid: s.sysid,
-                what: e.to_string(),
-            })
+        .map(|s| crate::hierarchy::start::Measured {
+            sysid: u32::from(s.sysid),
+            pos_cells: s.pos_cells,
+            vel_cells_per_step: s.vel_cells,
         })
-        .collect::<Result<_, _>>()?;
-
-    // Level 2 and P2.
-    let plan = discrete::plan(&fleet, cfg.plan.policy)?;
+        .collect();
+    let start = crate::hierarchy::start::plan_from_states(
+        &measured,
+        &crate::report::level1::start_params(cfg, cfg.plan.policy),
+    )?;
+    let plan = start.plan.clone();
     let p2 = discrete::p2(&plan);
     if opts.progress {
         eprint!("{}", crate::cli::plan::render(&plan, &p2));
@@ -290,29 +285,8 @@ pub async fn plan_and_upload(
     }
 
     // Level 1 and P1 (solve_fleet certifies P1 or fails with exit 4).
-    let by_sysid: BTreeMap<u8, Snapshot> = snap.iter().map(|s| (s.sysid, *s)).collect();
-    let problems: Vec<Problem> = plan
-        .paths
-        .iter()
-        .map(|path| {
-            let s = by_sysid[&(path.sysid as u8)];
-            Problem {
-                waypoints: path.cells().map(|c| c.centre()).collect(),
-                p0: s.pos_cells,
-                v0: s.vel_cells,
-            }
-        })
-        .collect();
-    let level1 = match solve_fleet(
-        &problems,
-        &crate::report::level1::params(cfg),
-        cfg.safety.rho_cells,
-    ) {
-        Ok(f) => f,
-        Err(e) => {
-            let code = e.exit_code();
-            return Ok(stop(code, None, format!("Level 1: {e}; nothing uploaded")));
-        }
+    let Some((problems, level1)) = start.level1.clone() else {
+        return Ok(stop(exit::FAILURE, None, "no Level 1 plan".into()));
     };
     if !level1.p1.holds() {
         let why = format!(
