@@ -32,6 +32,10 @@ pub struct DemoOptions {
     /// Per-vehicle autopilot limits in place of the demo's agile ones
     /// (`sitl_config`): an autopilot the plan does not model.
     pub vehicle_limits: Vec<(u8, mavdock_sitl::Limits)>,
+    /// Start every SITL vehicle off its configured position by a uniform
+    /// offset of up to this many cells per axis (seeded by `seed`): where
+    /// drones sit after landing anywhere in their cells.
+    pub scatter_cells: f64,
 }
 
 impl Default for DemoOptions {
@@ -46,6 +50,7 @@ impl Default for DemoOptions {
             truth_path: None,
             truth_hz: 10.0,
             vehicle_limits: Vec::new(),
+            scatter_cells: 0.0,
         }
     }
 }
@@ -54,14 +59,25 @@ impl Default for DemoOptions {
 pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfig {
     let starts = crate::report::level1::start_positions(cfg);
     let cell_m = cfg.grid.cell_m;
+    let scatter = opts.scatter_cells.abs();
+    let mut rng = {
+        use rand::SeedableRng;
+        rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed ^ 0x5ca7_7e25)
+    };
     let vehicles = cfg
         .vehicles
         .iter()
         .map(|v| {
-            let p = starts
+            let mut p = starts
                 .get(&u32::from(v.sysid))
                 .copied()
                 .unwrap_or([0.0, 0.0]);
+            if scatter > 0.0 {
+                use rand::RngExt;
+                for x in &mut p {
+                    *x += rng.random_range(-scatter..=scatter);
+                }
+            }
             mavdock_sitl::VehicleConfig::at_enu(v.sysid, p[0] * cell_m, p[1] * cell_m)
         })
         .collect();

@@ -40,6 +40,10 @@ pub struct DemoArgs {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Start the SITL's vehicles off their configured positions by a
+    /// uniform random offset of up to CELLS per axis (seeded by --seed).
+    #[arg(long, value_name = "CELLS", default_value_t = 0.0)]
+    pub scatter: f64,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
@@ -53,6 +57,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
         loss: args.loss,
         seed: args.seed,
         truth_path: Some(args.out.join("truth.csv")),
+        scatter_cells: args.scatter,
         ..DemoOptions::default()
     };
     let run_opts = RunOptions {
