@@ -1,5 +1,5 @@
-//! The real ArduCopter SITL recording (`../shared/data/` beside the
-//! workspace): every frame is read, nothing is skipped, and the mission
+//! The real ArduCopter SITL recording (`tests/data/`, copied from
+//! `../shared/data/`): every frame is read, nothing is skipped, and the mission
 //! exchange DESIGN.md describes is there.
 
 use std::collections::BTreeMap;
@@ -18,21 +18,9 @@ use mavlink::dialects::ardupilotmega::{MISSION_ITEM_INT_DATA, MavMissionType};
 use mavlink::{MavHeader, Message};
 
 fn recording() -> std::path::PathBuf {
-    let p =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/arducopter_single_flight.tlog");
-    let p = if p.exists() {
-        p
-    } else {
-        // Worktrees sit one level deeper than a clone (/work/wt/NAME).
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/data/arducopter_single_flight.tlog")
-    };
-    assert!(
-        p.exists(),
-        "the reference recording shared/data/arducopter_single_flight.tlog is missing \
-         (expected at ../shared/data/ relative to the workspace root)"
-    );
-    p
+    // A copy of ../shared/data/arducopter_single_flight.tlog, kept in the
+    // repository so that a clone alone passes its tests.
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/arducopter_single_flight.tlog")
 }
 
 #[test]
