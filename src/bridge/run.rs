@@ -453,10 +453,12 @@ async fn wait_fleet(
             .iter()
             .map(|&s| {
                 let state = hub.vehicle(s);
-                (
-                    s,
-                    readiness::missing(state.as_ref(), &streams.missing(s), needs),
-                )
+                // Only the positions are a stream every vehicle must have;
+                // the rest count through what they carry (fix, clock,
+                // origin, pre-arm), which another message may also give.
+                let mut lacking = streams.missing(s);
+                lacking.retain(|id| REQUIRED_STREAMS.contains(id));
+                (s, readiness::missing(state.as_ref(), &lacking, needs))
             })
             .collect();
         let ready: Vec<u8> = lacking
@@ -543,6 +545,9 @@ async fn vehicle_limits(
     }
     limits
 }
+
+/// Streams without which no vehicle is ready: GLOBAL_POSITION_INT.
+const REQUIRED_STREAMS: [u32; 1] = [33];
 
 /// Now plus `s` seconds; far in the future for an enormous `s` (never a
 /// panic on overflow).

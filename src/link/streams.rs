@@ -77,6 +77,9 @@ struct Stream {
     fallback: bool,
     /// SET_MESSAGE_INTERVAL requests left unanswered.
     silent: u32,
+    /// Refused both ways: the vehicle does not have it; not asked again
+    /// (until a reboot).
+    unsupported: bool,
 }
 
 impl Stream {
@@ -89,6 +92,7 @@ impl Stream {
             seen_at: None,
             fallback: false,
             silent: 0,
+            unsupported: false,
         }
     }
 
@@ -185,6 +189,7 @@ impl StreamKeeper {
             s.in_flight = false;
             match answer {
                 Answer::Accepted => s.silent = 0,
+                Answer::Refused if matches!(request, Request::Once { .. }) => s.unsupported = true,
                 Answer::Refused => s.fallback = true,
                 Answer::Silent => {
                     s.silent += 1;
@@ -204,7 +209,7 @@ impl StreamKeeper {
         for (&sysid, v) in &mut self.vehicles {
             let mut groups: Vec<MavDataStream> = Vec::new();
             for s in &mut v.streams {
-                if s.in_flight || s.flowing(now, grace) {
+                if s.in_flight || s.unsupported || s.flowing(now, grace) {
                     continue;
                 }
                 if s.requested_at
@@ -395,6 +400,17 @@ mod tests {
         )));
         // HOME_POSITION is in no group: asked for once instead.
         assert!(due.contains(&(7, Request::Once { msg_id: 242 })));
+        // Refused that way too: the vehicle has no such message; not asked again.
+        k.on_answer(7, Request::Once { msg_id: 242 }, Answer::Refused);
+        assert!(
+            !k.due(s(9000))
+                .iter()
+                .any(|r| matches!(r.1, Request::Once { msg_id: 242 }))
+        );
+        assert!(
+            k.missing(7, s(9000)).contains(&242),
+            "still reported missing"
+        );
     }
 
     #[test]

@@ -1,0 +1,85 @@
+//! Tracking error against speed on the real ArduCopter SITL, setpoint mode
+//! against mission mode: one copter, booted fresh, flown by `run` from cell
+//! (4, 0) of a 20 m grid to the terminal with steps of 12, 8, 6 and 4 s
+//! (planned peak speeds about 2.5 to 7.5 m/s).
+//!
+//!     cargo run --release --example tracking            # needs ../shared/ardupilot or $ARDUCOPTER
+//!
+//! Prints one line per flight: mode, step, the plan's peak speed, the max
+//! tracking error (m) and how the flight ended. The prototype's baseline
+//! (a GUIDED stream along a smooth path, ../shared/data/ardupilot/README.md):
+//! 0.25–0.30 m at 3.75 m/s and 1.8 m at 7.5 m/s with position, velocity and
+//! acceleration; 13.5 m at 7.5 m/s with position alone.
+
+#[path = "../tests/ardupilot_common/mod.rs"]
+mod ardupilot_common;
+
+use mavdock::config::Config;
+
+fn config(mode: &str, step_s: f64) -> Config {
+    let text = format!(
+        r#"
+[terminal]
+lat_deg = 47.397742
+lon_deg = 8.545594
+alt_m = 488.0
+[grid]
+cell_m = 20.0
+step_s = {step_s}
+[safety]
+epsilon_cells = 0.1
+rho_cells = 0.2
+[limits]
+max_speed_mps = 10.0
+max_accel_mps2 = 2.5
+[link]
+endpoints = ["udpin:127.0.0.1:0"]
+[mission]
+wait_fleet_s = 60
+# mission mode: fly on past ε to measure the lag, hold only near a cell border
+hold_error_cells = 0.45
+[level0]
+mode = "{mode}"
+[[vehicle]]
+sysid = 1
+cell = [4, 0]
+"#
+    );
+    Config::from_toml(&text, "tracking").expect("valid config")
+}
+
+fn main() {
+    let Some(bin) = ardupilot_common::arducopter() else {
+        eprintln!("no ArduCopter SITL binary: set ARDUCOPTER=/path/to/arducopter");
+        std::process::exit(2);
+    };
+    println!(
+        "{:>9} {:>6} {:>10} {:>12} {:>8}",
+        "mode", "step_s", "peak m/s", "max err m", "status"
+    );
+    let mut instance = 0;
+    for mode in ["setpoints", "mission"] {
+        for step_s in [12.0, 8.0, 6.0, 4.0] {
+            let cfg = config(mode, step_s);
+            let out = ardupilot_common::fly(&bin, &cfg, instance, "");
+            instance += 1;
+            let peak = out
+                .level1
+                .as_ref()
+                .map(|(_, f)| f.solutions[0].spline.max_speed().1 * cfg.grid.cell_m / step_s)
+                .unwrap_or(f64::NAN);
+            let (err, status) = out
+                .flight
+                .as_ref()
+                .map(|f| {
+                    let v = &f.vehicles[0];
+                    (
+                        v.max_tracking_error_cells * cfg.grid.cell_m,
+                        format!("{:?}", v.status).to_lowercase(),
+                    )
+                })
+                .unwrap_or((f64::NAN, "not flown".into()));
+            println!("{mode:>9} {step_s:>6} {peak:>10.2} {err:>12.2} {status:>8}");
+        }
+    }
+}
