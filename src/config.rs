@@ -247,16 +247,19 @@ pub enum Level0Mode {
     Mission,
 }
 
-/// What a vehicle does when its link is lost in setpoint mode.
+/// What the bridge does for a vehicle whose telemetry stops in setpoint
+/// mode (its uplink may still work).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum OnLinkLoss {
-    /// Hold where it is (BRAKE is sent; ArduPilot GUIDED itself stops
-    /// after GUID_TIMEOUT without a new target).
+    /// Stop streaming and hold it (BRAKE). With the uplink dead too,
+    /// ArduPilot GUIDED stops by itself GUID_TIMEOUT (3 s) after its last
+    /// target.
     #[default]
     Hold,
-    /// Fly the uploaded mission on from the item of the current plan time
-    /// (MISSION_SET_CURRENT + AUTO are sent, for a link lost one way).
+    /// Stop streaming and have it fly the uploaded mission on from the
+    /// item ahead of where its plan is now (DO_SET_MISSION_CURRENT, AUTO):
+    /// the on-board plan, flown at the autopilot's own pace.
     Mission,
 }
 

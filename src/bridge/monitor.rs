@@ -427,7 +427,7 @@ pub async fn monitor(
                         v.status = Some(Status::Lost);
                         v.events.push(format!("link lost at t = {:.2} steps", v.now_t()));
                         if let Some(s) = stream {
-                            s.release(v.sysid);
+                            s.on_lost(hub, v.sysid, v.now_t());
                         }
                         to_hold.push((i, String::new()));
                         continue;

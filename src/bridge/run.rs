@@ -217,7 +217,8 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
                 .map(|(p, s)| (p.sysid as u8, s.spline.clone()))
                 .collect();
             let stream =
-                super::setpoints::start(hub, &clocks, &streams, cfg, &frame, &splines).await?;
+                super::setpoints::start(hub, &clocks, &streams, cfg, &frame, &splines, &jobs)
+                    .await?;
             let flight = monitor::monitor(
                 hub,
                 inbound,

@@ -22,12 +22,15 @@ use std::time::Duration;
 
 use mavlink::dialects::ardupilotmega::MavAutopilot;
 
-use crate::config::Config;
+use crate::config::{Config, OnLinkLoss};
 use crate::geo::{Enu, Geo, LocalFrame};
 use crate::hierarchy::spline::Spline;
 use crate::link::command::ModeFamily;
 use crate::link::setpoint::{SetpointNed, TYPE_MASK_PVA, local_ned};
+use crate::link::command::CommandSpec;
+use crate::link::transfer::home_is_item_zero;
 use crate::link::{Hub, Ids, Streams};
+use crate::mission::{CMD_NAV_LAND, CMD_NAV_WAYPOINT, Mission};
 
 use super::monitor::Clocks;
 use super::run::{BridgeError, Start};
@@ -102,6 +105,41 @@ struct Target {
     landing: bool,
 }
 
+/// The mission item to resume from when the stream is lost at plan time
+/// `t_steps`: the first positioned item not behind where the plan is then.
+/// A plan is monotone toward the terminal on both axes, so "not behind" is
+/// "no farther from the terminal in |east| + |north|". An index into
+/// `mission.items` (without home).
+pub fn resume_item(
+    mission: &Mission,
+    spline: &Spline,
+    t_steps: f64,
+    plan: &LocalFrame,
+    cell_m: f64,
+) -> Option<usize> {
+    let p = spline.position(t_steps.clamp(spline.start_time(), spline.end_time()));
+    let here_l1_m = (p[0].abs() + p[1].abs()) * cell_m;
+    mission.items.iter().position(|it| {
+        (it.command == CMD_NAV_WAYPOINT || it.command == CMD_NAV_LAND) && {
+            let e = plan.to_enu(Geo {
+                lat_deg: it.x,
+                lon_deg: it.y,
+                alt_m: 0.0,
+            });
+            e.east_m.abs() + e.north_m.abs() <= here_l1_m + 1e-3
+        }
+    })
+}
+
+/// What a lost vehicle is sent.
+struct Fallback {
+    on_link_loss: OnLinkLoss,
+    /// Per vehicle, its uploaded mission and spline.
+    missions: Vec<(u8, Mission, Spline)>,
+    plan: LocalFrame,
+    cell_m: f64,
+}
+
 #[derive(Default)]
 struct Shared {
     /// Plan time 0 as each vehicle's time_boot_ms, once fixed.
@@ -115,6 +153,7 @@ struct Shared {
 /// The running stream; stops when dropped or [`SetpointFlight::stop`]ped.
 pub struct SetpointFlight {
     shared: Arc<Mutex<Shared>>,
+    fallback: Arc<Fallback>,
     task: Option<tokio::task::JoinHandle<()>>,
     /// Plan time 0 on every vehicle's clock.
     pub starts: Vec<Start>,
@@ -128,6 +167,43 @@ impl SetpointFlight {
             .expect("setpoints lock")
             .released
             .insert(sysid);
+    }
+
+    /// The vehicle's telemetry stopped at plan time `t_steps`: no more
+    /// setpoints, and it is held, or sent on along its uploaded mission
+    /// (`[level0] on_link_loss`), in a task of its own (the link may be dead).
+    pub fn on_lost(&self, hub: &Hub, sysid: u8, t_steps: f64) {
+        self.release(sysid);
+        let (hub, fb) = (hub.clone(), self.fallback.clone());
+        tokio::spawn(async move {
+            let job = fb.missions.iter().find(|m| m.0 == sysid);
+            let item = job.and_then(|(_, m, s)| resume_item(m, s, t_steps, &fb.plan, fb.cell_m));
+            match (fb.on_link_loss, item) {
+                (OnLinkLoss::Mission, Some(i)) => {
+                    let autopilot = hub
+                        .vehicle(sysid)
+                        .and_then(|v| v.heartbeat)
+                        .map_or(MavAutopilot::MAV_AUTOPILOT_GENERIC, |h| h.autopilot);
+                    let seq = i + usize::from(home_is_item_zero(autopilot));
+                    let set = CommandSpec::Long {
+                        command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
+                        params: [seq as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    };
+                    let auto = match family_of(&hub, sysid) {
+                        ModeFamily::ArduCopter => "AUTO",
+                        ModeFamily::Px4 => "AUTO.MISSION",
+                    };
+                    let r = hub.command(sysid, set).await;
+                    let m = hub.set_mode(sysid, auto).await;
+                    tracing::warn!(
+                        "vehicle {sysid} lost: resuming its mission at item {seq} ({r:?}, {m:?})"
+                    );
+                }
+                _ => {
+                    super::run::hold_one(&hub, sysid).await;
+                }
+            }
+        });
     }
 
     /// Setpoints sent so far.
@@ -167,7 +243,7 @@ fn modes(f: ModeFamily) -> (&'static str, &'static str) {
     }
 }
 
-/// Starts the stream for `vehicles` (sysid, spline): holds them at their
+/// Starts the stream for `vehicles` (sysid, spline, uploaded mission): holds them at their
 /// start points, switches them to the setpoint mode, fixes plan time 0 a
 /// moment later on every vehicle's clock and returns. A vehicle that
 /// refuses the mode stops the start: every vehicle is then told to hold.
@@ -178,6 +254,7 @@ pub async fn start(
     cfg: &Config,
     plan_frame: &LocalFrame,
     vehicles: &[(u8, Spline)],
+    missions: &[(u8, Mission)],
 ) -> Result<SetpointFlight, BridgeError> {
     let mut targets = Vec::new();
     for (sysid, spline) in vehicles {
@@ -238,8 +315,23 @@ pub async fn start(
         period,
         cfg.grid.step_s,
     ));
+    let fallback = Arc::new(Fallback {
+        on_link_loss: cfg.level0.on_link_loss,
+        missions: vehicles
+            .iter()
+            .filter_map(|(s, spline)| {
+                missions
+                    .iter()
+                    .find(|m| m.0 == *s)
+                    .map(|m| (*s, m.1.clone(), spline.clone()))
+            })
+            .collect(),
+        plan: plan_frame.clone(),
+        cell_m: cfg.grid.cell_m,
+    });
     let mut flight = SetpointFlight {
         shared,
+        fallback,
         task: Some(task),
         starts: Vec::new(),
     };
@@ -384,6 +476,44 @@ mod tests {
             cell_m: 20.0,
             step_s: 8.0,
         }
+    }
+
+    #[test]
+    fn a_lost_vehicle_resumes_its_mission_ahead_of_where_its_plan_is() {
+        use crate::bridge::mission::{MissionPolicy, mission_from_samples};
+        let p = Problem::at_rest(vec![[3.0, 0.0], [2.0, 0.0], [1.0, 0.0], [0.0, 0.0]]);
+        let spline = solve(0, &p, &Params::default()).unwrap().spline;
+        let f = frame(0.0);
+        let samples = crate::hierarchy::sample::sample(&spline, 4, 20.0, 8.0).unwrap();
+        let policy = MissionPolicy {
+            alt_rel_m: 20.0,
+            accept_radius_m: 0.5,
+        };
+        let m = mission_from_samples(&samples, &f.plan, policy, None);
+        let east = |i: usize| {
+            f.plan
+                .to_enu(Geo {
+                    lat_deg: m.items[i].x,
+                    lon_deg: m.items[i].y,
+                    alt_m: 0.0,
+                })
+                .east_m
+        };
+        for t in [0.5, 1.0, 2.2] {
+            let i = resume_item(&m, &spline, t, &f.plan, 20.0).unwrap();
+            let here = spline.position(t)[0] * 20.0;
+            assert!(east(i) <= here + 1e-3, "t = {t}: item {i} at {} behind {here}", east(i));
+            // The positioned item before it is behind: none is skipped.
+            let before = m.items[..i]
+                .iter()
+                .rposition(|it| it.command == CMD_NAV_WAYPOINT)
+                .unwrap();
+            assert!(east(before) > here, "t = {t}: item {before} skipped");
+        }
+        // Past the end: an item at the terminal, the landing still ahead.
+        let last = resume_item(&m, &spline, 99.0, &f.plan, 20.0).unwrap();
+        assert!(east(last).abs() < 1e-3);
+        assert!(m.items[last..].iter().any(|it| it.command == CMD_NAV_LAND));
     }
 
     #[test]
