@@ -1,9 +1,10 @@
 //! Tracking error against speed on the real ArduCopter SITL, setpoint mode
 //! against mission mode: one copter, booted fresh, flown by `run` from cell
 //! (4, 0) of a 20 m grid to the terminal with steps of 12, 8, 6 and 4 s
-//! (planned peak speeds about 2.5 to 7.5 m/s).
+//! (planned peak speeds about 2.2 to 6.6 m/s; WP_ACC raised to 6 m/s²).
 //!
 //!     cargo run --release --example tracking            # needs ../shared/ardupilot or $ARDUCOPTER
+//!     MODES=setpoints STEPS=8,6 LEAD_S=0.1 cargo run --release --example tracking
 //!
 //! Prints one line per flight: mode, step, the plan's peak speed, the max
 //! tracking error (m) and how the flight ended. The prototype's baseline
@@ -17,6 +18,10 @@ mod ardupilot_common;
 use mavdock::config::Config;
 
 fn config(mode: &str, step_s: f64) -> Config {
+    let lead: f64 = std::env::var("LEAD_S")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
     let text = format!(
         r#"
 [terminal]
@@ -31,7 +36,7 @@ epsilon_cells = 0.1
 rho_cells = 0.2
 [limits]
 max_speed_mps = 10.0
-max_accel_mps2 = 2.5
+max_accel_mps2 = 6.0
 [link]
 endpoints = ["udpin:127.0.0.1:0"]
 [mission]
@@ -40,6 +45,7 @@ wait_fleet_s = 60
 hold_error_cells = 0.45
 [level0]
 mode = "{mode}"
+lead_s = {lead}
 [[vehicle]]
 sysid = 1
 cell = [4, 0]
@@ -58,10 +64,19 @@ fn main() {
         "mode", "step_s", "peak m/s", "max err m", "status"
     );
     let mut instance = 0;
-    for mode in ["setpoints", "mission"] {
-        for step_s in [12.0, 8.0, 6.0, 4.0] {
+    let modes: Vec<String> = std::env::var("MODES")
+        .map(|m| m.split(',').map(str::to_string).collect())
+        .unwrap_or_else(|_| vec!["setpoints".into(), "mission".into()]);
+    let steps: Vec<f64> = std::env::var("STEPS")
+        .ok()
+        .map(|m| m.split(',').filter_map(|v| v.parse().ok()).collect())
+        .unwrap_or_else(|| vec![12.0, 8.0, 6.0, 4.0]);
+    for mode in &modes {
+        for &step_s in &steps {
             let cfg = config(mode, step_s);
-            let out = ardupilot_common::fly(&bin, &cfg, instance, "");
+            // WP_ACC (default 2.5 m/s²) caps the plans; raised so that the
+            // short steps can be flown at all.
+            let out = ardupilot_common::fly(&bin, &cfg, instance, "WP_ACC 6\n");
             instance += 1;
             let peak = out
                 .level1
@@ -79,7 +94,30 @@ fn main() {
                     )
                 })
                 .unwrap_or((f64::NAN, "not flown".into()));
-            println!("{mode:>9} {step_s:>6} {peak:>10.2} {err:>12.2} {status:>8}");
+            // Where the worst error was: plan time (steps) and error (m).
+            let worst = out
+                .level1
+                .as_ref()
+                .zip(out.flight.as_ref())
+                .map(|((_, f), fl)| {
+                    let sp = &f.solutions[0].spline;
+                    fl.vehicles[0]
+                        .track
+                        .points
+                        .iter()
+                        .filter(|p| p.t_steps >= 0.0 && p.t_steps <= sp.end_time())
+                        .map(|p| {
+                            let q = sp.position(p.t_steps);
+                            let e = (p.pos_cells[0] - q[0]).hypot(p.pos_cells[1] - q[1]);
+                            (p.t_steps, e * cfg.grid.cell_m)
+                        })
+                        .fold((0.0, 0.0), |a, b| if b.1 > a.1 { b } else { a })
+                })
+                .unwrap_or((f64::NAN, f64::NAN));
+            println!(
+                "{mode:>9} {step_s:>6} {peak:>10.2} {err:>12.2} {status:>8}   worst at t = {:.2} steps ({:.2} m)",
+                worst.0, worst.1
+            );
         }
     }
 }

@@ -276,6 +276,9 @@ pub struct Level0Section {
     /// Send the setpoint of (now + the measured one-way link latency), so
     /// that it is current when it arrives (default true).
     pub latency_compensation: bool,
+    /// Vehicle seconds by which every setpoint leads the plan on top of the
+    /// latency (the position controller's own lag; default 0).
+    pub lead_s: f64,
 }
 
 impl Default for Level0Section {
@@ -285,6 +288,7 @@ impl Default for Level0Section {
             rate_hz: 10.0,
             on_link_loss: OnLinkLoss::default(),
             latency_compensation: true,
+            lead_s: 0.0,
         }
     }
 }

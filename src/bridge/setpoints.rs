@@ -278,13 +278,14 @@ pub async fn start(
             what: format!("EKF origin: {e}"),
         })?;
         let rate = clocks.rate_ms_per_s(sysid, 0.5).unwrap_or(1000.0);
-        let lead_s = if cfg.level0.latency_compensation {
-            streams
-                .round_trip(sysid)
-                .map_or(0.0, |rtt| rtt.as_secs_f64() / 2.0 * rate / 1000.0)
-        } else {
-            0.0
-        };
+        let lead_s = cfg.level0.lead_s
+            + if cfg.level0.latency_compensation {
+                streams
+                    .round_trip(sysid)
+                    .map_or(0.0, |rtt| rtt.as_secs_f64() / 2.0 * rate / 1000.0)
+            } else {
+                0.0
+            };
         targets.push(Target {
             sysid,
             ids: Ids::new(sysid, v.component_id),
