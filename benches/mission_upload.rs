@@ -49,7 +49,7 @@ fn setup(n: usize, latency_s: f64) -> Setup {
         })
         .await
         .unwrap();
-        let mut cfg = FleetConfig::grid(n, 5.0);
+        let mut cfg = FleetConfig::grid(n, 5.0).simplified();
         cfg.gcs = hub.local_addr(0);
         // Latency is in simulation time: run the radio model in real time.
         cfg.speedup = if latency_s > 0.0 { 1.0 } else { 20.0 };

@@ -99,7 +99,7 @@ fn telemetry_runs_for_its_duration_and_records_a_tlog() {
 async fn upload_and_download_a_plan_file_against_the_sitl() {
     let dir = TempDir::new("sitl");
     use mavdock::mission::{FileFormat, Mission, MissionItem};
-    let mut cfg = mavdock_sitl::FleetConfig::grid(1, 5.0);
+    let mut cfg = mavdock_sitl::FleetConfig::grid(1, 5.0).simplified();
     cfg.speedup = 20.0;
     cfg.telemetry_hz = 1.0;
     let origin = cfg.origin;

@@ -61,7 +61,7 @@ async fn start(
     transfer: MissionTransferSettings,
 ) -> (Hub, Fleet, Mission) {
     let hub = Hub::open(settings(transfer)).await.expect("hub");
-    let mut cfg = FleetConfig::grid(n, 5.0);
+    let mut cfg = FleetConfig::grid(n, 5.0).simplified();
     cfg.gcs = hub.local_addr(0);
     cfg.speedup = 20.0;
     cfg.seed = seed;
@@ -325,7 +325,7 @@ async fn one_vehicle_behind_a_relay(
     Mission,
     std::sync::Arc<std::sync::Mutex<Vec<u32>>>,
 ) {
-    let mut cfg = FleetConfig::grid(1, 5.0);
+    let mut cfg = FleetConfig::grid(1, 5.0).simplified();
     cfg.speedup = 20.0;
     cfg.telemetry_hz = 1.0;
     cfg.physics_hz = 10.0;

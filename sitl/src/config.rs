@@ -82,11 +82,27 @@ pub struct FleetConfig {
     pub physics_hz: f64,
     /// Default rate of SYS_STATUS, GPS_RAW_INT, GLOBAL_POSITION_INT, LOCAL_POSITION_NED.
     pub telemetry_hz: f64,
-    /// Simulation seconds from boot to GPS fix (and home).
+    /// Simulation seconds from boot to the GPS fix. The ArduCopter boot
+    /// follows with the EKF origin and home 9.5 s later, armable 13 s later
+    /// and "EKF3 IMU0 is using GPS" 25 s later; `fast_boot` has all of them
+    /// at the fix.
     pub gps_fix_s: f64,
+    /// Every boot milestone at the GPS fix (tests that do not care about
+    /// ArduCopter's ~35 s boot).
+    pub fast_boot: bool,
+    /// Stream all telemetry from boot at `telemetry_hz` without being asked
+    /// (ArduPilot sends only HEARTBEAT until a ground station asks).
+    pub streams_on: bool,
+    /// Fly the simple model (velocity loop, ideal straight legs, tight
+    /// tracking) instead of the ArduCopter model.
+    pub simple_guidance: bool,
+    /// Parameter values at boot over ArduCopter's defaults (name, value),
+    /// e.g. `WP_SPD`, `PSC_NE_VEL_P`, `GUID_TIMEOUT`.
+    pub params: Vec<(String, f32)>,
     /// Disarm after this long armed on the ground; 0 = never.
     pub disarm_delay_s: f64,
-    /// Request upload items with MISSION_REQUEST instead of MISSION_REQUEST_INT.
+    /// Request upload items with the legacy MISSION_REQUEST, as ArduCopter
+    /// 4.8 does (default); false requests them with MISSION_REQUEST_INT.
     pub legacy_mission_request: bool,
     pub limits: Limits,
     pub wind: Wind,
@@ -111,9 +127,13 @@ impl Default for FleetConfig {
             seed: 0,
             physics_hz: 50.0,
             telemetry_hz: 10.0,
-            gps_fix_s: 2.0,
+            gps_fix_s: 10.0,
+            fast_boot: false,
+            streams_on: false,
+            simple_guidance: false,
+            params: Vec::new(),
             disarm_delay_s: 10.0,
-            legacy_mission_request: false,
+            legacy_mission_request: true,
             limits: Limits::default(),
             wind: Wind::default(),
             gps_noise: GpsNoise::default(),
@@ -139,6 +159,19 @@ impl FleetConfig {
             vehicles,
             ..FleetConfig::default()
         }
+    }
+
+    /// The SITL as it behaved before it modelled ArduCopter's boot,
+    /// streams and guidance: telemetry streamed unasked, boot complete at a
+    /// GPS fix 2 s in, MISSION_REQUEST_INT, the simple guidance model. For
+    /// callers that depend on that behaviour until they handle ArduCopter's.
+    pub fn simplified(mut self) -> Self {
+        self.streams_on = true;
+        self.fast_boot = true;
+        self.gps_fix_s = 2.0;
+        self.legacy_mission_request = false;
+        self.simple_guidance = true;
+        self
     }
 
     /// Checks every value; the error names the field and the value.
@@ -192,6 +225,14 @@ impl FleetConfig {
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(format!("sitl.{name} must be >= 0, got {v}"));
+            }
+        }
+        for (name, v) in &self.params {
+            if crate::params::Params::index_of(name).is_none() {
+                return bad(format!("sitl.params: unknown parameter {name:?}"));
+            }
+            if !v.is_finite() {
+                return bad(format!("sitl.params.{name} must be finite, got {v}"));
             }
         }
         self.limits
@@ -274,7 +315,11 @@ impl FleetConfig {
         cfg.telemetry_hz = s.telemetry_hz.unwrap_or(d.telemetry_hz);
         cfg.gps_fix_s = s.gps_fix_s.unwrap_or(d.gps_fix_s);
         cfg.disarm_delay_s = s.disarm_delay_s.unwrap_or(d.disarm_delay_s);
-        cfg.legacy_mission_request = s.legacy_mission_request.unwrap_or(false);
+        cfg.legacy_mission_request = s.legacy_mission_request.unwrap_or(d.legacy_mission_request);
+        cfg.fast_boot = s.fast_boot.unwrap_or(d.fast_boot);
+        cfg.streams_on = s.streams_on.unwrap_or(d.streams_on);
+        cfg.simple_guidance = s.simple_guidance.unwrap_or(d.simple_guidance);
+        cfg.params = s.params.unwrap_or_default().into_iter().collect();
         cfg.limits = s.limits.unwrap_or_default();
         cfg.wind = s.wind.unwrap_or_default();
         cfg.gps_noise = s.gps_noise.unwrap_or_default();
@@ -385,6 +430,10 @@ struct SitlSchema {
     gps_fix_s: Option<f64>,
     disarm_delay_s: Option<f64>,
     legacy_mission_request: Option<bool>,
+    fast_boot: Option<bool>,
+    streams_on: Option<bool>,
+    simple_guidance: Option<bool>,
+    params: Option<std::collections::BTreeMap<String, f32>>,
     truth_hz: Option<f64>,
     truth_path: Option<String>,
     limits: Option<Limits>,

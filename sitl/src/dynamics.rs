@@ -121,6 +121,66 @@ pub fn step(
     }
 }
 
+/// Quadratic drag of the ArduCopter model's airframe, 1/m: a = −k |v_air| v_air.
+/// Calibrated against the reference recordings (the real SITL's tracking
+/// error grows with the square of the speed: 0.3 m at 3.75 m/s, 1.8 m at
+/// 7.5): at a 30° lean the airframe tops out at about 10.6 m/s.
+pub const AIRFRAME_DRAG_PER_M: f64 = 0.05;
+
+/// Advances `body` by `dt_s` under the ArduCopter model's airframe: the
+/// produced thrust acceleration `acc` follows the controller's `demand`
+/// with first-order lag `tau_s` (attitude and motor response), drag acts
+/// on the velocity relative to the air (`wind_enu_mps`), the ground
+/// stops descent. `acc` is the airframe's state, kept by the caller.
+#[allow(clippy::too_many_arguments)]
+pub fn step_airframe(
+    body: &mut Body,
+    acc: &mut [f64; 3],
+    demand: [f64; 3],
+    wind_enu_mps: [f64; 2],
+    tau_s: f64,
+    on_ground: bool,
+    dt_s: f64,
+) {
+    let k = if tau_s > 0.0 {
+        1.0 - (-dt_s / tau_s).exp()
+    } else {
+        1.0
+    };
+    for i in 0..3 {
+        acc[i] += k * (demand[i] - acc[i]);
+    }
+    if on_ground {
+        body.vel_enu_mps = [0.0; 3];
+        *acc = [0.0; 3];
+        return;
+    }
+    let air = [
+        body.vel_enu_mps[0] - wind_enu_mps[0],
+        body.vel_enu_mps[1] - wind_enu_mps[1],
+    ];
+    let speed = (air[0] * air[0] + air[1] * air[1]).sqrt();
+    let kd = AIRFRAME_DRAG_PER_M;
+    let a = [
+        acc[0] - kd * speed * air[0],
+        acc[1] - kd * speed * air[1],
+        acc[2],
+    ];
+    for ((p, v), a) in body
+        .pos_enu_m
+        .iter_mut()
+        .zip(body.vel_enu_mps.iter_mut())
+        .zip(a)
+    {
+        *p += *v * dt_s + 0.5 * a * dt_s * dt_s;
+        *v += a * dt_s;
+    }
+    if body.pos_enu_m[2] < 0.0 {
+        body.pos_enu_m[2] = 0.0;
+        body.vel_enu_mps[2] = body.vel_enu_mps[2].max(0.0);
+    }
+}
+
 /// A standard normal sample (Box-Muller), so only `rand` is needed.
 pub fn gaussian<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1], keeps ln finite

@@ -110,7 +110,14 @@ pub fn build_vehicles(cfg: &FleetConfig) -> Vec<Vehicle> {
                 limits: vc.limits.unwrap_or(cfg.limits),
                 wind: cfg.wind,
                 gps_noise: cfg.gps_noise,
-                gps_fix_s: cfg.gps_fix_s,
+                boot: if cfg.fast_boot {
+                    crate::boot::BootTimes::fast(cfg.gps_fix_s)
+                } else {
+                    crate::boot::BootTimes::arducopter(cfg.gps_fix_s)
+                },
+                streams_on: cfg.streams_on,
+                simple_guidance: cfg.simple_guidance,
+                param_overrides: cfg.params.clone(),
                 disarm_delay_s: cfg.disarm_delay_s,
                 legacy_mission_request: cfg.legacy_mission_request,
                 telemetry_interval_us: tele_us,

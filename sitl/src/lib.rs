@@ -18,12 +18,17 @@
 //! # }
 //! ```
 
+pub mod boot;
 pub mod config;
 pub mod dynamics;
 pub mod faults;
 pub mod fleet;
 pub mod geo;
 pub mod mission;
+pub mod params;
+pub mod psc;
+pub mod scurve;
+pub mod streams;
 pub mod truth;
 pub mod vehicle;
 

@@ -4,27 +4,39 @@
 //! An I/O-free state machine: [`Vehicle::handle`] takes a received message,
 //! [`Vehicle::step`] advances one physics step, and both append the messages
 //! to send to the vehicle's outbox. Time is the fleet's simulation clock in
-//! microseconds, passed in. Depends on `dynamics`, `mission`, `geo`.
+//! microseconds, passed in. Depends on `dynamics`, `mission`, `geo`,
+//! `boot`, `streams`, `params`, `psc`, `scurve`.
+//!
+//! Two guidance models: the ArduCopter model (default; `copter`: position
+//! controller, S-curve legs, airframe lag and drag, calibrated against
+//! recordings of the real ArduCopter) and the simple model
+//! (`simple_guidance`: a velocity loop with ideal straight legs, as the SITL
+//! flew before; kept for tests that depend on its tight tracking).
 // MISSION_ITEM / MISSION_REQUEST and the *_INT frames are deprecated in the
 // XML but still used by ArduPilot and its ground stations.
 #![allow(deprecated)]
 
 use mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA, GLOBAL_POSITION_INT_DATA,
-    GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA,
-    MESSAGE_INTERVAL_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_REACHED_DATA, MavAutopilot, MavCmd,
-    MavDataStream, MavFrame, MavMessage, MavModeFlag, MavParamType, MavProtocolCapability,
-    MavResult, MavSeverity, MavState, MavSysStatusSensor, MavSysStatusSensorExtended, MavType,
-    MissionState, PARAM_VALUE_DATA, PositionTargetTypemask, STATUSTEXT_DATA, SYS_STATUS_DATA,
-    SYSTEM_TIME_DATA,
+    AUTOPILOT_VERSION_DATA, COMMAND_ACK_DATA, MESSAGE_INTERVAL_DATA, MISSION_ITEM_REACHED_DATA,
+    MavCmd, MavFrame, MavMessage, MavModeFlag, MavProtocolCapability, MavResult, MavSeverity,
+    MissionState, PARAM_VALUE_DATA, PositionTargetTypemask, STATUSTEXT_DATA,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use crate::boot::{Boot, BootEvent, BootTimes};
 use crate::dynamics::{self, Body, GaussMarkov2, GpsNoise, Limits, Wind};
 use crate::geo::LocalFrame;
 use crate::mission::{MissionEvent, MissionItem, MissionServer, Peer, is_absolute_alt};
+use crate::params::Params;
+use crate::psc::Kin2;
+use crate::streams::{Streams, data_stream_ids};
+
+mod copter;
+mod telemetry;
+use copter::{CopterState, Tuning};
+use telemetry::ftp_nak;
 
 /// ArduCopter flight modes, numbered as ArduCopter's custom_mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -36,6 +48,7 @@ pub enum Mode {
     Loiter = 5,
     Rtl = 6,
     Land = 9,
+    PosHold = 16,
     Brake = 17,
 }
 
@@ -49,6 +62,7 @@ impl Mode {
             5 => Mode::Loiter,
             6 => Mode::Rtl,
             9 => Mode::Land,
+            16 => Mode::PosHold,
             17 => Mode::Brake,
             _ => return None,
         })
@@ -67,6 +81,7 @@ impl Mode {
             Mode::Loiter => "LOITER",
             Mode::Rtl => "RTL",
             Mode::Land => "LAND",
+            Mode::PosHold => "POSHOLD",
             Mode::Brake => "BRAKE",
         }
     }
@@ -75,7 +90,7 @@ impl Mode {
     fn needs_position(self) -> bool {
         matches!(
             self,
-            Mode::Auto | Mode::Guided | Mode::Loiter | Mode::Rtl | Mode::Brake
+            Mode::Auto | Mode::Guided | Mode::Loiter | Mode::Rtl | Mode::Brake | Mode::PosHold
         )
     }
 }
@@ -87,8 +102,14 @@ pub struct VehicleParams {
     pub limits: Limits,
     pub wind: Wind,
     pub gps_noise: GpsNoise,
-    /// Simulation seconds from boot to the first GPS fix.
-    pub gps_fix_s: f64,
+    /// Boot milestones (GPS fix, EKF origin, armable, EKF using GPS).
+    pub boot: BootTimes,
+    /// Stream telemetry from boot without being asked (else HEARTBEAT only).
+    pub streams_on: bool,
+    /// Fly the simple model instead of the ArduCopter one.
+    pub simple_guidance: bool,
+    /// Parameter values set at boot over ArduCopter's defaults.
+    pub param_overrides: Vec<(String, f32)>,
     /// Disarm after this long armed on the ground (0 = never), ArduPilot DISARM_DELAY.
     pub disarm_delay_s: f64,
     /// Request upload items with legacy MISSION_REQUEST.
@@ -99,31 +120,15 @@ pub struct VehicleParams {
     pub seed: u64,
 }
 
-/// Messages the vehicle can stream, with ArduPilot-like default intervals.
-const STREAM_IDS: [u32; 9] = [0, 1, 2, 24, 30, 32, 33, 42, 242];
-
-/// Seconds a velocity setpoint stays in force without a refresh (ArduPilot: 3 s).
+/// Seconds a velocity setpoint stays in force without a refresh in the
+/// simple model (the ArduCopter model reads GUID_TIMEOUT).
 const VELOCITY_TIMEOUT_US: u64 = 3_000_000;
-/// Default waypoint acceptance radius (ArduPilot WPNAV_RADIUS 2 m).
-const DEFAULT_ACCEPT_RADIUS_M: f64 = 2.0;
 /// Height reached counts when within this of the target.
 const ALT_TOLERANCE_M: f64 = 0.5;
-/// RTL return altitude (ArduPilot RTL_ALT 15 m).
-const RTL_ALT_M: f64 = 15.0;
-/// Below this height LAND descends at `land_speed_mps` (ArduPilot LAND_ALT_LOW 10 m).
-const LAND_SLOW_BELOW_M: f64 = 10.0;
 /// Horizontal position gain (1/s) and cross-track gain (1/s).
 const KP_XY: f64 = 1.0;
 const K_CROSS: f64 = 1.5;
 const KP_Z: f64 = 1.0;
-/// Parameter values sent to ground stations: (name, value).
-const PARAM_NAMES: [&str; 5] = [
-    "SYSID_THISMAV",
-    "WPNAV_SPEED",
-    "LAND_SPEED",
-    "DISARM_DELAY",
-    "RTL_ALT",
-];
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Nav {
@@ -138,8 +143,24 @@ enum Nav {
         speed_mps: f64,
         stop: bool,
     },
-    /// Follow a velocity (ENU) until the deadline.
-    Velocity { vel: [f64; 3], until_us: u64 },
+    /// Follow a velocity (ENU) and horizontal acceleration until the deadline.
+    Velocity {
+        vel: [f64; 3],
+        acc: [f64; 2],
+        until_us: u64,
+    },
+    /// Decelerate to a stop, then hold (BRAKE, LOITER, POSHOLD; ArduCopter model).
+    Stop { decel_mps2: f64 },
+    /// GUIDED position + velocity + acceleration setpoint (ArduCopter model):
+    /// horizontal command dead-reckoned between setpoints, height and climb rate.
+    GuidedPva {
+        cmd: Kin2,
+        z: f64,
+        vz: f64,
+        updated_us: u64,
+    },
+    /// GUIDED position-only setpoint (ArduCopter model).
+    GuidedPos { pos: [f64; 3] },
     /// Climb vertically to `alt_m` above ground.
     Takeoff { xy: [f64; 2], alt_m: f64 },
     /// Descend at `xy` until touchdown, then disarm.
@@ -155,14 +176,6 @@ enum ItemPhase {
     Going,
     /// Reached; holding until the given time.
     Holding { until_us: u64 },
-}
-
-#[derive(Debug, Clone, Copy)]
-struct Stream {
-    id: u32,
-    default_us: u64,
-    interval_us: u64,
-    next_us: u64,
 }
 
 /// A snapshot of a vehicle's true state.
@@ -191,7 +204,9 @@ pub struct Vehicle {
     mode: Mode,
     armed: bool,
     landed: bool,
-    gps_fix: bool,
+    boot: Boot,
+    /// EKF origin (ENU): LOCAL_POSITION_NED and frame-1 setpoints are relative to it.
+    origin_enu_m: [f64; 3],
     home_enu_m: [f64; 3],
     home_set: bool,
     rng: ChaCha8Rng,
@@ -206,7 +221,10 @@ pub struct Vehicle {
     nav: Nav,
     speed_mps: f64,
     landed_armed_since_us: Option<u64>,
-    streams: Vec<Stream>,
+    streams: Streams,
+    params: Params,
+    tuning: Tuning,
+    copter: CopterState,
     out: Vec<MavMessage>,
     /// UTC (µs since the Unix epoch) at simulation time 0: the vehicle's
     /// simulated real-time clock is this plus its boot time, so it runs at
@@ -282,28 +300,46 @@ pub fn ms_until_utc(now_utc_ms: u64, hour: i32, min: i32, sec: i32) -> u64 {
 impl Vehicle {
     /// A vehicle at `start_enu_m` (up > 0 starts it hovering in LOITER, armed).
     pub fn new(p: VehicleParams, frame: LocalFrame, start_enu_m: [f64; 3]) -> Self {
-        let tele = p.telemetry_interval_us;
-        let streams = STREAM_IDS
-            .iter()
-            .map(|&id| {
-                let default_us = match id {
-                    0 | 2 | 42 | 242 => 1_000_000,
-                    30 => 250_000,
-                    _ => tele,
-                };
-                Stream {
-                    id,
-                    default_us,
-                    interval_us: default_us,
-                    next_us: 0,
-                }
-            })
-            .collect();
+        let streams = Streams::new(p.telemetry_interval_us, p.streams_on);
+        let mut params = Params::default();
+        let wind_turb = p.wind.gust_mps as f32;
+        let initial: [(&str, f32); 6] = [
+            ("MAV_SYSID", f32::from(p.sysid)),
+            ("DISARM_DELAY", p.disarm_delay_s as f32),
+            ("SIM_WIND_SPD", p.wind.speed_mps as f32),
+            ("SIM_WIND_DIR", p.wind.from_deg as f32),
+            ("SIM_WIND_TURB", wind_turb),
+            ("SIM_GPS1_NOISE", p.gps_noise.sigma_m as f32),
+        ];
+        for (n, v) in initial {
+            params.set(n, v);
+        }
+        if p.simple_guidance {
+            // The simple model's speeds come from its limits.
+            params.set("WP_SPD", p.limits.cruise_speed_mps as f32);
+            params.set("LAND_SPD_MS", p.limits.land_speed_mps as f32);
+        }
+        for (n, v) in &p.param_overrides {
+            params.set(n, *v);
+        }
+        let tuning = Tuning::from_params(&params);
+        let speed_mps = if p.simple_guidance {
+            p.limits.cruise_speed_mps
+        } else {
+            tuning.wp_spd
+        }
+        .min(p.limits.max_speed_mps);
         let hovering = start_enu_m[2] > 0.0;
+        let mut boot = Boot::new(p.boot);
+        if hovering {
+            // A vehicle configured in the air has long finished booting.
+            boot.complete();
+        }
+        let ground = [start_enu_m[0], start_enu_m[1], 0.0];
         let mut v = Vehicle {
             rng: ChaCha8Rng::seed_from_u64(p.seed),
             mission: MissionServer::new(p.legacy_mission_request),
-            speed_mps: p.limits.cruise_speed_mps.min(p.limits.max_speed_mps),
+            speed_mps,
             p,
             frame,
             body: Body {
@@ -317,9 +353,10 @@ impl Vehicle {
             },
             armed: hovering,
             landed: !hovering,
-            gps_fix: false,
-            home_enu_m: [start_enu_m[0], start_enu_m[1], 0.0],
-            home_set: false,
+            boot,
+            origin_enu_m: ground,
+            home_enu_m: ground,
+            home_set: hovering,
             gust: GaussMarkov2::default(),
             gps_err: GaussMarkov2::default(),
             current: 0,
@@ -334,15 +371,32 @@ impl Vehicle {
             },
             landed_armed_since_us: None,
             streams,
+            params,
+            tuning,
+            copter: CopterState::default(),
             out: Vec::new(),
             utc_epoch_us: 0,
         };
-        if hovering {
-            // A vehicle configured in the air already has its fix and home.
-            v.gps_fix = true;
-            v.home_set = true;
-        }
+        v.copter.psc.init(start_enu_m, [0.0; 3]);
         v
+    }
+
+    /// Places the EKF origin (and home) at `enu_m`, for replays of recorded
+    /// flights whose vehicle did not boot where it now is.
+    pub fn set_ekf_origin_enu(&mut self, enu_m: [f64; 3]) {
+        self.origin_enu_m = enu_m;
+        self.home_enu_m = enu_m;
+        self.home_set = true;
+    }
+
+    /// Sets the mode of a vehicle configured in the air (GUIDED to take
+    /// setpoints at once, as a recorded flight starts).
+    pub fn set_initial_mode(&mut self, mode: Mode) {
+        if !self.landed {
+            self.mode = mode;
+            let p = self.est_pos();
+            self.nav = Nav::Hold(p);
+        }
     }
 
     pub fn sysid(&self) -> u8 {
@@ -402,7 +456,7 @@ impl Vehicle {
         self.mission.set_items(items);
         self.current = if self.mission.is_empty() { 0 } else { 1 };
         if start && !self.mission.is_empty() {
-            self.gps_fix = true;
+            self.boot.complete();
             self.home_set = true;
             self.armed = true;
             self.set_mode(Mode::Auto, 0);
@@ -477,28 +531,41 @@ impl Vehicle {
                     1_000_000 / u64::from(r.req_message_rate)
                 };
                 for id in data_stream_ids(r.req_stream_id) {
-                    self.set_interval(*id, interval, now_us);
+                    self.streams.set(*id, interval, now_us);
                 }
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(s) => {
-                let frame_ok = matches!(
-                    s.coordinate_frame,
-                    MavFrame::MAV_FRAME_LOCAL_NED | MavFrame::MAV_FRAME_LOCAL_OFFSET_NED
-                );
-                if frame_ok {
-                    let base = if s.coordinate_frame == MavFrame::MAV_FRAME_LOCAL_NED {
-                        self.home_enu_m
+                // Frames as ArduCopter takes them: LOCAL_NED relative to the
+                // EKF origin; LOCAL_OFFSET_NED relative to the vehicle;
+                // BODY_NED / BODY_OFFSET_NED relative to the vehicle, rotated
+                // by its heading. Others are ignored.
+                let here = self.est_pos();
+                let yaw = self.heading_rad();
+                let (base, rotate) = match s.coordinate_frame {
+                    MavFrame::MAV_FRAME_LOCAL_NED => (self.origin_enu_m, false),
+                    MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => (here, false),
+                    MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED => {
+                        (here, true)
+                    }
+                    _ => return,
+                };
+                // NED (x north, y east) -> ENU, rotated from body axes if asked.
+                let ne = |x: f32, y: f32| {
+                    let (x, y) = (f64::from(x), f64::from(y));
+                    if rotate {
+                        let (sn, cs) = yaw.sin_cos();
+                        (x * cs - y * sn, x * sn + y * cs)
                     } else {
-                        self.est_pos()
-                    };
-                    let pos = [
-                        base[0] + f64::from(s.y),
-                        base[1] + f64::from(s.x),
-                        base[2] - f64::from(s.z),
-                    ];
-                    let vel = [f64::from(s.vy), f64::from(s.vx), -f64::from(s.vz)];
-                    self.guided_target(s.type_mask, pos, vel, now_us);
-                }
+                        (x, y)
+                    }
+                };
+                let (pn, pe) = ne(s.x, s.y);
+                let pos = [base[0] + pe, base[1] + pn, base[2] - f64::from(s.z)];
+                let (vn, ve) = ne(s.vx, s.vy);
+                let vel = [ve, vn, -f64::from(s.vz)];
+                let (an, ae) = ne(s.afx, s.afy);
+                let acc = [ae, an, -f64::from(s.afz)];
+                self.guided_target(s.type_mask, pos, vel, acc, now_us);
             }
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(s) => {
                 let g = crate::geo::Geo {
@@ -511,19 +578,19 @@ impl Vehicle {
                     pos[2] = f64::from(s.alt) + self.home_enu_m[2];
                 }
                 let vel = [f64::from(s.vy), f64::from(s.vx), -f64::from(s.vz)];
-                self.guided_target(s.type_mask, pos, vel, now_us);
+                let acc = [f64::from(s.afy), f64::from(s.afx), -f64::from(s.afz)];
+                self.guided_target(s.type_mask, pos, vel, acc, now_us);
             }
             MavMessage::PARAM_REQUEST_LIST(_) => {
-                for i in 0..PARAM_NAMES.len() {
+                for i in 0..self.params.len() {
                     self.send_param(i);
                 }
             }
             MavMessage::PARAM_REQUEST_READ(r) => {
                 let idx = if r.param_index >= 0 {
-                    Some(r.param_index as usize).filter(|&i| i < PARAM_NAMES.len())
+                    Some(r.param_index as usize).filter(|&i| i < self.params.len())
                 } else {
-                    let name = r.param_id.to_str().unwrap_or("");
-                    PARAM_NAMES.iter().position(|n| *n == name)
+                    Params::index_of(r.param_id.to_str().unwrap_or(""))
                 };
                 if let Some(i) = idx {
                     self.send_param(i);
@@ -531,10 +598,11 @@ impl Vehicle {
             }
             MavMessage::PARAM_SET(s) => {
                 let name = s.param_id.to_str().unwrap_or("").to_owned();
-                if let Some(i) = PARAM_NAMES.iter().position(|n| *n == name) {
-                    self.set_param(i, f64::from(s.param_value));
-                    self.send_param(i);
-                }
+                self.set_param(&name, s.param_value);
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
+                // The target was checked above (target_of).
+                self.out.push(ftp_nak(from, &f.payload));
             }
             MavMessage::MISSION_COUNT(_)
             | MavMessage::MISSION_ITEM_INT(_)
@@ -595,31 +663,57 @@ impl Vehicle {
     }
 
     fn send_param(&mut self, i: usize) {
-        let v = match i {
-            0 => f64::from(self.p.sysid),
-            1 => self.speed_mps * 100.0,
-            2 => self.p.limits.land_speed_mps * 100.0,
-            3 => self.p.disarm_delay_s,
-            _ => RTL_ALT_M * 100.0,
-        };
+        let Some(d) = Params::def(i) else { return };
         self.out.push(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: v as f32,
-            param_count: PARAM_NAMES.len() as u16,
+            param_value: self.params.value(i),
+            param_count: self.params.len() as u16,
             param_index: i as u16,
-            param_id: PARAM_NAMES[i].into(),
-            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            param_id: d.name.into(),
+            param_type: d.ty,
         }));
     }
 
-    fn set_param(&mut self, i: usize, v: f64) {
-        if !v.is_finite() {
+    /// PARAM_SET: stores the value for this run, applies it to the model
+    /// where it means something, and answers with PARAM_VALUE (an unknown
+    /// name is not answered, as ArduPilot does).
+    fn set_param(&mut self, name: &str, v: f32) {
+        let Some(changed) = self.params.set(name, v) else {
             return;
+        };
+        self.tuning = Tuning::from_params(&self.params);
+        let g = |n: &str| self.params.get_f64(n);
+        match Params::def(changed[0]).map(|d| d.name).unwrap_or("") {
+            "WP_SPD" | "WPNAV_SPEED" => {
+                let w = g("WP_SPD");
+                if w > 0.0 {
+                    self.change_speed(w);
+                }
+            }
+            "LAND_SPD_MS" | "LAND_SPEED" => {
+                let w = g("LAND_SPD_MS");
+                if w > 0.0 {
+                    self.p.limits.land_speed_mps = w;
+                }
+            }
+            "DISARM_DELAY" => self.p.disarm_delay_s = g("DISARM_DELAY").max(0.0),
+            "SIM_WIND_SPD" => self.p.wind.speed_mps = g("SIM_WIND_SPD").max(0.0),
+            "SIM_WIND_DIR" => self.p.wind.from_deg = g("SIM_WIND_DIR"),
+            "SIM_WIND_TURB" => {
+                self.p.wind.gust_mps = g("SIM_WIND_TURB").max(0.0);
+                if self.p.wind.gust_tau_s <= 0.0 {
+                    self.p.wind.gust_tau_s = 2.0;
+                }
+            }
+            "SIM_GPS1_NOISE" => {
+                self.p.gps_noise.sigma_m = g("SIM_GPS1_NOISE").max(0.0);
+                if self.p.gps_noise.tau_s <= 0.0 {
+                    self.p.gps_noise.tau_s = 5.0;
+                }
+            }
+            _ => {} // stored; read by the model through `tuning` or not at all
         }
-        match i {
-            1 if v > 0.0 => self.speed_mps = (v / 100.0).min(self.p.limits.max_speed_mps),
-            2 if v > 0.0 => self.p.limits.land_speed_mps = v / 100.0,
-            3 if v >= 0.0 => self.p.disarm_delay_s = v,
-            _ => {} // read-only here
+        for i in changed {
+            self.send_param(i);
         }
     }
 
@@ -651,6 +745,10 @@ impl Vehicle {
             MAV_CMD_NAV_TAKEOFF => {
                 if self.mode != Mode::Guided || !self.armed || !self.landed {
                     MavResult::MAV_RESULT_FAILED
+                } else if !self.boot.ekf_gps {
+                    // As ArduCopter: refused, and the idle vehicle disarms.
+                    self.disarm();
+                    MavResult::MAV_RESULT_FAILED
                 } else if !(p[6].is_finite() && p[6] > 0.0) {
                     MavResult::MAV_RESULT_DENIED
                 } else {
@@ -670,7 +768,7 @@ impl Vehicle {
                 }
             }
             MAV_CMD_MISSION_START => {
-                if self.mission.is_empty() || !self.gps_fix {
+                if self.mission.is_empty() || !self.boot.origin {
                     MavResult::MAV_RESULT_FAILED
                 } else if self.mission_state() == MissionState::MISSION_STATE_ACTIVE {
                     // As ArduCopter: a repeated MISSION_START (a ground station
@@ -707,25 +805,25 @@ impl Vehicle {
             }
             MAV_CMD_SET_MESSAGE_INTERVAL => {
                 let id = p[0] as u32;
-                if !STREAM_IDS.contains(&id) {
+                if !Streams::known(id) {
                     MavResult::MAV_RESULT_DENIED
                 } else {
                     let us = if p[1] < 0.0 {
                         0
                     } else if p[1] == 0.0 {
-                        self.stream(id).map_or(0, |s| s.default_us)
+                        self.streams.default_us(id).unwrap_or(0)
                     } else {
                         p[1] as u64
                     };
-                    self.set_interval(id, us, now_us);
+                    self.streams.set(id, us, now_us);
                     MavResult::MAV_RESULT_ACCEPTED
                 }
             }
             MAV_CMD_GET_MESSAGE_INTERVAL => {
                 let id = p[0] as u32;
-                let interval_us = match self.stream(id) {
-                    Some(s) if s.interval_us == 0 => -1,
-                    Some(s) => s.interval_us as i32,
+                let interval_us = match self.streams.interval_us(id) {
+                    Some(0) => -1,
+                    Some(us) => us as i32,
                     None => 0,
                 };
                 after.push(MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
@@ -739,12 +837,13 @@ impl Vehicle {
                 if id == 148 {
                     after.push(self.autopilot_version());
                     MavResult::MAV_RESULT_ACCEPTED
-                } else if STREAM_IDS.contains(&id) {
-                    if id == 242 && !self.home_set {
-                        MavResult::MAV_RESULT_FAILED
-                    } else {
-                        after.push(self.message(id, now_us));
-                        MavResult::MAV_RESULT_ACCEPTED
+                } else if Streams::known(id) {
+                    match self.message_if_available(id, now_us) {
+                        Some(m) => {
+                            after.push(m);
+                            MavResult::MAV_RESULT_ACCEPTED
+                        }
+                        None => MavResult::MAV_RESULT_FAILED,
                     }
                 } else {
                     MavResult::MAV_RESULT_DENIED
@@ -787,10 +886,15 @@ impl Vehicle {
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMPASS_CALIBRATION,
             uid: u64::from(self.p.sysid),
-            // 4.5.0 official, encoded as ArduPilot does (major, minor, patch, type).
-            flight_sw_version: (4 << 24) | (5 << 16) | 255,
+            // 4.8.0-dev, encoded as ArduPilot does (major, minor, patch, type 0 = dev).
+            flight_sw_version: (4 << 24) | (8 << 16),
             ..Default::default()
         })
     }
@@ -800,8 +904,8 @@ impl Vehicle {
             if self.armed {
                 return MavResult::MAV_RESULT_ACCEPTED;
             }
-            if !self.gps_fix && !force {
-                self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "PreArm: GPS 1: Bad fix");
+            if !force && let Some(why) = self.boot.arm_refusal(self.mode.needs_position()) {
+                self.text(MavSeverity::MAV_SEVERITY_CRITICAL, why);
                 return MavResult::MAV_RESULT_FAILED;
             }
             if matches!(self.mode, Mode::Land | Mode::Rtl) && !force {
@@ -843,7 +947,7 @@ impl Vehicle {
         let Some(mode) = Mode::from_custom(custom) else {
             return MavResult::MAV_RESULT_FAILED;
         };
-        if mode.needs_position() && !self.gps_fix {
+        if mode.needs_position() && !self.boot.origin {
             self.text(
                 MavSeverity::MAV_SEVERITY_WARNING,
                 "Mode change failed: requires position",
@@ -878,9 +982,19 @@ impl Vehicle {
             Mode::Rtl => {
                 if !self.landed {
                     self.nav = Nav::RtlClimb {
-                        alt_m: self.body.pos_enu_m[2].max(RTL_ALT_M),
+                        alt_m: self.body.pos_enu_m[2].max(self.tuning.rtl_alt),
                     };
                 }
+            }
+            Mode::Brake | Mode::Loiter | Mode::PosHold
+                if !self.p.simple_guidance && !self.landed =>
+            {
+                let decel_mps2 = if mode == Mode::Brake {
+                    copter::BRAKE_DECEL_MPS2
+                } else {
+                    self.tuning.loit_brk_acc
+                };
+                self.nav = Nav::Stop { decel_mps2 };
             }
             _ => self.hold_here(),
         }
@@ -906,6 +1020,7 @@ impl Vehicle {
         mask: PositionTargetTypemask,
         pos: [f64; 3],
         vel: [f64; 3],
+        acc: [f64; 3],
         now_us: u64,
     ) {
         if self.mode != Mode::Guided || self.landed || !self.armed {
@@ -914,18 +1029,59 @@ impl Vehicle {
         let bits = mask.bits();
         let pos_used = bits & 0b111 != 0b111;
         let vel_used = bits & 0b111000 != 0b111000;
-        if pos_used && pos.iter().all(|v| v.is_finite()) {
-            let here = self.est_pos();
-            self.nav = Nav::Leg {
-                from: [here[0], here[1]],
-                to: pos,
-                speed_mps: self.speed_mps,
-                stop: true,
-            };
-        } else if vel_used && vel.iter().all(|v| v.is_finite()) {
+        let acc_used = bits & 0b111000000 != 0b111000000;
+        let finite = |v: &[f64; 3]| v.iter().all(|x| x.is_finite());
+        if self.p.simple_guidance {
+            if pos_used && finite(&pos) {
+                let here = self.est_pos();
+                self.nav = Nav::Leg {
+                    from: [here[0], here[1]],
+                    to: pos,
+                    speed_mps: self.speed_mps,
+                    stop: true,
+                };
+            } else if vel_used && finite(&vel) {
+                self.nav = Nav::Velocity {
+                    vel,
+                    acc: [0.0; 2],
+                    until_us: now_us.saturating_add(VELOCITY_TIMEOUT_US),
+                };
+            }
+            return;
+        }
+        // As ArduCopter's GUIDED: position with velocity (and acceleration)
+        // is a moving target; position alone a point to fly to; velocity
+        // (and acceleration) alone a velocity to hold for GUID_TIMEOUT.
+        let vel = if vel_used && finite(&vel) {
+            vel
+        } else {
+            [0.0; 3]
+        };
+        let acc = if acc_used && finite(&acc) {
+            acc
+        } else {
+            [0.0; 3]
+        };
+        if pos_used && finite(&pos) {
+            if vel_used || acc_used {
+                self.nav = Nav::GuidedPva {
+                    cmd: Kin2 {
+                        pos: [pos[0], pos[1]],
+                        vel: [vel[0], vel[1]],
+                        acc: [acc[0], acc[1]],
+                    },
+                    z: pos[2],
+                    vz: vel[2],
+                    updated_us: now_us,
+                };
+            } else {
+                self.nav = Nav::GuidedPos { pos };
+            }
+        } else if vel_used || acc_used {
             self.nav = Nav::Velocity {
                 vel,
-                until_us: now_us.saturating_add(VELOCITY_TIMEOUT_US),
+                acc: [acc[0], acc[1]],
+                until_us: now_us.saturating_add(self.tuning.guid_timeout_us),
             };
         }
     }
@@ -1143,15 +1299,19 @@ impl Vehicle {
                     {
                         f64::from(it.params[1])
                     } else {
-                        DEFAULT_ACCEPT_RADIUS_M
+                        self.tuning.radius
                     };
                     let d = norm2([to[0] - pos[0], to[1] - pos[1]]);
                     let dz = (to[2] - pos[2]).abs();
                     // A stopping item counts as reached once nearly stopped near it.
                     let speed = norm2([self.body.vel_enu_mps[0], self.body.vel_enu_mps[1]]);
-                    let arrived = d <= radius
-                        && dz <= ALT_TOLERANCE_M.max(radius / 2.0)
-                        && (!stop || speed < 1.0 || d < 0.3);
+                    let arrived = if self.p.simple_guidance {
+                        d <= radius
+                            && dz <= ALT_TOLERANCE_M.max(radius / 2.0)
+                            && (!stop || speed < 1.0 || d < 0.3)
+                    } else {
+                        self.copter_leg_reached(now_us as f64 * 1e-6, stop, d, radius)
+                    };
                     if arrived {
                         if it.command == MavCmd::MAV_CMD_NAV_LAND {
                             self.nav = Nav::Land { xy: [to[0], to[1]] };
@@ -1196,20 +1356,9 @@ impl Vehicle {
 
     /// Advances the vehicle by one physics step ending at `now_us`.
     pub fn step(&mut self, now_us: u64, dt_s: f64) {
-        // Sensors first: GPS fix and error, wind.
-        if !self.gps_fix && now_us as f64 * 1e-6 >= self.p.gps_fix_s {
-            self.gps_fix = true;
-            self.text(
-                MavSeverity::MAV_SEVERITY_INFO,
-                "GPS 1: detected as u-blox at 230400 baud",
-            );
-            if !self.home_set {
-                let pos = self.body.pos_enu_m;
-                self.home_enu_m = [pos[0], pos[1], 0.0];
-                self.home_set = true;
-                self.text(MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS");
-                self.emit(242, now_us);
-            }
+        // Sensors first: boot milestones, GPS error, wind.
+        for ev in self.boot.update(now_us as f64 * 1e-6) {
+            self.on_boot_event(ev, now_us);
         }
         let (sigma, tau) = (self.p.gps_noise.sigma_m, self.p.gps_noise.tau_s);
         self.gps_err.step(sigma, tau, dt_s, &mut self.rng);
@@ -1219,18 +1368,49 @@ impl Vehicle {
         let wind = [mean[0] + self.gust.value[0], mean[1] + self.gust.value[1]];
 
         self.update_auto(now_us);
-        let cmd = self.control(now_us);
-        let on_ground = self.landed && cmd[2] <= 0.0;
-        if self.landed && cmd[2] > 0.0 && self.armed {
-            self.landed = false;
-            self.landed_armed_since_us = None;
+        let lift;
+        if self.p.simple_guidance {
+            let cmd = self.control(now_us);
+            lift = cmd[2];
+            let on_ground = self.landed && cmd[2] <= 0.0;
+            if self.landed && cmd[2] > 0.0 && self.armed {
+                self.landed = false;
+                self.landed_armed_since_us = None;
+            }
+            let limits = self.p.limits;
+            dynamics::step(&mut self.body, cmd, wind, &limits, on_ground, dt_s);
+        } else {
+            let demand = self.copter_control(now_us, dt_s);
+            lift = if matches!(self.nav, Nav::Land { .. }) {
+                0.0
+            } else {
+                demand[2]
+            };
+            if self.landed && demand[2] > 0.05 && self.armed {
+                self.landed = false;
+                self.landed_armed_since_us = None;
+            }
+            let tau = self.tuning.input_tc + copter::AIRFRAME_LAG_S;
+            let n = (copter::AIRFRAME_DELAY_S / dt_s).round() as usize;
+            self.copter.delayed.push_back(demand);
+            let mut applied = demand;
+            while self.copter.delayed.len() > n {
+                applied = self.copter.delayed.pop_front().unwrap_or(demand);
+            }
+            dynamics::step_airframe(
+                &mut self.body,
+                &mut self.copter.acc,
+                applied,
+                wind,
+                tau,
+                self.landed,
+                dt_s,
+            );
         }
-        let limits = self.p.limits;
-        dynamics::step(&mut self.body, cmd, wind, &limits, on_ground, dt_s);
         if !self.landed
             && self.body.pos_enu_m[2] <= 0.0
             && self.body.vel_enu_mps[2] <= 0.0
-            && cmd[2] <= 0.0
+            && lift <= 0.0
         {
             self.touchdown(now_us);
         }
@@ -1246,6 +1426,29 @@ impl Vehicle {
         self.mission.tick(now_us, &mut out);
         self.out = out;
         self.streams_due(now_us);
+    }
+
+    fn on_boot_event(&mut self, ev: BootEvent, now_us: u64) {
+        let info = MavSeverity::MAV_SEVERITY_INFO;
+        match ev {
+            BootEvent::GpsFix => self.text(info, "GPS 1: detected u-blox"),
+            BootEvent::Origin => {
+                let pos = self.body.pos_enu_m;
+                self.origin_enu_m = [pos[0], pos[1], 0.0];
+                if !self.home_set {
+                    self.home_enu_m = self.origin_enu_m;
+                    self.home_set = true;
+                }
+                // Sent unasked, as ArduPilot does when the origin is set.
+                self.emit(49, now_us);
+                self.emit(242, now_us);
+                self.text(info, "EKF3 IMU0 origin set");
+                let alt = self.frame.origin().alt_m.round();
+                self.text(info, &format!("Field Elevation Set: {alt}m"));
+            }
+            BootEvent::Armable => {}
+            BootEvent::EkfUsingGps => self.text(info, "EKF3 IMU0 is using GPS"),
+        }
     }
 
     fn touchdown(&mut self, now_us: u64) {
@@ -1308,14 +1511,27 @@ impl Vehicle {
             }
             Nav::Land { xy } => {
                 let h = hold_xy(xy);
-                let vz = if pos[2] > LAND_SLOW_BELOW_M {
+                let vz = if pos[2] > self.tuning.land_alt_low {
                     lim.descent_mps
                 } else {
                     lim.land_speed_mps
                 };
                 [h[0], h[1], -vz]
             }
-            Nav::Velocity { vel, until_us } => {
+            Nav::Stop { .. } => {
+                let h = hold_xy([pos[0], pos[1]]);
+                self.nav = Nav::Hold(pos);
+                [h[0], h[1], 0.0]
+            }
+            Nav::GuidedPos { pos: t } => {
+                let h = hold_xy([t[0], t[1]]);
+                [h[0], h[1], vz_to(t[2])]
+            }
+            Nav::GuidedPva { cmd, z, .. } => {
+                let h = hold_xy(cmd.pos);
+                [h[0], h[1], vz_to(z)]
+            }
+            Nav::Velocity { vel, until_us, .. } => {
                 if now_us >= until_us {
                     self.nav = Nav::Hold(pos);
                     return [0.0, 0.0, 0.0];
@@ -1375,203 +1591,6 @@ impl Vehicle {
             }
         }
     }
-
-    // ----- telemetry ---------------------------------------------------------
-
-    fn stream(&self, id: u32) -> Option<&Stream> {
-        self.streams.iter().find(|s| s.id == id)
-    }
-
-    fn set_interval(&mut self, id: u32, interval_us: u64, now_us: u64) {
-        if let Some(s) = self.streams.iter_mut().find(|s| s.id == id) {
-            s.interval_us = interval_us;
-            s.next_us = now_us;
-        }
-    }
-
-    fn streams_due(&mut self, now_us: u64) {
-        for i in 0..self.streams.len() {
-            let s = self.streams[i];
-            if s.interval_us == 0 || now_us < s.next_us {
-                continue;
-            }
-            // Keep the cadence; skip missed slots instead of bursting.
-            let mut next = s.next_us.saturating_add(s.interval_us);
-            if next <= now_us {
-                next = now_us.saturating_add(s.interval_us);
-            }
-            self.streams[i].next_us = next;
-            if s.id == 242 && !self.home_set {
-                continue;
-            }
-            let m = self.message(s.id, now_us);
-            self.out.push(m);
-        }
-    }
-
-    fn emit(&mut self, id: u32, now_us: u64) {
-        if id == 242 && !self.home_set {
-            return;
-        }
-        let m = self.message(id, now_us);
-        self.out.push(m);
-    }
-
-    fn mission_state(&self) -> MissionState {
-        if self.mission.is_empty() {
-            MissionState::MISSION_STATE_NO_MISSION
-        } else if self.mission_complete {
-            MissionState::MISSION_STATE_COMPLETE
-        } else if !self.mission_started {
-            MissionState::MISSION_STATE_NOT_STARTED
-        } else if self.mode == Mode::Auto {
-            MissionState::MISSION_STATE_ACTIVE
-        } else {
-            MissionState::MISSION_STATE_PAUSED
-        }
-    }
-
-    /// Builds the telemetry message with MAVLink id `id` (one of [`STREAM_IDS`]).
-    pub fn message(&self, id: u32, now_us: u64) -> MavMessage {
-        let time_boot_ms = (now_us / 1000) as u32;
-        let est = self.est_pos();
-        let v = self.body.vel_enu_mps;
-        let g = self.frame.to_geo(est);
-        let (lat, lon) = if self.gps_fix {
-            (
-                (g.lat_deg * 1e7).round() as i32,
-                (g.lon_deg * 1e7).round() as i32,
-            )
-        } else {
-            (0, 0) // as ArduPilot before the fix: never plan from such a sample
-        };
-        let course = v[0].atan2(v[1]); // radians clockwise from north
-        let speed = norm2([v[0], v[1]]);
-        let heading = if speed > 0.2 { course } else { 0.0 };
-        match id {
-            0 => {
-                let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-                    | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
-                    | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
-                    | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED;
-                if self.armed {
-                    base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
-                }
-                MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                    custom_mode: self.mode.custom(),
-                    mavtype: MavType::MAV_TYPE_QUADROTOR,
-                    autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                    base_mode: base,
-                    system_status: if self.armed {
-                        MavState::MAV_STATE_ACTIVE
-                    } else {
-                        MavState::MAV_STATE_STANDBY
-                    },
-                    mavlink_version: 3,
-                })
-            }
-            1 => {
-                let sensors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
-                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS;
-                MavMessage::SYS_STATUS(SYS_STATUS_DATA {
-                    onboard_control_sensors_present: sensors,
-                    onboard_control_sensors_enabled: sensors,
-                    onboard_control_sensors_health: sensors,
-                    load: 200,
-                    voltage_battery: 12_600,
-                    current_battery: if self.armed { 1500 } else { 0 },
-                    battery_remaining: 100,
-                    onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
-                    onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
-                    onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
-                    ..Default::default()
-                })
-            }
-            2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
-                time_unix_usec: self.utc_us(now_us),
-                time_boot_ms,
-            }),
-            24 => MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
-                time_usec: now_us,
-                lat,
-                lon,
-                alt: if self.gps_fix {
-                    (g.alt_m * 1000.0).round() as i32
-                } else {
-                    0
-                },
-                eph: if self.gps_fix { 80 } else { u16::MAX },
-                epv: if self.gps_fix { 120 } else { u16::MAX },
-                vel: (speed * 100.0).round() as u16,
-                cog: ((course.to_degrees().rem_euclid(360.0)) * 100.0).round() as u16 % 36000,
-                fix_type: if self.gps_fix {
-                    GpsFixType::GPS_FIX_TYPE_3D_FIX
-                } else {
-                    GpsFixType::GPS_FIX_TYPE_NO_FIX
-                },
-                satellites_visible: if self.gps_fix { 12 } else { 0 },
-                ..Default::default()
-            }),
-            30 => MavMessage::ATTITUDE(ATTITUDE_DATA {
-                time_boot_ms,
-                roll: 0.0,
-                pitch: 0.0,
-                yaw: heading as f32,
-                ..Default::default()
-            }),
-            32 => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-                time_boot_ms,
-                x: (est[1] - self.home_enu_m[1]) as f32,
-                y: (est[0] - self.home_enu_m[0]) as f32,
-                z: -(est[2] - self.home_enu_m[2]) as f32,
-                vx: v[1] as f32,
-                vy: v[0] as f32,
-                vz: -v[2] as f32,
-            }),
-            33 => MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
-                time_boot_ms,
-                lat,
-                lon,
-                alt: (g.alt_m * 1000.0).round() as i32,
-                relative_alt: ((est[2] - self.home_enu_m[2]) * 1000.0).round() as i32,
-                vx: (v[1] * 100.0).round() as i16,
-                vy: (v[0] * 100.0).round() as i16,
-                vz: (-v[2] * 100.0).round() as i16,
-                hdg: ((heading.to_degrees().rem_euclid(360.0)) * 100.0).round() as u16 % 36000,
-            }),
-            42 => MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
-                seq: self.current,
-                total: self.mission.len().saturating_sub(1),
-                mission_state: self.mission_state(),
-                mission_mode: u8::from(self.mode == Mode::Auto),
-                ..Default::default()
-            }),
-            _ => {
-                let h = self.frame.to_geo(self.home_enu_m);
-                MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-                    latitude: (h.lat_deg * 1e7).round() as i32,
-                    longitude: (h.lon_deg * 1e7).round() as i32,
-                    altitude: (h.alt_m * 1000.0).round() as i32,
-                    q: [1.0, 0.0, 0.0, 0.0],
-                    time_usec: now_us,
-                    ..Default::default()
-                })
-            }
-        }
-    }
-}
-
-/// The message ids ArduPilot groups under a REQUEST_DATA_STREAM stream id.
-fn data_stream_ids(s: MavDataStream) -> &'static [u32] {
-    match s {
-        MavDataStream::MAV_DATA_STREAM_ALL => &[1, 2, 24, 30, 32, 33, 42],
-        MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS => &[1, 24, 42],
-        MavDataStream::MAV_DATA_STREAM_POSITION => &[32, 33],
-        MavDataStream::MAV_DATA_STREAM_EXTRA1 => &[30],
-        MavDataStream::MAV_DATA_STREAM_EXTRA3 => &[2],
-        _ => &[],
-    }
 }
 
 /// The target system of messages that carry one.
@@ -1596,6 +1615,7 @@ pub(crate) fn target_of(msg: &MavMessage) -> Option<u8> {
         MavMessage::PARAM_REQUEST_LIST(m) => m.target_system,
         MavMessage::PARAM_REQUEST_READ(m) => m.target_system,
         MavMessage::PARAM_SET(m) => m.target_system,
+        MavMessage::FILE_TRANSFER_PROTOCOL(m) => m.target_system,
         _ => return None,
     })
 }
@@ -1621,7 +1641,10 @@ mod tests {
                 ..Wind::default()
             },
             gps_noise: GpsNoise::default(),
-            gps_fix_s: 0.0,
+            boot: BootTimes::fast(0.0),
+            streams_on: true,
+            simple_guidance: true,
+            param_overrides: Vec::new(),
             disarm_delay_s: 0.0,
             legacy_mission_request: false,
             telemetry_interval_us: 100_000,

@@ -44,7 +44,7 @@ async fn follows_waypoints_at_the_set_speed_and_lands_at_the_last_item() {
     let mut cfg = FleetConfig {
         speedup: 60.0,
         truth_hz: 50.0,
-        ..FleetConfig::default()
+        ..FleetConfig::default().simplified()
     };
     hovering_with_mission(&mut cfg, 1, [0.0, 0.0]);
     let fleet = Fleet::start(cfg).await.unwrap();
@@ -141,7 +141,7 @@ fn windy(speedup: f64, seed: u64) -> FleetConfig {
             sigma_m: 0.5,
             tau_s: 3.0,
         },
-        ..FleetConfig::default()
+        ..FleetConfig::default().simplified()
     };
     hovering_with_mission(&mut cfg, 1, [0.0, 0.0]);
     hovering_with_mission(&mut cfg, 2, [-40.0, 10.0]);
@@ -176,7 +176,7 @@ async fn trajectories_are_identical_at_1x_and_20x_and_depend_on_the_seed() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn faults_are_injected_at_run_time() {
-    let mut cfg = FleetConfig::grid(2, 10.0);
+    let mut cfg = FleetConfig::grid(2, 10.0).simplified();
     cfg.speedup = 20.0;
     cfg.vehicles[1].silent_at_s = Some(1.0);
     let fleet = Fleet::start(cfg).await.unwrap();
@@ -269,7 +269,7 @@ async fn faults_are_injected_at_run_time() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn system_time_is_simulation_time_from_the_wall_clock_at_start() {
-    let mut cfg = FleetConfig::grid(1, 10.0);
+    let mut cfg = FleetConfig::grid(1, 10.0).simplified();
     cfg.speedup = 20.0;
     let wall0 = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -303,7 +303,7 @@ async fn straight_legs_keep_cross_track_and_timing_bounds_at_several_speeds() {
     let mut cfg = FleetConfig {
         speedup: 60.0,
         truth_hz: 50.0,
-        ..FleetConfig::default()
+        ..FleetConfig::default().simplified()
     };
     let f = LocalFrame::new(cfg.origin);
     for (k, s) in speeds.iter().enumerate() {
@@ -362,7 +362,7 @@ async fn straight_legs_keep_cross_track_and_timing_bounds_at_several_speeds() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn guided_follows_position_and_velocity_setpoints_then_rtl_lands_home() {
-    let mut cfg = FleetConfig::grid(1, 10.0);
+    let mut cfg = FleetConfig::grid(1, 10.0).simplified();
     cfg.speedup = 40.0;
     cfg.gps_fix_s = 0.5;
     let fleet = Fleet::start(cfg).await.unwrap();
@@ -461,7 +461,7 @@ async fn crosswind_and_gusts_keep_cross_track_under_half_a_metre() {
             gust_mps: 1.0,
             gust_tau_s: 2.0,
         },
-        ..FleetConfig::default()
+        ..FleetConfig::default().simplified()
     };
     let f = LocalFrame::new(cfg.origin);
     let mut v = VehicleConfig::at_enu(1, 0.0, 0.0);

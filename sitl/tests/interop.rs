@@ -24,7 +24,7 @@ fn venv_bin(name: &str) -> PathBuf {
 async fn pymavlink_uploads_downloads_arms_takes_off_and_sees_the_landing() {
     let python = venv_bin("python");
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop_pymavlink.py");
-    let mut cfg = FleetConfig::grid(2, 10.0);
+    let mut cfg = FleetConfig::grid(2, 10.0).simplified();
     cfg.speedup = 20.0;
     cfg.gps_fix_s = 1.0;
     cfg.limits.land_speed_mps = 1.0;
@@ -55,7 +55,7 @@ async fn pymavlink_uploads_downloads_arms_takes_off_and_sees_the_landing() {
 async fn mavproxy_connects_and_reads_parameters() {
     let mavproxy = venv_bin("mavproxy.py");
     let python = venv_bin("python");
-    let mut cfg = FleetConfig::grid(1, 10.0);
+    let mut cfg = FleetConfig::grid(1, 10.0).simplified();
     cfg.speedup = 5.0;
     let fleet = Fleet::start(cfg).await.unwrap();
     let port = fleet.vehicles()[0].addr.port();

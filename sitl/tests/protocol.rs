@@ -14,7 +14,7 @@ use mavlink::dialects::ardupilotmega::*;
 const WAIT: Duration = Duration::from_secs(3);
 
 fn fleet_cfg(n: usize, speedup: f64) -> FleetConfig {
-    let mut c = FleetConfig::grid(n, 10.0);
+    let mut c = FleetConfig::grid(n, 10.0).simplified();
     c.speedup = speedup;
     c.gps_fix_s = 1.0;
     c
@@ -527,7 +527,7 @@ async fn legacy_firmware_requests_with_mission_request() {
 async fn mission_execution_reports_current_reached_and_complete() {
     let mut cfg = FleetConfig {
         speedup: 40.0,
-        ..FleetConfig::default()
+        ..FleetConfig::default().simplified()
     };
     let mut v = mavdock_sitl::VehicleConfig::at_enu(1, 0.0, 0.0);
     v.start_alt_m = 10.0; // hovering, armed, LOITER
@@ -627,7 +627,7 @@ async fn nav_delay_waits_for_a_utc_time_of_day() {
     let mut cfg = FleetConfig {
         speedup: 20.0,
         truth_hz: 50.0,
-        ..FleetConfig::default()
+        ..FleetConfig::default().simplified()
     };
     let mut v = mavdock_sitl::VehicleConfig::at_enu(1, 0.0, 0.0);
     v.start_alt_m = 10.0;

@@ -139,8 +139,13 @@ fn msg() -> impl Strategy<Value = MavMessage> {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
     #[test]
-    fn arbitrary_messages_then_flight_never_panic(msgs in prop::collection::vec(msg(), 1..40), hover in any::<bool>()) {
-        let mut cfg = FleetConfig::default();
+    fn arbitrary_messages_then_flight_never_panic(msgs in prop::collection::vec(msg(), 1..40), hover in any::<bool>(), simple in any::<bool>()) {
+        // Both guidance models; the ArduCopter one with its boot done at once.
+        let mut cfg = if simple {
+            FleetConfig::default().simplified()
+        } else {
+            FleetConfig { fast_boot: true, gps_fix_s: 0.0, ..FleetConfig::default() }
+        };
         let mut v = VehicleConfig::at_enu(1, 0.0, 0.0);
         v.start_alt_m = if hover { 10.0 } else { 0.0 };
         cfg.vehicles.push(v);

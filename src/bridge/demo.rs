@@ -76,7 +76,10 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
         seed: opts.seed,
         truth_hz: opts.truth_hz,
         truth_path: opts.truth_path.clone(),
-        ..mavdock_sitl::FleetConfig::default()
+        // Until the bridge asks for streams, waits for the vehicles to be
+        // armable and flies setpoints, it flies the SITL as it was before
+        // the SITL modelled ArduCopter (streams on, fast boot, simple guidance).
+        ..mavdock_sitl::FleetConfig::default().simplified()
     };
     // The simulated vehicles are the ones `[limits]` describes, so the plan
     // is checked against what they fly; their lag is the SITL's default.
