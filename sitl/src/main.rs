@@ -3,6 +3,7 @@
 //!     mavdock-sitl --config FILE
 //!     mavdock-sitl --vehicles N [--home LAT,LON,ALT_M] [--spacing-m M] [--base-port PORT]
 //!                  [--gcs HOST:PORT] [--speedup X] [--seed S] [--truth OUT]
+//!                  [--streams-on] [--fast-boot] [--simple-guidance]
 //!
 //! Prints `sysid N udp 127.0.0.1:PORT` per vehicle once all are listening.
 
@@ -47,6 +48,16 @@ struct Args {
     /// Write ground truth here at exit (.csv, else JSON).
     #[arg(long)]
     truth: Option<PathBuf>,
+    /// Stream all telemetry from boot without being asked (ArduPilot sends
+    /// only HEARTBEAT until a ground station requests streams).
+    #[arg(long)]
+    streams_on: bool,
+    /// Finish booting at the GPS fix instead of ArduCopter's ~35 s boot.
+    #[arg(long)]
+    fast_boot: bool,
+    /// Fly the simple guidance model instead of the ArduCopter one.
+    #[arg(long)]
+    simple_guidance: bool,
 }
 
 fn parse_home(s: &str) -> Result<Geo, String> {
@@ -111,6 +122,9 @@ fn build_config(a: &Args) -> anyhow::Result<FleetConfig> {
     if a.truth.is_some() {
         cfg.truth_path = a.truth.clone();
     }
+    cfg.streams_on |= a.streams_on;
+    cfg.fast_boot |= a.fast_boot;
+    cfg.simple_guidance |= a.simple_guidance;
     cfg.validate()?;
     Ok(cfg)
 }

@@ -1,6 +1,8 @@
 //! The vehicle's mission store and the mission-protocol server, as ArduPilot
 //! does it: upload (MISSION_COUNT -> MISSION_REQUEST_INT / MISSION_REQUEST ->
-//! MISSION_ITEM_INT / MISSION_ITEM -> MISSION_ACK), download, clear, set current.
+//! MISSION_ITEM_INT / MISSION_ITEM -> MISSION_ACK), download, clear, set current,
+//! for the mission and, stored only (not enforced or flown), the fence and
+//! rally point lists.
 //!
 //! An I/O-free state machine: messages and the simulation time go in, replies
 //! come out in a caller-owned buffer. Depends only on the mavlink message types.
@@ -97,6 +99,36 @@ impl MissionItem {
         }
     }
 
+    /// Why this item cannot be stored in a `mission_type` list, if it cannot.
+    fn check_for(&self, mission_type: MavMissionType) -> Result<(), MavMissionResult> {
+        use MavCmd::*;
+        let allowed = match mission_type {
+            MavMissionType::MAV_MISSION_TYPE_FENCE => matches!(
+                self.command,
+                MAV_CMD_NAV_FENCE_RETURN_POINT
+                    | MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+                    | MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+                    | MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+                    | MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+            ),
+            MavMissionType::MAV_MISSION_TYPE_RALLY => self.command == MAV_CMD_NAV_RALLY_POINT,
+            _ => return self.check(),
+        };
+        if !allowed {
+            return Err(MavMissionResult::MAV_MISSION_UNSUPPORTED);
+        }
+        if !is_global(self.frame) {
+            return Err(MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME);
+        }
+        if self.x.unsigned_abs() > 900_000_000 {
+            return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X);
+        }
+        if self.y.unsigned_abs() > 1_800_000_000 {
+            return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
+        }
+        Ok(())
+    }
+
     /// Why this item cannot be flown, if it cannot.
     fn check(&self) -> Result<(), MavMissionResult> {
         use MavCmd::*;
@@ -171,6 +203,7 @@ pub struct Peer {
 #[derive(Debug, Clone)]
 struct Upload {
     from: Peer,
+    mission_type: MavMissionType,
     count: u16,
     items: Vec<MissionItem>,
     last_progress_us: u64,
@@ -193,6 +226,9 @@ pub enum MissionEvent {
 pub struct MissionServer {
     /// items[0] is the uploaded home placeholder; readback substitutes the real home.
     items: Vec<MissionItem>,
+    /// The fence and rally lists (stored and read back only).
+    fence: Vec<MissionItem>,
+    rally: Vec<MissionItem>,
     upload: Option<Upload>,
     /// Request items with legacy MISSION_REQUEST (older firmware, and ArduCopter 4.8 as recorded).
     pub legacy_requests: bool,
@@ -212,6 +248,8 @@ impl MissionServer {
     pub fn new(legacy_requests: bool) -> Self {
         MissionServer {
             items: Vec::new(),
+            fence: Vec::new(),
+            rally: Vec::new(),
             upload: None,
             legacy_requests,
         }
@@ -241,20 +279,48 @@ impl MissionServer {
         self.upload.is_some()
     }
 
-    fn request(&self, to: Peer, seq: u16) -> MavMessage {
+    /// The stored fence items.
+    pub fn fence(&self) -> &[MissionItem] {
+        &self.fence
+    }
+
+    /// The stored rally points.
+    pub fn rally(&self) -> &[MissionItem] {
+        &self.rally
+    }
+
+    fn store_mut(&mut self, t: MavMissionType) -> Option<&mut Vec<MissionItem>> {
+        match t {
+            MavMissionType::MAV_MISSION_TYPE_MISSION => Some(&mut self.items),
+            MavMissionType::MAV_MISSION_TYPE_FENCE => Some(&mut self.fence),
+            MavMissionType::MAV_MISSION_TYPE_RALLY => Some(&mut self.rally),
+            _ => None,
+        }
+    }
+
+    fn supported(t: MavMissionType) -> bool {
+        matches!(
+            t,
+            MavMissionType::MAV_MISSION_TYPE_MISSION
+                | MavMissionType::MAV_MISSION_TYPE_FENCE
+                | MavMissionType::MAV_MISSION_TYPE_RALLY
+        )
+    }
+
+    fn request(&self, to: Peer, seq: u16, mission_type: MavMissionType) -> MavMessage {
         if self.legacy_requests {
             MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
                 seq,
                 target_system: to.sysid,
                 target_component: to.compid,
-                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                mission_type,
             })
         } else {
             MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
                 seq,
                 target_system: to.sysid,
                 target_component: to.compid,
-                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                mission_type,
             })
         }
     }
@@ -272,39 +338,39 @@ impl MissionServer {
         const MISSION: MavMissionType = MavMissionType::MAV_MISSION_TYPE_MISSION;
         match msg {
             MavMessage::MISSION_COUNT(d) => {
-                if d.mission_type != MISSION {
-                    out.push(ack(
-                        from,
-                        MavMissionResult::MAV_MISSION_UNSUPPORTED,
-                        d.mission_type,
-                    ));
+                let mt = d.mission_type;
+                if !Self::supported(mt) {
+                    out.push(ack(from, MavMissionResult::MAV_MISSION_UNSUPPORTED, mt));
                     return None;
                 }
                 if let Some(up) = &self.upload
                     && up.from != from
                 {
-                    out.push(ack(from, MavMissionResult::MAV_MISSION_DENIED, MISSION));
+                    out.push(ack(from, MavMissionResult::MAV_MISSION_DENIED, mt));
                     return None;
                 }
                 if d.count == 0 {
                     self.upload = None;
-                    self.items.clear();
-                    out.push(ack(from, MavMissionResult::MAV_MISSION_ACCEPTED, MISSION));
-                    return Some(MissionEvent::Cleared);
+                    if let Some(s) = self.store_mut(mt) {
+                        s.clear();
+                    }
+                    out.push(ack(from, MavMissionResult::MAV_MISSION_ACCEPTED, mt));
+                    return (mt == MISSION).then_some(MissionEvent::Cleared);
                 }
                 if d.count > MAX_ITEMS {
                     self.upload = None;
-                    out.push(ack(from, MavMissionResult::MAV_MISSION_NO_SPACE, MISSION));
+                    out.push(ack(from, MavMissionResult::MAV_MISSION_NO_SPACE, mt));
                     return None;
                 }
                 self.upload = Some(Upload {
                     from,
+                    mission_type: mt,
                     count: d.count,
                     items: Vec::with_capacity(usize::from(d.count)),
                     last_progress_us: now_us,
                     last_request_us: now_us,
                 });
-                out.push(self.request(from, 0));
+                out.push(self.request(from, 0, mt));
                 None
             }
             MavMessage::MISSION_ITEM_INT(d) => self.on_item(
@@ -324,19 +390,21 @@ impl MissionServer {
                 out,
             ),
             MavMessage::MISSION_REQUEST_LIST(d) => {
-                if d.mission_type != MISSION {
-                    out.push(ack(
-                        from,
-                        MavMissionResult::MAV_MISSION_UNSUPPORTED,
-                        d.mission_type,
-                    ));
-                    return None;
-                }
+                let mt = d.mission_type;
+                let count = match mt {
+                    MISSION => self.len().max(1),
+                    MavMissionType::MAV_MISSION_TYPE_FENCE => self.fence.len() as u16,
+                    MavMissionType::MAV_MISSION_TYPE_RALLY => self.rally.len() as u16,
+                    _ => {
+                        out.push(ack(from, MavMissionResult::MAV_MISSION_UNSUPPORTED, mt));
+                        return None;
+                    }
+                };
                 out.push(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-                    count: self.len().max(1),
+                    count,
                     target_system: from.sysid,
                     target_component: from.compid,
-                    mission_type: MISSION,
+                    mission_type: mt,
                     opaque_id: 0,
                 }));
                 None
@@ -350,24 +418,22 @@ impl MissionServer {
                 None
             }
             MavMessage::MISSION_CLEAR_ALL(d) => {
-                if d.mission_type != MISSION
-                    && d.mission_type != MavMissionType::MAV_MISSION_TYPE_ALL
-                {
-                    out.push(ack(
-                        from,
-                        MavMissionResult::MAV_MISSION_UNSUPPORTED,
-                        d.mission_type,
-                    ));
+                let mt = d.mission_type;
+                let all = mt == MavMissionType::MAV_MISSION_TYPE_ALL;
+                if !all && !Self::supported(mt) {
+                    out.push(ack(from, MavMissionResult::MAV_MISSION_UNSUPPORTED, mt));
                     return None;
                 }
                 self.upload = None;
-                self.items.clear();
-                out.push(ack(
-                    from,
-                    MavMissionResult::MAV_MISSION_ACCEPTED,
-                    d.mission_type,
-                ));
-                Some(MissionEvent::Cleared)
+                if all {
+                    self.items.clear();
+                    self.fence.clear();
+                    self.rally.clear();
+                } else if let Some(s) = self.store_mut(mt) {
+                    s.clear();
+                }
+                out.push(ack(from, MavMissionResult::MAV_MISSION_ACCEPTED, mt));
+                (all || mt == MISSION).then_some(MissionEvent::Cleared)
             }
             MavMessage::MISSION_SET_CURRENT(d) => {
                 if d.seq < self.len() {
@@ -405,12 +471,13 @@ impl MissionServer {
             ));
             return None;
         }
-        if mission_type != MavMissionType::MAV_MISSION_TYPE_MISSION {
-            out.push(ack(
-                from,
-                MavMissionResult::MAV_MISSION_UNSUPPORTED,
-                mission_type,
-            ));
+        if mission_type != up.mission_type {
+            let result = if Self::supported(mission_type) {
+                MavMissionResult::MAV_MISSION_ERROR // not receiving that list
+            } else {
+                MavMissionResult::MAV_MISSION_UNSUPPORTED
+            };
+            out.push(ack(from, result, mission_type));
             return None;
         }
         let expected = up.items.len() as u16;
@@ -423,7 +490,7 @@ impl MissionServer {
             ));
             return None;
         }
-        if let Err(e) = item.check() {
+        if let Err(e) = item.check_for(mission_type) {
             self.upload = None;
             out.push(ack(from, e, mission_type));
             return None;
@@ -433,16 +500,19 @@ impl MissionServer {
         up.last_request_us = now_us;
         if up.items.len() == usize::from(up.count) {
             let up = self.upload.take().expect("upload present");
-            self.items = up.items;
+            if let Some(s) = self.store_mut(mission_type) {
+                *s = up.items;
+            }
             out.push(ack(
                 from,
                 MavMissionResult::MAV_MISSION_ACCEPTED,
                 mission_type,
             ));
-            return Some(MissionEvent::Replaced);
+            return (mission_type == MavMissionType::MAV_MISSION_TYPE_MISSION)
+                .then_some(MissionEvent::Replaced);
         }
         let next = up.items.len() as u16;
-        out.push(self.request(from, next));
+        out.push(self.request(from, next, mission_type));
         None
     }
 
@@ -455,7 +525,7 @@ impl MissionServer {
         home: MissionItem,
         out: &mut Vec<MavMessage>,
     ) {
-        if mission_type != MavMissionType::MAV_MISSION_TYPE_MISSION {
+        if !Self::supported(mission_type) {
             out.push(ack(
                 from,
                 MavMissionResult::MAV_MISSION_UNSUPPORTED,
@@ -468,10 +538,15 @@ impl MissionServer {
             // echoed; never treat it as a download while receiving from it.
             return;
         }
-        let item = if seq == 0 {
+        let list = match mission_type {
+            MavMissionType::MAV_MISSION_TYPE_FENCE => &self.fence,
+            MavMissionType::MAV_MISSION_TYPE_RALLY => &self.rally,
+            _ => &self.items,
+        };
+        let item = if seq == 0 && mission_type == MavMissionType::MAV_MISSION_TYPE_MISSION {
             home
         } else {
-            match self.items.get(usize::from(seq)) {
+            match list.get(usize::from(seq)) {
                 Some(i) => *i,
                 None => {
                     out.push(ack(
@@ -530,17 +605,17 @@ impl MissionServer {
     pub fn tick(&mut self, now_us: u64, out: &mut Vec<MavMessage>) {
         let Some(up) = &mut self.upload else { return };
         if now_us.saturating_sub(up.last_progress_us) >= UPLOAD_ABORT_US {
-            let from = up.from;
+            let (from, mt) = (up.from, up.mission_type);
             self.upload = None;
             out.push(ack(
                 from,
                 MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
-                MavMissionType::MAV_MISSION_TYPE_MISSION,
+                mt,
             ));
         } else if now_us.saturating_sub(up.last_request_us) >= UPLOAD_RETRY_US {
             up.last_request_us = now_us;
-            let (from, next) = (up.from, up.items.len() as u16);
-            out.push(self.request(from, next));
+            let (from, next, mt) = (up.from, up.items.len() as u16, up.mission_type);
+            out.push(self.request(from, next, mt));
         }
     }
 }
@@ -739,5 +814,66 @@ mod tests {
             acked(&out[2..]),
             Some(MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)
         );
+    }
+
+    #[test]
+    fn fence_and_rally_lists_are_stored_apart_from_the_mission() {
+        use mavlink::dialects::ardupilotmega::{MISSION_CLEAR_ALL_DATA, MISSION_REQUEST_LIST_DATA};
+        let mut m = MissionServer::new(true);
+        let mut out = Vec::new();
+        let fence = MavMissionType::MAV_MISSION_TYPE_FENCE;
+        let typed = |msg: MavMessage, t: MavMissionType| match msg {
+            MavMessage::MISSION_COUNT(mut d) => MavMessage::MISSION_COUNT({
+                d.mission_type = t;
+                d
+            }),
+            MavMessage::MISSION_ITEM_INT(mut d) => MavMessage::MISSION_ITEM_INT({
+                d.mission_type = t;
+                d
+            }),
+            m => m,
+        };
+        let circle = MissionItem {
+            command: MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+            frame: MavFrame::MAV_FRAME_GLOBAL,
+            params: [150.0, 0.0, 0.0, 0.0],
+            ..MissionItem::waypoint(47.0, 8.0, 0.0)
+        };
+        assert_eq!(
+            m.handle(GCS, &typed(count(1), fence), 0, home(), &mut out),
+            None
+        );
+        assert!(matches!(&out[0], MavMessage::MISSION_REQUEST(r) if r.mission_type == fence));
+        out.clear();
+        let ev = m.handle(GCS, &typed(item(0, circle), fence), 1, home(), &mut out);
+        assert_eq!(ev, None, "a fence upload is not a new flight plan");
+        assert_eq!(acked(&out), Some(MavMissionResult::MAV_MISSION_ACCEPTED));
+        assert_eq!(m.fence(), &[circle]);
+        assert!(m.is_empty(), "the mission is untouched");
+        // A waypoint is no fence item.
+        out.clear();
+        m.handle(GCS, &typed(count(1), fence), 2, home(), &mut out);
+        out.clear();
+        let wp = MissionItem::waypoint(47.0, 8.0, 10.0);
+        m.handle(GCS, &typed(item(0, wp), fence), 3, home(), &mut out);
+        assert_eq!(acked(&out), Some(MavMissionResult::MAV_MISSION_UNSUPPORTED));
+        assert_eq!(m.fence().len(), 1);
+        // Read back, then cleared with the rest.
+        out.clear();
+        let list = MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: fence,
+        });
+        m.handle(GCS, &list, 4, home(), &mut out);
+        assert!(matches!(&out[0], MavMessage::MISSION_COUNT(c) if c.count == 1));
+        out.clear();
+        let clear = MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA {
+            target_system: 1,
+            target_component: 1,
+            mission_type: MavMissionType::MAV_MISSION_TYPE_ALL,
+        });
+        m.handle(GCS, &clear, 5, home(), &mut out);
+        assert!(m.fence().is_empty() && m.rally().is_empty());
     }
 }

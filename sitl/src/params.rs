@@ -64,6 +64,7 @@ pub const TABLE: &[ParamDef] = &[
     real("LOIT_SPEED_MS", 12.5),
     real("LOIT_BRK_ACC_M", 2.5),
     real("LOIT_BRK_JRK_M", 5.0),
+    real("LOIT_BRK_DELAY", 1.0),
     real("LAND_SPD_MS", 0.5),
     real("LAND_SPD_HIGH_MS", 0.0),
     real("LAND_ALT_LOW_M", 10.0),

@@ -149,8 +149,12 @@ enum Nav {
         acc: [f64; 2],
         until_us: u64,
     },
-    /// Decelerate to a stop, then hold (BRAKE, LOITER, POSHOLD; ArduCopter model).
-    Stop { decel_mps2: f64 },
+    /// Decelerate to a stop, then hold (BRAKE, LOITER, POSHOLD; ArduCopter
+    /// model); until `coast_until_us` the velocity is only eased off.
+    Stop {
+        decel_mps2: f64,
+        coast_until_us: u64,
+    },
     /// GUIDED position + velocity + acceleration setpoint (ArduCopter model):
     /// horizontal command dead-reckoned between setpoints, height and climb rate.
     GuidedPva {
@@ -989,12 +993,17 @@ impl Vehicle {
             Mode::Brake | Mode::Loiter | Mode::PosHold
                 if !self.p.simple_guidance && !self.landed =>
             {
-                let decel_mps2 = if mode == Mode::Brake {
-                    copter::BRAKE_DECEL_MPS2
+                // BRAKE brakes at once; LOITER / POSHOLD after
+                // LOIT_BRK_DELAY without pilot input, as ArduCopter.
+                let (decel_mps2, delay_s) = if mode == Mode::Brake {
+                    (copter::BRAKE_DECEL_MPS2, 0.0)
                 } else {
-                    self.tuning.loit_brk_acc
+                    (self.tuning.loit_brk_acc, self.tuning.loit_brk_delay)
                 };
-                self.nav = Nav::Stop { decel_mps2 };
+                self.nav = Nav::Stop {
+                    decel_mps2,
+                    coast_until_us: now_us.saturating_add((delay_s * 1e6) as u64),
+                };
             }
             _ => self.hold_here(),
         }

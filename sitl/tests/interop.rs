@@ -55,11 +55,13 @@ async fn pymavlink_uploads_downloads_arms_takes_off_and_sees_the_landing() {
 async fn mavproxy_connects_and_reads_parameters() {
     let mavproxy = venv_bin("mavproxy.py");
     let python = venv_bin("python");
-    let mut cfg = FleetConfig::grid(1, 10.0).simplified();
+    let mut cfg = FleetConfig::grid(1, 10.0); // the ArduCopter defaults: streams off, FTP NAKed
     cfg.speedup = 5.0;
     let fleet = Fleet::start(cfg).await.unwrap();
     let port = fleet.vehicles()[0].addr.port();
     let state = std::env::temp_dir().join(format!("mavdock-sitl-mavproxy-{}", std::process::id()));
+    let received = format!("Received {} parameters", mavdock_sitl::params::TABLE.len());
+    let expect = received.clone();
     let lines = tokio::task::spawn_blocking(move || {
         let mut child = Command::new(python)
             .arg(mavproxy)
@@ -89,7 +91,7 @@ async fn mavproxy_connects_and_reads_parameters() {
         while let Some(left) = deadline.checked_duration_since(Instant::now()) {
             match rx.recv_timeout(left) {
                 Ok(l) => {
-                    let done = l.contains("Received 5 parameters");
+                    let done = l.contains(&received);
                     seen.push(l);
                     if done {
                         break;
@@ -109,8 +111,5 @@ async fn mavproxy_connects_and_reads_parameters() {
     fleet.shutdown().await.unwrap();
     let all = lines.join("\n");
     assert!(all.contains("online system 1"), "MAVProxy output:\n{all}");
-    assert!(
-        all.contains("Received 5 parameters"),
-        "MAVProxy output:\n{all}"
-    );
+    assert!(all.contains(&expect), "MAVProxy output:\n{all}");
 }

@@ -23,6 +23,9 @@ use crate::psc::{Gains, Kin2};
 
 /// ArduCopter's BRAKE mode deceleration (BRAKE_MODE_DECEL_RATE), m/s².
 pub(crate) const BRAKE_DECEL_MPS2: f64 = 7.5;
+/// Deceleration while LOITER waits LOIT_BRK_DELAY before braking, m/s²
+/// (calibrated: 6 m/s to rest in ~12 m on the reference binary).
+const LOITER_COAST_DECEL_MPS2: f64 = 0.5;
 /// Seconds from a waypoint command starting to its S-curve starting, as the
 /// reference recording shows (the vehicle begins to move ~0.4 s after
 /// "Mission: N WP" once the controller's own lag is added).
@@ -51,6 +54,7 @@ pub(crate) struct Tuning {
     pub rtl_alt: f64,
     pub loit_brk_acc: f64,
     pub loit_brk_jrk: f64,
+    pub loit_brk_delay: f64,
     pub guid_timeout_us: u64,
     pub input_tc: f64,
     pub gains: Gains,
@@ -76,6 +80,7 @@ impl Tuning {
             rtl_alt: g("RTL_ALT_M").max(0.0),
             loit_brk_acc: g("LOIT_BRK_ACC_M").max(0.1),
             loit_brk_jrk: g("LOIT_BRK_JRK_M").max(0.1),
+            loit_brk_delay: g("LOIT_BRK_DELAY").clamp(0.0, 10.0),
             guid_timeout_us: (g("GUID_TIMEOUT").max(0.1) * 1e6) as u64,
             input_tc: g("ATC_INPUT_TC").clamp(0.0, 1.0),
             gains: Gains {
@@ -161,6 +166,7 @@ impl Vehicle {
                 // GUID_TIMEOUT: velocity and acceleration to zero.
                 self.nav = Nav::Stop {
                     decel_mps2: t.wp_acc,
+                    coast_until_us: 0,
                 };
             }
             Nav::GuidedPva {
@@ -229,8 +235,18 @@ impl Vehicle {
                 psc.input_pos_xy([p[0], p[1]], vmax, t.wp_acc, t.jerk_ne, dt);
                 psc.input_z(p[2], 0.0, t.spd_dn, t.spd_up, t.acc_z, t.jerk_d, dt);
             }
-            Nav::Stop { decel_mps2 } => {
-                let a = decel_mps2.min(t.gains.accel_max);
+            Nav::Stop {
+                decel_mps2,
+                coast_until_us,
+            } => {
+                // Shaped with the mode's deceleration as the limit (BRAKE's
+                // 7.5 m/s² is not lean-limited here: it sets the shaping
+                // gain jerk / accel, as in ArduCopter).
+                let a = if now_us < *coast_until_us {
+                    LOITER_COAST_DECEL_MPS2
+                } else {
+                    *decel_mps2
+                };
                 psc.input_vel_accel_xy([0.0; 2], [0.0; 2], a, t.loit_brk_jrk, dt);
                 psc.input_vel_z(0.0, t.acc_z, t.jerk_d, dt);
             }
