@@ -150,6 +150,11 @@ impl<T: Clone + Eq> FaultyLink<T> {
         }
     }
 
+    /// When the next held packet is due, if any.
+    pub fn next_due_us(&self) -> Option<u64> {
+        self.queue.peek().map(|p| p.due_us)
+    }
+
     pub fn clear(&mut self) {
         self.queue.clear();
     }

@@ -322,6 +322,24 @@ impl World {
         }
     }
 
+    /// When the next delayed packet (either direction) is due, if any.
+    fn next_due_us(&self) -> Option<u64> {
+        self.vehicles
+            .iter()
+            .flat_map(|s| [s.uplink.next_due_us(), s.downlink.next_due_us()])
+            .flatten()
+            .min()
+    }
+
+    /// Releases the packets due by `now_us` between physics steps, so a
+    /// delayed packet arrives at its due time and not at the next step.
+    fn release_due(&mut self, now_us: u64) {
+        for sv in &mut self.vehicles {
+            sv.deliver(now_us);
+            sv.flush(now_us);
+        }
+    }
+
     pub fn truth(&self) -> Vec<VehicleTruth> {
         self.vehicles
             .iter()
@@ -592,7 +610,7 @@ async fn sim_task(
     let start = Instant::now();
     let step_us = shared.lock().step_us;
     loop {
-        let now_us = {
+        let (now_us, due_us) = {
             let mut w = shared.lock();
             while let Ok((i, d)) = rx.try_recv() {
                 w.receive(i, d);
@@ -603,10 +621,20 @@ async fn sim_task(
                 w.step();
                 n += 1;
             }
-            w.time_us
+            // Delayed packets due before the next step go out now, at
+            // their own time (never past the next step's).
+            let between = target_us.clamp(w.time_us, w.time_us + w.step_us - 1);
+            if w.next_due_us().is_some_and(|d| d <= between) {
+                w.release_due(between);
+            }
+            (w.time_us, w.next_due_us())
         };
         clock.send_replace(now_us);
-        let next_wall = Duration::from_secs_f64((now_us + step_us) as f64 * 1e-6 / speedup);
+        let mut next_sim_us = now_us + step_us;
+        if let Some(d) = due_us {
+            next_sim_us = next_sim_us.min(d.max(now_us));
+        }
+        let next_wall = Duration::from_secs_f64(next_sim_us as f64 * 1e-6 / speedup);
         let wake = tokio::time::Instant::from_std(start + next_wall);
         tokio::select! {
             _ = tokio::time::sleep_until(wake) => {}

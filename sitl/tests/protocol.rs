@@ -731,3 +731,35 @@ async fn a_command_number_outside_the_dialect_is_acked_unsupported() {
     assert_eq!(ack[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
     fleet.shutdown().await.unwrap();
 }
+
+/// A delayed packet is released at its due time, not at the next physics
+/// step: with 200 ms steps and 10 ms latency each way a command's ACK comes
+/// back in about 20 ms of simulation time, not 200-400 ms.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn delayed_packets_arrive_at_their_due_time_not_at_the_next_step() {
+    let mut cfg = fleet_cfg(1, 1.0);
+    cfg.physics_hz = 5.0;
+    cfg.faults.latency_s = 0.01;
+    let (fleet, mut g) = connect(cfg).await;
+    let mut rtts = Vec::new();
+    for _ in 0..5 {
+        let t = std::time::Instant::now();
+        let r = g
+            .command(
+                MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL,
+                [33.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )
+            .await;
+        assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+        rtts.push(t.elapsed());
+        // Land between steps at varying phases.
+        tokio::time::sleep(Duration::from_millis(37)).await;
+    }
+    rtts.sort();
+    let median = rtts[2];
+    assert!(
+        median < Duration::from_millis(120),
+        "median round trip {median:?} ({rtts:?}): released only on physics steps?"
+    );
+    fleet.shutdown().await.unwrap();
+}
