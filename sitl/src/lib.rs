@@ -3,10 +3,20 @@
 //! Independent of the `mavdock` crate on purpose: a protocol mistake must not be
 //! mirrored on both sides of the link.
 //!
-//! Layout: `geo` (WGS84 <-> ENU), `dynamics` (point-mass multirotor, wind, GPS
-//! error), `mission` (mission-protocol server), `vehicle` (the autopilot),
-//! `faults` (link faults) are pure state machines; `fleet` is the only module
-//! with tokio and sockets; `config` reads TOML; `truth` writes truth files.
+//! By default it behaves like ArduCopter 4.8 where a ground station can tell
+//! (streams only when asked, ArduCopter's boot and refusals, its position
+//! controller, S-curve waypoint legs, parameters), calibrated against
+//! recordings of the real one (`tests/calibration.rs`); `sitl/README.md`
+//! lists what is modelled and what is not, and the switches
+//! (`FleetConfig::simplified`) that bring back the earlier, simpler model.
+//!
+//! Layout: `geo` (WGS84 <-> ENU), `dynamics` (point-mass multirotor and
+//! airframe, wind, GPS error), `boot` (milestones, health), `streams`
+//! (stream schedule), `params` (parameter table), `psc` (position
+//! controller), `scurve` (waypoint legs), `mission` (mission-protocol
+//! server), `vehicle` (the autopilot), `faults` (link faults) are pure state
+//! machines; `fleet` is the only module with tokio and sockets; `config`
+//! reads TOML; `truth` writes truth files.
 //!
 //! ```no_run
 //! # async fn demo() -> Result<(), mavdock_sitl::FleetError> {
