@@ -495,3 +495,53 @@ fn auto_slows_down_at_closely_spaced_waypoints() {
         "4 m legs stay slower: {dense:.2} vs {sparse:.2}"
     );
 }
+
+#[test]
+fn rtl_climbs_flies_home_on_a_curve_and_lands() {
+    let mut s = Sim::hovering(4);
+    // 30 m east at 8 m up, then RTL (RTL_ALT_M 15).
+    s.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms: 0,
+            x: 0.0,
+            y: 30.0,
+            z: -8.0,
+            vx: 0.0,
+            vy: 0.0,
+            vz: 0.0,
+            afx: 0.0,
+            afy: 0.0,
+            afz: 0.0,
+            yaw: 0.0,
+            yaw_rate: 0.0,
+            type_mask: PositionTargetTypemask::from_bits_truncate(0b1101_1111_1000),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        },
+    ));
+    s.run_until(25.0);
+    let p = s.pos();
+    assert!(
+        (p[0] - 30.0).abs() < 0.3 && (p[2] - 8.0).abs() < 0.3,
+        "{p:?}"
+    );
+    assert_eq!(s.set_mode(6), MavResult::MAV_RESULT_ACCEPTED);
+    let mut top: f64 = 0.0;
+    let mut out = Vec::new();
+    for k in 251..=900 {
+        out.extend(s.run_until(f64::from(k) * 0.1));
+        top = top.max(s.pos()[2]);
+    }
+    let p = s.pos();
+    assert!(
+        (top - 15.0).abs() < 0.5,
+        "climbed to RTL_ALT_M first: {top:.2}"
+    );
+    assert!(
+        p[0].abs() < 0.5 && p[1].abs() < 0.5 && p[2] == 0.0,
+        "landed home: {p:?}"
+    );
+    assert!(!s.v.armed(), "disarmed on touchdown");
+    assert!(texts(&out).iter().any(|t| t == "Land complete"));
+}

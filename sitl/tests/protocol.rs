@@ -763,3 +763,33 @@ async fn delayed_packets_arrive_at_their_due_time_not_at_the_next_step() {
     );
     fleet.shutdown().await.unwrap();
 }
+
+/// On the ArduCopter defaults a vehicle heard over UDP sends only HEARTBEAT
+/// until the ground station asks; SET_MESSAGE_INTERVAL starts the stream.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn by_default_streams_start_only_when_requested() {
+    let mut cfg = FleetConfig::grid(1, 10.0);
+    cfg.speedup = 10.0;
+    let (fleet, mut g) = connect(cfg).await;
+    g.heartbeat().await;
+    let deadline = tokio::time::Instant::now() + Duration::from_millis(500);
+    let mut seen = std::collections::BTreeSet::new();
+    while let Some((_, m)) = g
+        .recv(deadline.saturating_duration_since(tokio::time::Instant::now()))
+        .await
+    {
+        seen.insert(mavlink::Message::message_id(&m));
+    }
+    assert_eq!(seen, [0].into(), "only HEARTBEAT unasked");
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [33.0, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    let p = &positions(&g, 3, |_| true).await;
+    assert_eq!(p.len(), 3);
+    assert_eq!((p[0].lat, p[0].lon), (0, 0), "before the fix at 10 s");
+    fleet.shutdown().await.unwrap();
+}

@@ -186,7 +186,13 @@ impl Vehicle {
                     stop: true,
                 };
             }
-            Nav::Leg { to, .. } if self.mode == Mode::Rtl && self.leg_done(now_s) => {
+            Nav::Leg { to, .. }
+                if self.mode == Mode::Rtl
+                    && matches!(self.copter.last, Some(KindCell(Kind::Leg(_))))
+                    && self.leg_done(now_s)
+                    && (pos[0] - to[0]).hypot(pos[1] - to[1]) < 1.0 =>
+            {
+                // Home reached: land (RTL_LOIT_TIME is not modelled).
                 self.nav = Nav::Land { xy: [to[0], to[1]] };
             }
             _ => {}
