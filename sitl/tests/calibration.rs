@@ -37,6 +37,11 @@ fn hdist(a: [f64; 3], b: [f64; 3]) -> f64 {
 
 /// Replays a GUIDED setpoint flight of sysid 1.
 fn guided(file: &str) -> Fit {
+    guided_in(file, mavdock_sitl::Wind::default())
+}
+
+/// Replays a GUIDED setpoint flight of sysid 1 in `wind`.
+fn guided_in(file: &str, wind: mavdock_sitl::Wind) -> Fit {
     let recs = read_tlog(&data_dir().join(file));
     let off = boot_offset_ms(&recs, 1);
     let lpn = local_positions(&recs, 1);
@@ -61,6 +66,8 @@ fn guided(file: &str) -> Fit {
         origin: frame.origin(),
         fast_boot: true,
         gps_fix_s: 0.0,
+        wind,
+        seed: 3,
         ..FleetConfig::default()
     };
     let mut vc = VehicleConfig::at_enu(1, origin_enu[0] + p0[1], origin_enu[1] + p0[0]);
@@ -329,4 +336,43 @@ fn the_mission_flight_lags_its_spline_as_recorded() {
         "the SITL's lag differs from the recorded one by up to {:.0} % (bound 30 %)",
         worst * 100.0
     );
+}
+
+/// Not recorded, but measured the same way on the reference binary (data
+/// README): in SIM_WIND_SPD 4 m/s from 240° with SIM_WIND_TURB 1.2 the
+/// 3.75 m/s path tracks to 0.41 m max (0.23 m RMS), the 7.5 m/s one to
+/// 1.7 m max. The SITL in the same mean wind must track within 1.5 times
+/// that. Turbulence is left out: the SITL's Gauss-Markov gusts are not
+/// calibrated against SIM_WIND_TURB (1.2 m/s of them costs the 3.75 m/s
+/// path 1.1 m max, the reference's turbulence far less).
+#[test]
+fn guided_in_a_mean_wind_tracks_about_as_the_reference_does() {
+    let wind = mavdock_sitl::Wind {
+        speed_mps: 4.0,
+        from_deg: 240.0,
+        ..mavdock_sitl::Wind::default()
+    };
+    for (file, ref_rms, ref_max) in [
+        ("guided_pva_3.7mps.tlog", Some(0.23), 0.41),
+        ("guided_pva_7.5mps.tlog", None, 1.7),
+    ] {
+        let f = guided_in(file, wind);
+        println!(
+            "{file} in 4 m/s wind: SITL distance to the setpoint RMS {:.2} / max {:.2} m \
+             (reference RMS {ref_rms:?} / max {ref_max} m)",
+            f.sitl_track.0, f.sitl_track.1
+        );
+        assert!(
+            f.sitl_track.1 <= 1.5 * ref_max,
+            "{file}: max {:.2}",
+            f.sitl_track.1
+        );
+        if let Some(r) = ref_rms {
+            assert!(
+                f.sitl_track.0 <= 1.5 * r,
+                "{file}: RMS {:.2}",
+                f.sitl_track.0
+            );
+        }
+    }
 }
