@@ -117,7 +117,9 @@ pub fn build_vehicles(cfg: &FleetConfig) -> Vec<Vehicle> {
                 },
                 streams_on: cfg.streams_on,
                 simple_guidance: cfg.simple_guidance,
-                param_overrides: cfg.params.clone(),
+                param_overrides: std::iter::once(("SIM_SPEEDUP".to_owned(), cfg.speedup as f32))
+                    .chain(cfg.params.iter().cloned())
+                    .collect(),
                 disarm_delay_s: cfg.disarm_delay_s,
                 legacy_mission_request: cfg.legacy_mission_request,
                 telemetry_interval_us: tele_us,

@@ -2,6 +2,9 @@
 //! them (read from the reference binary with PARAM_REQUEST_LIST), plus a few
 //! pre-4.7 names kept as aliases for older ground stations.
 //!
+//! Every 4.8 name, type and default here was checked against the reference
+//! binary's PARAM_REQUEST_LIST (SIM_SPEEDUP is the fleet's speed-up).
+//!
 //! Pure: a value store indexed like the table. Units are ArduPilot's: the
 //! 4.8 names are in metres and m/s (`WP_SPD`, `LAND_SPD_MS`, `RTL_ALT_M`),
 //! the legacy aliases in centimetres (`WPNAV_SPEED` = 100 × `WP_SPD`).
@@ -36,6 +39,14 @@ const fn int16(name: &'static str, default: f32) -> ParamDef {
     ParamDef {
         name,
         ty: MavParamType::MAV_PARAM_TYPE_INT16,
+        default,
+    }
+}
+
+const fn int32(name: &'static str, default: f32) -> ParamDef {
+    ParamDef {
+        name,
+        ty: MavParamType::MAV_PARAM_TYPE_INT32,
         default,
     }
 }
@@ -79,7 +90,7 @@ pub const TABLE: &[ParamDef] = &[
     int8("FENCE_ACTION", 1.0),
     int8("FS_GCS_ENABLE", 0.0),
     int8("FS_THR_ENABLE", 1.0),
-    int16("ARMING_CHECK", 1.0),
+    int32("ARMING_SKIPCHK", 0.0),
     real("SIM_WIND_SPD", 0.0),
     real("SIM_WIND_DIR", 180.0),
     real("SIM_WIND_TURB", 0.0),

@@ -136,11 +136,19 @@ impl Vehicle {
                 let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
                     | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
                     | MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED;
-                if matches!(
+                // ArduCopter sets the GUIDED flag while its horizontal
+                // position controller runs.
+                let position_mode = matches!(
                     self.mode,
-                    Mode::Guided | Mode::Auto | Mode::Rtl | Mode::Land
-                ) || self.p.simple_guidance
-                {
+                    Mode::Guided
+                        | Mode::Auto
+                        | Mode::Rtl
+                        | Mode::Land
+                        | Mode::Loiter
+                        | Mode::Brake
+                        | Mode::PosHold
+                );
+                if (position_mode && (self.armed || !self.landed)) || self.p.simple_guidance {
                     base |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
                 }
                 if self.armed {
