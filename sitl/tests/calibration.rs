@@ -5,7 +5,8 @@
 //!
 //!     cargo test -p mavdock-sitl --test calibration -- --nocapture
 //!
-//! prints the figures.
+//! prints the figures (CALIB_TRACE=1 also prints the GUIDED flights' error
+//! traces, recorded and SITL, against the setpoint in force).
 
 mod replay;
 
