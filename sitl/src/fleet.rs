@@ -110,7 +110,16 @@ pub fn build_vehicles(cfg: &FleetConfig) -> Vec<Vehicle> {
                 limits: vc.limits.unwrap_or(cfg.limits),
                 wind: cfg.wind,
                 gps_noise: cfg.gps_noise,
-                gps_fix_s: cfg.gps_fix_s,
+                boot: if cfg.fast_boot {
+                    crate::boot::BootTimes::fast(cfg.gps_fix_s)
+                } else {
+                    crate::boot::BootTimes::arducopter(cfg.gps_fix_s)
+                },
+                streams_on: cfg.streams_on,
+                simple_guidance: cfg.simple_guidance,
+                param_overrides: std::iter::once(("SIM_SPEEDUP".to_owned(), cfg.speedup as f32))
+                    .chain(cfg.params.iter().cloned())
+                    .collect(),
                 disarm_delay_s: cfg.disarm_delay_s,
                 legacy_mission_request: cfg.legacy_mission_request,
                 telemetry_interval_us: tele_us,
@@ -312,6 +321,24 @@ impl World {
                     self.history.push(t);
                 }
             }
+        }
+    }
+
+    /// When the next delayed packet (either direction) is due, if any.
+    fn next_due_us(&self) -> Option<u64> {
+        self.vehicles
+            .iter()
+            .flat_map(|s| [s.uplink.next_due_us(), s.downlink.next_due_us()])
+            .flatten()
+            .min()
+    }
+
+    /// Releases the packets due by `now_us` between physics steps, so a
+    /// delayed packet arrives at its due time and not at the next step.
+    fn release_due(&mut self, now_us: u64) {
+        for sv in &mut self.vehicles {
+            sv.deliver(now_us);
+            sv.flush(now_us);
         }
     }
 
@@ -585,7 +612,7 @@ async fn sim_task(
     let start = Instant::now();
     let step_us = shared.lock().step_us;
     loop {
-        let now_us = {
+        let (now_us, due_us) = {
             let mut w = shared.lock();
             while let Ok((i, d)) = rx.try_recv() {
                 w.receive(i, d);
@@ -596,10 +623,20 @@ async fn sim_task(
                 w.step();
                 n += 1;
             }
-            w.time_us
+            // Delayed packets due before the next step go out now, at
+            // their own time (never past the next step's).
+            let between = target_us.clamp(w.time_us, w.time_us + w.step_us - 1);
+            if w.next_due_us().is_some_and(|d| d <= between) {
+                w.release_due(between);
+            }
+            (w.time_us, w.next_due_us())
         };
         clock.send_replace(now_us);
-        let next_wall = Duration::from_secs_f64((now_us + step_us) as f64 * 1e-6 / speedup);
+        let mut next_sim_us = now_us + step_us;
+        if let Some(d) = due_us {
+            next_sim_us = next_sim_us.min(d.max(now_us));
+        }
+        let next_wall = Duration::from_secs_f64(next_sim_us as f64 * 1e-6 / speedup);
         let wake = tokio::time::Instant::from_std(start + next_wall);
         tokio::select! {
             _ = tokio::time::sleep_until(wake) => {}

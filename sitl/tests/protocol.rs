@@ -14,7 +14,7 @@ use mavlink::dialects::ardupilotmega::*;
 const WAIT: Duration = Duration::from_secs(3);
 
 fn fleet_cfg(n: usize, speedup: f64) -> FleetConfig {
-    let mut c = FleetConfig::grid(n, 10.0);
+    let mut c = FleetConfig::grid(n, 10.0).simplified();
     c.speedup = speedup;
     c.gps_fix_s = 1.0;
     c
@@ -527,7 +527,7 @@ async fn legacy_firmware_requests_with_mission_request() {
 async fn mission_execution_reports_current_reached_and_complete() {
     let mut cfg = FleetConfig {
         speedup: 40.0,
-        ..FleetConfig::default()
+        ..FleetConfig::default().simplified()
     };
     let mut v = mavdock_sitl::VehicleConfig::at_enu(1, 0.0, 0.0);
     v.start_alt_m = 10.0; // hovering, armed, LOITER
@@ -627,7 +627,7 @@ async fn nav_delay_waits_for_a_utc_time_of_day() {
     let mut cfg = FleetConfig {
         speedup: 20.0,
         truth_hz: 50.0,
-        ..FleetConfig::default()
+        ..FleetConfig::default().simplified()
     };
     let mut v = mavdock_sitl::VehicleConfig::at_enu(1, 0.0, 0.0);
     v.start_alt_m = 10.0;
@@ -729,5 +729,67 @@ async fn a_command_number_outside_the_dialect_is_acked_unsupported() {
     };
     assert_eq!(u16::from_le_bytes([ack[0], ack[1]]), 31_337);
     assert_eq!(ack[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+    fleet.shutdown().await.unwrap();
+}
+
+/// A delayed packet is released at its due time, not at the next physics
+/// step: with 200 ms steps and 10 ms latency each way a command's ACK comes
+/// back in about 20 ms of simulation time, not 200-400 ms.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn delayed_packets_arrive_at_their_due_time_not_at_the_next_step() {
+    let mut cfg = fleet_cfg(1, 1.0);
+    cfg.physics_hz = 5.0;
+    cfg.faults.latency_s = 0.01;
+    let (fleet, mut g) = connect(cfg).await;
+    let mut rtts = Vec::new();
+    for _ in 0..5 {
+        let t = std::time::Instant::now();
+        let r = g
+            .command(
+                MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL,
+                [33.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            )
+            .await;
+        assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+        rtts.push(t.elapsed());
+        // Land between steps at varying phases.
+        tokio::time::sleep(Duration::from_millis(37)).await;
+    }
+    rtts.sort();
+    let median = rtts[2];
+    assert!(
+        median < Duration::from_millis(120),
+        "median round trip {median:?} ({rtts:?}): released only on physics steps?"
+    );
+    fleet.shutdown().await.unwrap();
+}
+
+/// On the ArduCopter defaults a vehicle heard over UDP sends only HEARTBEAT
+/// until the ground station asks; SET_MESSAGE_INTERVAL starts the stream.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn by_default_streams_start_only_when_requested() {
+    let mut cfg = FleetConfig::grid(1, 10.0);
+    cfg.speedup = 10.0;
+    let (fleet, mut g) = connect(cfg).await;
+    g.heartbeat().await;
+    let deadline = tokio::time::Instant::now() + Duration::from_millis(500);
+    let mut seen = std::collections::BTreeSet::new();
+    while let Some((_, m)) = g
+        .recv(deadline.saturating_duration_since(tokio::time::Instant::now()))
+        .await
+    {
+        seen.insert(mavlink::Message::message_id(&m));
+    }
+    assert_eq!(seen, [0].into(), "only HEARTBEAT unasked");
+    let r = g
+        .command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [33.0, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await;
+    assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+    let p = &positions(&g, 3, |_| true).await;
+    assert_eq!(p.len(), 3);
+    assert_eq!((p[0].lat, p[0].lon), (0, 0), "before the fix at 10 s");
     fleet.shutdown().await.unwrap();
 }
