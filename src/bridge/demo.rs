@@ -92,11 +92,15 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
         seed: opts.seed,
         truth_hz: opts.truth_hz,
         truth_path: opts.truth_path.clone(),
-        // Until the bridge asks for streams, waits for the vehicles to be
-        // armable and flies setpoints, it flies the SITL as it was before
-        // the SITL modelled ArduCopter (streams on, fast boot, simple guidance).
-        ..mavdock_sitl::FleetConfig::default().simplified()
+        // The ArduCopter model: streams only when asked, ArduPilot's boot
+        // (scaled by the speed-up), its position controller and S-curves.
+        ..mavdock_sitl::FleetConfig::default()
     };
+    // Its own limits (which the bridge reads) are the ones `[limits]` says.
+    fc.params
+        .push(("WP_SPD".into(), cfg.limits.max_speed_mps as f32));
+    fc.params
+        .push(("WP_ACC".into(), cfg.limits.max_accel_mps2 as f32));
     // The simulated vehicles are the ones `[limits]` describes, so the plan
     // is checked against what they fly; their lag is the SITL's default.
     fc.limits.max_speed_mps = cfg.limits.max_speed_mps;

@@ -25,9 +25,9 @@ use mavlink::dialects::ardupilotmega::MavAutopilot;
 use crate::config::{Config, OnLinkLoss};
 use crate::geo::{Enu, Geo, LocalFrame};
 use crate::hierarchy::spline::Spline;
+use crate::link::command::CommandSpec;
 use crate::link::command::ModeFamily;
 use crate::link::setpoint::{SetpointNed, TYPE_MASK_PVA, local_ned};
-use crate::link::command::CommandSpec;
 use crate::link::transfer::home_is_item_zero;
 use crate::link::{Hub, Ids, Streams};
 use crate::mission::{CMD_NAV_LAND, CMD_NAV_WAYPOINT, Mission};
@@ -186,7 +186,8 @@ impl SetpointFlight {
                         .map_or(MavAutopilot::MAV_AUTOPILOT_GENERIC, |h| h.autopilot);
                     let seq = i + usize::from(home_is_item_zero(autopilot));
                     let set = CommandSpec::Long {
-                        command: mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
+                        command:
+                            mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT,
                         params: [seq as f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                     };
                     let auto = match family_of(&hub, sysid) {
@@ -503,7 +504,11 @@ mod tests {
         for t in [0.5, 1.0, 2.2] {
             let i = resume_item(&m, &spline, t, &f.plan, 20.0).unwrap();
             let here = spline.position(t)[0] * 20.0;
-            assert!(east(i) <= here + 1e-3, "t = {t}: item {i} at {} behind {here}", east(i));
+            assert!(
+                east(i) <= here + 1e-3,
+                "t = {t}: item {i} at {} behind {here}",
+                east(i)
+            );
             // The positioned item before it is behind: none is skipped.
             let before = m.items[..i]
                 .iter()
