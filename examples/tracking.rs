@@ -22,36 +22,14 @@ fn config(mode: &str, step_s: f64) -> Config {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(0.0);
-    let text = format!(
-        r#"
-[terminal]
-lat_deg = 47.397742
-lon_deg = 8.545594
-alt_m = 488.0
-[grid]
-cell_m = 20.0
-step_s = {step_s}
-[safety]
-epsilon_cells = 0.1
-rho_cells = 0.2
-[limits]
-max_speed_mps = 10.0
-max_accel_mps2 = 6.0
-[link]
-endpoints = ["udpin:127.0.0.1:0"]
-[mission]
-wait_fleet_s = 60
-# mission mode: fly on past ε to measure the lag, hold only near a cell border
-hold_error_cells = 0.45
-[level0]
-mode = "{mode}"
-lead_s = {lead}
-[[vehicle]]
-sysid = 1
-cell = [4, 0]
-"#
-    );
-    Config::from_toml(&text, "tracking").expect("valid config")
+    // WP_ACC is raised to 6 m/s² on the vehicle (below): so are the limits.
+    // In mission mode the vehicle flies on past ε to show its lag, held
+    // only near a cell border.
+    let mut cfg =
+        ardupilot_common::fleet_config(step_s, mode, "hold_error_cells = 0.45", &[(1, [4, 0])]);
+    cfg.limits.max_accel_mps2 = 6.0;
+    cfg.level0.lead_s = lead;
+    cfg
 }
 
 fn main() {

@@ -153,6 +153,23 @@ impl MissionItem {
             MAV_CMD_NAV_DELAY | MAV_CMD_DO_CHANGE_SPEED => {}
             _ => return Err(MavMissionResult::MAV_MISSION_UNSUPPORTED),
         }
+        // As ArduPilot's AP_Mission::sanity_check_params: NaN is allowed in
+        // param4 (yaw) of a waypoint, landing or take-off, nowhere else.
+        let nan_ok_param4 = matches!(
+            self.command,
+            MAV_CMD_NAV_WAYPOINT | MAV_CMD_NAV_LAND | MAV_CMD_NAV_TAKEOFF
+        );
+        let invalid = [
+            MavMissionResult::MAV_MISSION_INVALID_PARAM1,
+            MavMissionResult::MAV_MISSION_INVALID_PARAM2,
+            MavMissionResult::MAV_MISSION_INVALID_PARAM3,
+            MavMissionResult::MAV_MISSION_INVALID_PARAM4,
+        ];
+        for (i, (p, err)) in self.params.iter().zip(invalid).enumerate() {
+            if p.is_nan() && !(i == 3 && nan_ok_param4) {
+                return Err(err);
+            }
+        }
         if !self.params[0].is_finite() {
             return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM1);
         }
@@ -706,6 +723,27 @@ mod tests {
         }
         assert_eq!(s.len(), 3);
         assert_eq!(s.item(2), Some(&items[2]));
+    }
+
+    #[test]
+    fn nan_params_are_refused_as_ardupilot_does_but_a_waypoint_s_yaw() {
+        let mut wp = MissionItem::waypoint(-35.1, 149.1, 20.0);
+        wp.params[3] = f32::NAN;
+        assert_eq!(wp.check(), Ok(()), "yaw may be NaN on a waypoint");
+        let mut loiter = wp;
+        loiter.command = MavCmd::MAV_CMD_NAV_LOITER_TIME;
+        loiter.params[0] = 2.0;
+        assert_eq!(
+            loiter.check(),
+            Err(MavMissionResult::MAV_MISSION_INVALID_PARAM4),
+            "the NACK a real ArduCopter sent for a NaN param4 on NAV_LOITER_TIME"
+        );
+        let mut speed = MissionItem::change_speed(3.0);
+        speed.params[2] = f32::NAN;
+        assert_eq!(
+            speed.check(),
+            Err(MavMissionResult::MAV_MISSION_INVALID_PARAM3)
+        );
     }
 
     #[test]

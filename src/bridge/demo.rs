@@ -22,8 +22,8 @@ pub struct DemoOptions {
     pub loss: f64,
     pub seed: u64,
     /// Stop vehicle `sysid` from talking this long (simulated s) after it
-    /// began its mission (left the start NAV_DELAY at the shared start):
-    /// mid-flight, whenever the start falls. It keeps flying its mission.
+    /// began its flight (left the start NAV_DELAY, or moves along its
+    /// setpoints): mid-flight, whenever the start falls. It keeps listening.
     pub silent: Option<(u8, f64)>,
     /// Write the SITL's ground truth here (CSV or JSON) at the end.
     pub truth_path: Option<PathBuf>,
@@ -179,10 +179,14 @@ pub async fn demo(
             _ = tokio::time::sleep(std::time::Duration::from_millis(5)), if silence.is_some() => {
                 let Some((sysid, after_s)) = silence else { continue };
                 let now_s = fleet.sim_time_s();
-                // Item 1 is the start NAV_DELAY: past it, the mission flies.
+                // Mission mode: item 1 is the start NAV_DELAY, past it the
+                // mission flies. Setpoint mode: it moves along in GUIDED.
                 if began_s.is_none()
                     && fleet.truth().iter().any(|t| {
-                        t.sysid == sysid && t.mode == mavdock_sitl::Mode::Auto && t.mission_seq >= 2
+                        t.sysid == sysid
+                            && ((t.mode == mavdock_sitl::Mode::Auto && t.mission_seq >= 2)
+                                || (t.mode == mavdock_sitl::Mode::Guided
+                                    && t.vel_enu_mps[0].hypot(t.vel_enu_mps[1]) > 0.3))
                     })
                 {
                     began_s = Some(now_s);

@@ -158,7 +158,12 @@ pub fn mission_from_samples(
         }
         if rest_s > 0.0 {
             if let Some(p) = here {
-                items.push(nav(CMD_NAV_LOITER_TIME, rest_s as f32, 0.0, point(p)));
+                // ArduPilot refuses NaN in any param but a waypoint's or
+                // landing's yaw (MAV_MISSION_INVALID_PARAM4): exit on the
+                // centre line (param4 = 0).
+                let mut loiter = nav(CMD_NAV_LOITER_TIME, rest_s as f32, 0.0, point(p));
+                loiter.params[3] = 0.0;
+                items.push(loiter);
             }
             rest_s = 0.0;
         }
@@ -256,6 +261,13 @@ mod tests {
         );
         assert_eq!(m.items[0].params[1], 5.0);
         assert_eq!(m.items[3].params[0], 2.0);
+        // ArduPilot NACKs NaN in any param but a waypoint's or landing's yaw.
+        for it in &m.items {
+            let nan_ok = [CMD_NAV_WAYPOINT, CMD_NAV_LAND].contains(&it.command);
+            for (i, p) in it.params.iter().enumerate() {
+                assert!(!p.is_nan() || (i == 3 && nan_ok), "{it:?}");
+            }
+        }
         assert_eq!(m.items[1].params[1], 0.5);
         // Geodetic points map back to the sampled ENU metres.
         let f = frame();

@@ -179,64 +179,48 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     let flying = sysids_of(&jobs);
     // Subscribed before the start: the monitor sees every sample from plan time 0.
     let inbound = hub.subscribe();
-    let flight = match (cfg.level0.mode, start_utc_ms) {
+    let splines: Vec<(u8, crate::hierarchy::spline::Spline)> = plan
+        .paths
+        .iter()
+        .zip(&level1.solutions)
+        .map(|(p, s)| (p.sysid as u8, s.spline.clone()))
+        .collect();
+    let (starts, stream) = match (cfg.level0.mode, start_utc_ms) {
         (Level0Mode::Mission, Some(t)) => {
             let mut starts = start_all(hub, &clocks, &flying, t, cfg).await?;
             // A mission begins at its spline's start: T is plan time
             // start_time (< 0 with a settle phase), so plan time 0 is later.
             for st in &mut starts {
-                if let Some(sol) = plan
-                    .paths
-                    .iter()
-                    .zip(&level1.solutions)
-                    .find(|(p, _)| p.sysid == u32::from(st.sysid))
-                    .map(|(_, s)| s)
-                {
-                    st.t0_ms -= sol.spline.start_time().min(0.0) * cfg.grid.step_s * 1000.0;
+                if let Some((_, sp)) = splines.iter().find(|(s, _)| *s == st.sysid) {
+                    st.t0_ms -= sp.start_time().min(0.0) * cfg.grid.step_s * 1000.0;
                 }
             }
-            monitor::monitor(
-                hub,
-                inbound,
-                cfg,
-                &frame,
-                &plan,
-                &level1,
-                &starts,
-                &clocks,
-                None,
-                opts.progress,
-            )
-            .await
+            (starts, None)
         }
         _ => {
-            let splines: Vec<(u8, crate::hierarchy::spline::Spline)> = plan
-                .paths
-                .iter()
-                .zip(&level1.solutions)
-                .map(|(p, s)| (p.sysid as u8, s.spline.clone()))
-                .collect();
             let stream =
                 super::setpoints::start(hub, &clocks, &streams, cfg, &frame, &splines, &jobs)
                     .await?;
-            let flight = monitor::monitor(
-                hub,
-                inbound,
-                cfg,
-                &frame,
-                &plan,
-                &level1,
-                &stream.starts,
-                &clocks,
-                Some(&stream),
-                opts.progress,
-            )
-            .await;
-            tracing::info!("{} setpoints sent", stream.sent());
-            stream.stop().await;
-            flight
+            (stream.starts.clone(), Some(stream))
         }
     };
+    let flight = monitor::monitor(
+        hub,
+        inbound,
+        cfg,
+        &frame,
+        &plan,
+        &level1,
+        &starts,
+        &clocks,
+        stream.as_ref(),
+        opts.progress,
+    )
+    .await;
+    if let Some(stream) = stream {
+        tracing::info!("{} setpoints sent", stream.sent());
+        stream.stop().await;
+    }
     let code = flight.exit_code();
     let report = RunReport::new(
         cfg,

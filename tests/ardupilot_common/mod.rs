@@ -126,10 +126,12 @@ pub fn start_copters(
     Copters { children, dir }
 }
 
-/// Four copters, as in the recordings in ../shared/data/ardupilot: 20 m
-/// cells, 8 s steps, levels 2 to 4.
-pub fn config(mode: Level0Mode) -> Config {
-    let text = format!(
+/// The recordings' geometry (../shared/data/ardupilot): 20 m cells around
+/// their terminal, ε = 0.1 and ρ = 0.2 cells, ArduCopter's default limits;
+/// `step_s`, the Level 0 `mode` ("setpoints" or "mission"), `extra` TOML
+/// lines and the vehicles' (sysid, cell).
+pub fn fleet_config(step_s: f64, mode: &str, extra: &str, vehicles: &[(u8, [i32; 2])]) -> Config {
+    let mut text = format!(
         r#"
 [terminal]
 lat_deg = 47.397742
@@ -137,7 +139,7 @@ lon_deg = 8.545594
 alt_m = 488.0
 [grid]
 cell_m = 20.0
-step_s = 8.0
+step_s = {step_s}
 [safety]
 epsilon_cells = 0.1
 rho_cells = 0.2
@@ -148,27 +150,29 @@ max_accel_mps2 = 2.5
 endpoints = ["udpin:127.0.0.1:0"]
 [mission]
 wait_fleet_s = 60
+{extra}
 [level0]
-mode = "{}"
-[[vehicle]]
-sysid = 1
-cell = [2, 0]
-[[vehicle]]
-sysid = 2
-cell = [0, -3]
-[[vehicle]]
-sysid = 3
-cell = [-1, 2]
-[[vehicle]]
-sysid = 4
-cell = [3, 1]
-"#,
-        match mode {
-            Level0Mode::Setpoints => "setpoints",
-            Level0Mode::Mission => "mission",
-        }
+mode = "{mode}"
+"#
     );
-    Config::from_toml(&text, "ardupilot test").unwrap()
+    for (sysid, [x, y]) in vehicles {
+        text += &format!("[[vehicle]]\nsysid = {sysid}\ncell = [{x}, {y}]\n");
+    }
+    Config::from_toml(&text, "ardupilot fleet").expect("valid config")
+}
+
+/// Four copters, as in the recordings: 8 s steps, levels 2 to 4.
+pub fn config(mode: Level0Mode) -> Config {
+    let mode = match mode {
+        Level0Mode::Setpoints => "setpoints",
+        Level0Mode::Mission => "mission",
+    };
+    fleet_config(
+        8.0,
+        mode,
+        "",
+        &[(1, [2, 0]), (2, [0, -3]), (3, [-1, 2]), (4, [3, 1])],
+    )
 }
 
 /// Boots the fleet fresh and flies `run` against it.
