@@ -189,7 +189,9 @@ fn run_discover_plans_the_heard_fleet_and_it_docks_on_plan_by_ground_truth() {
     let t = text(&without);
     assert_eq!(without.status.code(), Some(5), "{t}");
     assert!(
-        t.contains("vehicles [1] not seen") && t.contains("heard: [21, 22, 23]"),
+        t.contains("vehicles not ready")
+            && t.contains("1: no HEARTBEAT")
+            && t.contains("heard: [21, 22, 23]"),
         "{t}"
     );
     let t = text(&with);

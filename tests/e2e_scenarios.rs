@@ -107,7 +107,11 @@ fn the_dense_scenario_docks_on_plan() {
 
 #[test]
 fn a_sluggish_autopilot_gets_speed_corrections_and_still_docks_on_plan() {
-    let cfg = Config::load(None, None).unwrap();
+    // Speed corrections are mission mode's (setpoints need none), tested on
+    // the SITL's simple model, whose waypoint following keeps a schedule
+    // unless slowed: ArduCopter's own does not (tests/ardupilot.rs).
+    let mut cfg = Config::load(None, None).unwrap();
+    cfg.level0.mode = mavdock::config::Level0Mode::Mission;
     // Vehicle 16 (six steps from (3, 3)) answers velocity commands with a
     // 0.6 s lag instead of the fleet's 0.3 s: a disturbance the plan does
     // not model. Its error passes 0.45 ε, so the monitor corrects its speed
@@ -118,6 +122,7 @@ fn a_sluggish_autopilot_gets_speed_corrections_and_still_docks_on_plan() {
         &cfg,
         DemoOptions {
             vehicle_limits: vec![(16, sluggish)],
+            simple_sitl: true,
             ..opts()
         },
     );
@@ -142,16 +147,19 @@ fn a_sluggish_autopilot_gets_speed_corrections_and_still_docks_on_plan() {
 
 #[test]
 fn a_vehicle_past_epsilon_is_held_with_its_dependents_and_nobody_collides() {
-    let cfg = Config::load(None, None).unwrap();
-    // Vehicle 16 is weaker than `[limits]` says: 1 m/s² where its plan asks
-    // up to 3.75. It cannot keep to its spline, passes ε, and must be held
-    // (BRAKE) before it can break the guarantee; the run ends blocked.
+    let mut cfg = Config::load(None, None).unwrap();
+    cfg.level0.mode = mavdock::config::Level0Mode::Mission;
+    // Vehicle 16 is weaker than `[limits]` says: 0.3 m/s² where its plan
+    // asks up to 1.7 (the SITL's simple model, where `Limits` is the
+    // autopilot's). It cannot keep to its spline, passes ε, and must be
+    // held (BRAKE) before it can break the guarantee; the run ends blocked.
     let mut weak = mavdock::bridge::demo::sitl_config(&cfg, &opts()).limits;
-    weak.max_accel_mps2 = 1.0;
+    weak.max_accel_mps2 = 0.3;
     let d = fly(
         &cfg,
         DemoOptions {
             vehicle_limits: vec![(16, weak)],
+            simple_sitl: true,
             ..opts()
         },
     );

@@ -36,6 +36,11 @@ pub struct DemoOptions {
     /// offset of up to this many cells per axis (seeded by `seed`): where
     /// drones sit after landing anywhere in their cells.
     pub scatter_cells: f64,
+    /// Fly the SITL's simple model instead of its ArduCopter one (streams
+    /// unasked, instant boot, a first-order velocity lag, `Limits` as the
+    /// autopilot's): for tests of the bridge's own mechanisms (speed
+    /// corrections) that need a vehicle without ArduCopter's controller.
+    pub simple_sitl: bool,
 }
 
 impl Default for DemoOptions {
@@ -51,6 +56,7 @@ impl Default for DemoOptions {
             truth_hz: 10.0,
             vehicle_limits: Vec::new(),
             scatter_cells: 0.0,
+            simple_sitl: false,
         }
     }
 }
@@ -96,6 +102,9 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
         // (scaled by the speed-up), its position controller and S-curves.
         ..mavdock_sitl::FleetConfig::default()
     };
+    if opts.simple_sitl {
+        fc = fc.simplified();
+    }
     // Its own limits (which the bridge reads) are the ones `[limits]` says.
     fc.params
         .push(("WP_SPD".into(), cfg.limits.max_speed_mps as f32));

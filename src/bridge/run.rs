@@ -30,11 +30,12 @@ use super::sync::{self, UtcFix};
 /// What the bridge could not do.
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
-    #[error("vehicles not ready within {waited_s} s: {missing} (ready: {ready:?})")]
+    #[error("vehicles not ready within {waited_s} s: {missing} (heard: {heard:?})")]
     FleetMissing {
         /// Per vehicle, what it still lacked ([`readiness::describe`]).
         missing: String,
-        ready: Vec<u8>,
+        /// Every vehicle heard, wanted or not.
+        heard: Vec<u8>,
         waited_s: f64,
     },
     #[error("vehicle {sysid}: {what}")]
@@ -465,7 +466,7 @@ async fn wait_fleet(
                 } else {
                     readiness::describe(&lacking)
                 },
-                ready,
+                heard,
                 waited_s: wait_s,
             });
         }
