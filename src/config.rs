@@ -122,6 +122,29 @@ pub struct Safety {
     pub epsilon_cells: f64,
     /// Required separation ρ between vehicles, cells (≥ 0).
     pub rho_cells: f64,
+    /// Operating radius, metres (> 0, default 2000, at most
+    /// [`MAX_RANGE_CELLS`] cells): a vehicle farther from the terminal —
+    /// in the config, in telemetry, in a log — is refused with its
+    /// distance, never planned (planning time grows with the square of
+    /// the distance, and a far position is a typo or a spoof).
+    #[serde(default = "default_max_range_m")]
+    pub max_range_m: f64,
+}
+
+fn default_max_range_m() -> f64 {
+    2000.0
+}
+
+/// The largest operating radius in cells: planning a vehicle this far
+/// takes well under a second.
+pub const MAX_RANGE_CELLS: f64 = 5000.0;
+
+impl Safety {
+    /// Refuses a horizontal ENU position (metres) farther from the
+    /// terminal than `max_range_m`; `what` names it.
+    pub fn check_range(&self, what: &str, enu_m: [f64; 2]) -> Result<(), crate::geo::OutOfRange> {
+        crate::geo::check_range(what, enu_m, self.max_range_m)
+    }
 }
 
 /// `[plan]`: Level 2 options.
@@ -145,8 +168,8 @@ pub struct SplineSection {
     /// `"dock"` (default) or `"free"`.
     #[serde(default)]
     pub end: EndCondition,
-    /// Samples per step used to sample and check splines (integer ≥ 1,
-    /// default 4).
+    /// Samples per step used to sample and check splines (integer in
+    /// 1..=64, default 8).
     #[serde(default = "default_samples_per_step")]
     pub samples_per_step: u32,
 }
@@ -155,8 +178,10 @@ fn default_tau() -> f64 {
     100.0
 }
 
+/// One default, the one `config/default.toml` uses: at 4 a vehicle
+/// tracked to 0.094–0.102 cells against ε = 0.1 (held in 1 of 2 runs).
 fn default_samples_per_step() -> u32 {
-    4
+    8
 }
 
 impl Default for SplineSection {
@@ -217,7 +242,24 @@ impl MissionSection {
             ("mission.landing_budget_s", self.landing_budget_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(field, format!("must be > 0, got {v}")));
+                return Err(invalid(
+                    field,
+                    format!("must be > 0, got {}", crate::num::show(v)),
+                ));
+            }
+        }
+        for (field, v) in [
+            ("mission.wait_fleet_s", self.wait_fleet_s),
+            ("mission.landing_budget_s", self.landing_budget_s),
+        ] {
+            if v > crate::timing::MAX_SECS {
+                return Err(invalid(
+                    field,
+                    format!(
+                        "must be at most {:e} seconds, got {v:e}",
+                        crate::timing::MAX_SECS
+                    ),
+                ));
             }
         }
         if let Some(h) = self.hold_error_cells
@@ -395,7 +437,10 @@ fn finite_gt0(field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(invalid(field, format!("must be > 0, got {v}")))
+        Err(invalid(
+            field,
+            format!("must be > 0, got {}", crate::num::show(v)),
+        ))
     }
 }
 
@@ -430,7 +475,7 @@ impl Safety {
                 format!("must be >= 0, got {r}"),
             ));
         }
-        Ok(())
+        finite_gt0("safety.max_range_m", self.max_range_m)
     }
 }
 
@@ -448,10 +493,11 @@ impl SplineSection {
                 format!("must be > 0, got {}", self.tau),
             ));
         }
-        if self.samples_per_step < 1 {
+        let max = crate::hierarchy::sample::MAX_SAMPLES_PER_STEP;
+        if !(1..=max).contains(&self.samples_per_step) {
             return Err(invalid(
                 "spline.samples_per_step",
-                format!("must be >= 1, got {}", self.samples_per_step),
+                format!("must be in 1..={max}, got {}", self.samples_per_step),
             ));
         }
         Ok(())
@@ -511,6 +557,16 @@ impl Config {
         self.terminal.validate()?;
         self.grid.validate()?;
         self.safety.validate()?;
+        let range_cells = self.safety.max_range_m / self.grid.cell_m;
+        if range_cells > MAX_RANGE_CELLS {
+            return Err(invalid(
+                "safety.max_range_m",
+                format!(
+                    "is {range_cells:.0} cells of grid.cell_m = {} m, more than the {MAX_RANGE_CELLS} cells a plan may span",
+                    self.grid.cell_m
+                ),
+            ));
+        }
         self.plan.validate()?;
         self.spline.validate()?;
         self.mission.validate()?;
@@ -587,6 +643,28 @@ impl Config {
                 }
                 None => unreachable!("exactly one position was checked above"),
             }
+            let (what, enu_m) = match v.position() {
+                Some(Position::Cell(c)) => (
+                    format!("cell {c}"),
+                    [
+                        f64::from(c.x) * self.grid.cell_m,
+                        f64::from(c.y) * self.grid.cell_m,
+                    ],
+                ),
+                Some(Position::EnuM(e)) => (format!("enu_m {e:?}"), e),
+                Some(Position::Geo { lat_deg, lon_deg }) => {
+                    let frame = LocalFrame::new(self.terminal.geo())
+                        .map_err(|e| invalid("terminal", e.to_string()))?;
+                    (
+                        format!("geo [{lat_deg}, {lon_deg}]"),
+                        frame.horizontal_enu_m(lat_deg, lon_deg),
+                    )
+                }
+                None => unreachable!("exactly one position was checked above"),
+            };
+            self.safety
+                .check_range(&what, enu_m)
+                .map_err(|e| invalid(field.clone(), e.to_string()))?;
         }
         Ok(())
     }
@@ -700,7 +778,7 @@ cell = [2, -1]
             SplineSection {
                 tau: 100.0,
                 end: EndCondition::Dock,
-                samples_per_step: 4
+                samples_per_step: 8
             }
         );
         assert_eq!(
@@ -729,7 +807,11 @@ cell = [2, -1]
         assert!(err("[safety]\nrho_cells = -1").starts_with("safety.rho_cells"));
         assert!(
             err("[spline]\nsamples_per_step = 0")
-                .starts_with("spline.samples_per_step must be >= 1")
+                .starts_with("spline.samples_per_step must be in 1..=64")
+        );
+        assert!(
+            err("[spline]\nsamples_per_step = 4294967295")
+                .starts_with("spline.samples_per_step must be in 1..=64")
         );
         assert!(err("[spline]\ntau = inf").starts_with("spline.tau"));
         assert_eq!(err("[spline]\ntau = 0"), "spline.tau must be > 0, got 0");
@@ -762,6 +844,89 @@ cell = [2, -1]
         assert!(e.starts_with("vehicle[0].geo"), "{e}");
         let e = err("vehicle = []");
         assert!(e.contains("vehicle list is empty"), "{e}");
+    }
+
+    /// One default: the code's and default.toml's samples per step agree.
+    #[test]
+    fn the_code_default_is_default_toml() {
+        let d = Config::from_toml(DEFAULT_TOML, "default").unwrap();
+        assert_eq!(
+            d.spline.samples_per_step,
+            SplineSection::default().samples_per_step
+        );
+        assert_eq!(d.safety.max_range_m, 2000.0);
+    }
+
+    /// Positions beyond the operating radius are refused with the
+    /// distance; a radius the planner cannot span is refused too.
+    #[test]
+    fn far_positions_and_radii_are_refused() {
+        let e = err("[[vehicle]]\nsysid = 2\ncell = [300, 0]");
+        assert_eq!(
+            e,
+            "vehicle[0] cell (300, 0) is 3000 m from the terminal, beyond the operating radius safety.max_range_m = 2000 m"
+        );
+        // The antipode, by latitude and longitude.
+        let e = err("[[vehicle]]\nsysid = 2\ngeo = [-47.0, -172.0]");
+        assert!(e.contains("beyond the operating radius"), "{e}");
+        let e = err("[[vehicle]]\nsysid = 2\nenu_m = [1500.0, -1500.0]");
+        assert!(e.contains("2121 m from the terminal"), "{e}");
+        // Configurable.
+        with("[safety]\nepsilon_cells = 0.1\nrho_cells = 0.2\nmax_range_m = 5000\n[[vehicle]]\nsysid = 2\ncell = [300, 0]")
+            .unwrap();
+        let e = err("[safety]\nepsilon_cells = 0.1\nrho_cells = 0.2\nmax_range_m = 1e9");
+        assert!(
+            e.starts_with("safety.max_range_m is 100000000 cells"),
+            "{e}"
+        );
+        let e = err("[safety]\nepsilon_cells = 0.1\nrho_cells = 0.2\nmax_range_m = nan");
+        assert!(e.starts_with("safety.max_range_m must be > 0"), "{e}");
+    }
+
+    proptest::proptest! {
+        /// Every duration of the config that validates converts to a
+        /// `Duration` (and a deadline) without a panic, for any f64.
+        #[test]
+        fn any_configured_duration_is_checked(v in proptest::prelude::any::<f64>(), field in 0usize..7) {
+            let mut c = Config::from_toml(MIN, "min").unwrap();
+            match field {
+                0 => c.mission.wait_fleet_s = v,
+                1 => c.mission.landing_budget_s = v,
+                2 => c.link.stale_after_s = v,
+                3 => c.link.heartbeat_period_s = v,
+                4 => c.link.mission.ack_timeout_s = v,
+                5 => c.link.mission.item_timeout_s = v,
+                _ => c.link.command.ack_timeout_s = v,
+            }
+            if c.validate().is_ok() {
+                proptest::prop_assert!(crate::timing::checked_secs("x", v, false).is_ok());
+                let d = c.link.stale_after() + c.link.heartbeat_period() + c.link.mission.ack_timeout();
+                let _ = crate::timing::after(tokio::time::Instant::now(), d);
+            }
+        }
+    }
+
+    /// Durations the runtime could not add to a clock are refused.
+    #[test]
+    fn huge_durations_are_refused() {
+        for (toml, field) in [
+            ("[mission]\nwait_fleet_s = 1e300", "mission.wait_fleet_s"),
+            ("[link]\nstale_after_s = 1e19", "link.stale_after_s"),
+            (
+                "[link]\nheartbeat_period_s = 1e300",
+                "link.heartbeat_period_s",
+            ),
+            (
+                "[link.mission]\nack_timeout_s = 1e300",
+                "link.mission.ack_timeout_s",
+            ),
+        ] {
+            let e = err(toml);
+            assert!(
+                e.starts_with(field) && e.contains("at most 1e9"),
+                "{toml}: {e}"
+            );
+        }
     }
 
     #[test]

@@ -65,6 +65,10 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::bridge::replay::ReplayError,
         crate::cli::verify::ReportError,
         crate::cli::replay::PlanTimeError,
+        crate::timing::DurationError,
+        crate::bridge::demo::DemoOptionError,
+        crate::bridge::mission::MissionDeviation,
+        crate::cli::InputError,
     );
     None
 }

@@ -38,6 +38,41 @@ pub enum GeoError {
     BadAltitude { what: String, value: f64 },
 }
 
+/// A position beyond the operating radius (`[safety] max_range_m`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "{what} is {} from the terminal, beyond the operating radius safety.max_range_m = {max_m} m",
+    fmt_distance(*distance_m)
+)]
+pub struct OutOfRange {
+    pub what: String,
+    pub distance_m: f64,
+    pub max_m: f64,
+}
+
+fn fmt_distance(d: f64) -> String {
+    if d.is_finite() {
+        format!("{d:.0} m")
+    } else {
+        "at no finite distance".into()
+    }
+}
+
+/// Refuses a horizontal ENU position (metres) farther than `max_m` from the
+/// terminal, or not finite.
+pub fn check_range(what: &str, enu_m: [f64; 2], max_m: f64) -> Result<(), OutOfRange> {
+    let d = enu_m[0].hypot(enu_m[1]);
+    if d.is_finite() && d <= max_m {
+        Ok(())
+    } else {
+        Err(OutOfRange {
+            what: what.to_string(),
+            distance_m: d,
+            max_m,
+        })
+    }
+}
+
 impl Geo {
     /// Checks that the point is a finite, valid geodetic coordinate; `what`
     /// names it in the error (for example `terminal`).

@@ -16,5 +16,7 @@ pub mod geo;
 pub mod hierarchy;
 pub mod link;
 pub mod mission;
+pub mod num;
 pub mod plot;
 pub mod report;
+pub mod timing;

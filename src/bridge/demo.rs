@@ -38,6 +38,50 @@ pub struct DemoOptions {
     pub scatter_cells: f64,
 }
 
+/// A demo option outside what the simulation can do.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("--{option} must be {range}, got {}", crate::num::show(*value))]
+pub struct DemoOptionError {
+    pub option: &'static str,
+    pub value: f64,
+    pub range: &'static str,
+}
+
+impl crate::exit::Coded for DemoOptionError {
+    fn exit_code(&self) -> u8 {
+        crate::exit::BAD_INPUT
+    }
+}
+
+impl DemoOptions {
+    /// Checks every number before anything is started.
+    pub fn validate(&self) -> Result<(), DemoOptionError> {
+        let checks: [(&'static str, f64, f64, f64, &'static str); 5] = [
+            ("speedup", self.speedup, 0.1, 1000.0, "in [0.1, 1000]"),
+            ("wind", self.wind_mps, 0.0, 50.0, "in [0, 50] m/s"),
+            ("gps-noise", self.gps_sigma_m, 0.0, 100.0, "in [0, 100] m"),
+            ("loss", self.loss, 0.0, 0.95, "in [0, 0.95]"),
+            (
+                "scatter",
+                self.scatter_cells,
+                0.0,
+                100.0,
+                "in [0, 100] cells",
+            ),
+        ];
+        for (option, value, lo, hi, range) in checks {
+            if !(value.is_finite() && (lo..=hi).contains(&value)) {
+                return Err(DemoOptionError {
+                    option,
+                    value,
+                    range,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for DemoOptions {
     fn default() -> Self {
         DemoOptions {

@@ -30,8 +30,13 @@ const FRAME_MISSION: u8 = 2;
 /// the vehicle settles on the point itself, so the delay holds it there
 /// rather than wherever it was when it came within the acceptance radius.
 pub const START_HOLD_S: f32 = 1.0;
-/// A leg shorter than this (metres) is a rest, not a move: flown as a hold.
+/// A leg shorter than this (metres) and slower than [`REST_MPS`] is a
+/// rest, not a move: flown as a hold.
 pub const REST_M: f64 = 0.002;
+/// The speed under which a short leg is a rest, m/s. With dense samples
+/// (many per step) every leg is short, and the length alone made a whole
+/// flight a "rest": the mission went straight to the land point.
+pub const REST_MPS: f64 = 0.004;
 /// Speeds closer than this (m/s) are not worth a new DO_CHANGE_SPEED.
 const SPEED_TOL_MPS: f64 = 1e-3;
 
@@ -71,7 +76,9 @@ fn slow_near_rests(samples: &[EnuSample], radius_m: f64) -> Vec<Option<[f64; 2]>
         (a[0] - b[0]).hypot(a[1] - b[1])
     };
     for i in 0..n.saturating_sub(1) {
-        if d(i, i + 1) >= REST_M {
+        let dt = samples[i + 1].t_s - samples[i].t_s;
+        let moving = d(i, i + 1) >= REST_M || d(i, i + 1) >= REST_MPS * dt;
+        if moving {
             continue;
         }
         let p = samples[i].enu_m;
@@ -188,6 +195,98 @@ pub fn mission_from_samples(
     Mission { home: None, items }
 }
 
+/// A built mission whose flown path leaves its spline.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "vehicle {sysid}: its mission passes {deviation_m:.3} m from the planned position at t = {t_s:.3} s, \
+     more than ε = {tol_m:.3} m: the mission does not follow the plan"
+)]
+pub struct MissionDeviation {
+    pub sysid: u8,
+    pub t_s: f64,
+    pub deviation_m: f64,
+    pub tol_m: f64,
+}
+
+impl crate::exit::Coded for MissionDeviation {
+    fn exit_code(&self) -> u8 {
+        crate::exit::UNSAFE
+    }
+}
+
+/// Segments ahead of the last matched one searched for the next sample.
+const FOLLOW_WINDOW: usize = 64;
+
+/// The largest distance (metres) from a sample to the path the mission
+/// flies — the polyline through its navigation items (waypoints, loiters,
+/// the landing) in order — and that sample's time. Samples are matched to
+/// segments in order, never to one far behind or ahead.
+pub fn deviation(mission: &Mission, samples: &[EnuSample], frame: &LocalFrame) -> (f64, f64) {
+    let path: Vec<[f64; 2]> = mission
+        .items
+        .iter()
+        .filter(|it| {
+            matches!(
+                it.command,
+                CMD_NAV_WAYPOINT | CMD_NAV_LOITER_TIME | CMD_NAV_LAND
+            )
+        })
+        .map(|it| frame.horizontal_enu_m(it.x, it.y))
+        .collect();
+    let seg = |k: usize, p: [f64; 2]| -> f64 {
+        let a = path[k];
+        let b = path.get(k + 1).copied().unwrap_or(a);
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let l2 = dx * dx + dy * dy;
+        let f = if l2 > 0.0 {
+            (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (p[0] - a[0] - f * dx).hypot(p[1] - a[1] - f * dy)
+    };
+    let mut worst = (0.0, samples.first().map_or(0.0, |s| s.t_s));
+    if path.is_empty() {
+        return samples.first().map_or(worst, |s| (f64::INFINITY, s.t_s));
+    }
+    let mut j = 0;
+    for s in samples {
+        let (mut best, mut at) = (f64::INFINITY, j);
+        for k in j..(j + FOLLOW_WINDOW).min(path.len()) {
+            let d = seg(k, s.enu_m);
+            if d < best {
+                (best, at) = (d, k);
+            }
+        }
+        j = at;
+        if best > worst.0 {
+            worst = (best, s.t_s);
+        }
+    }
+    worst
+}
+
+/// Refuses a mission that does not follow its samples within `tol_m`.
+pub fn check_follows(
+    sysid: u8,
+    mission: &Mission,
+    samples: &[EnuSample],
+    frame: &LocalFrame,
+    tol_m: f64,
+) -> Result<(), MissionDeviation> {
+    let (deviation_m, t_s) = deviation(mission, samples, frame);
+    if deviation_m <= tol_m {
+        Ok(())
+    } else {
+        Err(MissionDeviation {
+            sysid,
+            t_s,
+            deviation_m,
+            tol_m,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -217,6 +316,47 @@ mod tests {
         alt_rel_m: 20.0,
         accept_radius_m: 0.5,
     };
+
+    /// Dense samples (1 mm legs at 0.1 m/s) along an L from (5, 5) to
+    /// (5, 0) to the terminal: every leg is under REST_M, and they used to
+    /// all count as rests, the mission flying straight from the start to
+    /// the land point, 3.5 m off the plan. They are moves, and the mission
+    /// follows the samples; one with the corner cut out is refused.
+    #[test]
+    fn dense_samples_are_moves_and_the_mission_follows_them() {
+        let pos = |k: usize| {
+            let d = k as f64 * 1e-3;
+            if d <= 5.0 {
+                [5.0, 5.0 - d]
+            } else {
+                [5.0 - (d - 5.0), 0.0]
+            }
+        };
+        let samples: Vec<EnuSample> = (0..=10_000)
+            .map(|k| {
+                let p = pos(k);
+                s(k as f64 * 0.01, p[0], p[1], if k == 0 { 0.0 } else { 0.1 })
+            })
+            .collect();
+        let f = frame();
+        let m = mission_from_samples(&samples, &f, POLICY, None);
+        check_follows(3, &m, &samples, &f, 1.0).unwrap();
+        assert!(
+            !m.items.iter().any(|i| i.command == CMD_NAV_LOITER_TIME),
+            "no rests in a steady flight"
+        );
+        let cut = Mission {
+            home: None,
+            items: vec![m.items[0], m.items[m.items.len() - 1]],
+        };
+        let e = check_follows(3, &cut, &samples, &f, 1.0).unwrap_err();
+        assert!((e.deviation_m - 5.0 / 2f64.sqrt()).abs() < 0.01, "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("vehicle 3: its mission passes 3.536 m"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn legs_get_speeds_rests_become_loiter_and_it_ends_landing_at_the_terminal() {

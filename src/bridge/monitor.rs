@@ -306,7 +306,7 @@ pub async fn monitor(
     let index: HashMap<u8, usize> = w.iter().enumerate().map(|(i, v)| (v.sysid, i)).collect();
     let horizon = f64::from(plan.horizon());
     let budget_steps = horizon + cfg.mission.landing_budget_s / step_s;
-    let stale = Duration::from_secs_f64(cfg.link.stale_after_s);
+    let stale = crate::timing::secs(cfg.link.stale_after_s);
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     let mut last_print = 0.0;
     loop {

@@ -45,7 +45,7 @@ use crate::hierarchy::grid::{TERMINAL, z_enu};
 use crate::link::Msg;
 use crate::link::endpoint::{self, EndpointSpec};
 use crate::link::fleet::Fleet;
-use crate::link::tlog::{SkipReason, TimeBase, TlogError, TlogEvent, TlogReader};
+use crate::link::tlog::{SkipReason, TimeRepair, TlogError, TlogEvent, TlogReader, TlogRecord};
 use crate::report::level1::StartState;
 
 /// What replay cannot do with a log.
@@ -61,13 +61,15 @@ pub enum ReplayError {
     NoRecords { path: PathBuf, bytes: u64 },
     #[error("{path}: no vehicle with a GPS position in the log (systems heard: {heard:?})")]
     NoVehicles { path: PathBuf, heard: Vec<u8> },
-    #[error("--at {at_s} s is outside the log (0 to {end_s:.3} s)")]
+    #[error("--at {} s is outside the log (0 to {end_s:.3} s)", crate::num::show(*at_s))]
     AtOutside { at_s: f64, end_s: f64 },
     #[error("at t = {at_s:.3} s no vehicle has a position yet (first at {first_s:.3} s)")]
     NothingAt { at_s: f64, first_s: f64 },
     #[error("vehicle {sysid}: {what}")]
     Vehicle { sysid: u8, what: String },
-    #[error("--rate must be > 0 and finite, got {0}")]
+    #[error("{path}: the log cannot be planned from: {}", faults.join("; "))]
+    Unusable { path: PathBuf, faults: Vec<String> },
+    #[error("--rate must be in [0.001, 1e6], got {}", crate::num::show(*.0))]
     Rate(f64),
     #[error(transparent)]
     Endpoint(#[from] crate::link::endpoint::EndpointError),
@@ -161,6 +163,13 @@ pub struct VehicleLog {
     pub clock: ClockFit,
     /// Samples dropped: a repeated time_boot_ms, or one going backwards.
     pub dropped: u64,
+    /// Samples received more than [`COVER_S`] (log time) from every kept
+    /// sample: dropped while the vehicle kept reporting (its time_boot_ms
+    /// froze, or was damaged); their first and last receive times.
+    pub uncovered: u64,
+    pub uncovered_span_s: Option<[f64; 2]>,
+    /// GLOBAL_POSITION_INT with an impossible latitude/longitude, dropped.
+    pub bad_positions: u64,
     /// Times time_boot_ms went back by more than [`REBOOT_BACK_S`] (the
     /// vehicle rebooted): the samples before are kept, carried onto the
     /// last boot's clock through their receive times.
@@ -261,6 +270,15 @@ pub struct Recording {
     pub not_vehicles: BTreeSet<u8>,
     /// GLOBAL_POSITION_INT samples without a fix (lat = lon = 0), dropped.
     pub unfixed: u64,
+    /// Why the log's receive times cannot be trusted (all equal, going
+    /// back, mostly damaged), or positions no vehicle could have: empty for
+    /// a sound log. Planning from such a log is refused and an audit of it
+    /// fails.
+    pub faults: Vec<String>,
+}
+
+fn raw_has(vehicles: &[VehicleLog], sysid: u8) -> bool {
+    vehicles.iter().any(|v| v.sysid == sysid)
 }
 
 impl Recording {
@@ -275,33 +293,58 @@ impl Recording {
         let mut reader = TlogReader::new(src);
         let mut fleet = Fleet::new(own_system_id, Duration::MAX);
         let mut first_us = None;
-        let mut time = TimeBase::default();
+        let mut time: TimeRepair<TlogRecord> = TimeRepair::default();
         let mut bad_timestamps = Vec::new();
         let mut last_us = 0;
         let mut raw: BTreeMap<u8, Vec<Sample>> = BTreeMap::new();
         let mut heard = BTreeSet::new();
         let mut skipped = Vec::new();
         let mut unfixed = 0;
-        while let Some(ev) = reader.next_event()? {
-            let rec = match ev {
-                TlogEvent::Skipped {
-                    offset,
-                    len,
-                    reason,
-                } => {
-                    skipped.push(Skipped {
+        let mut bad_positions: BTreeMap<u8, u64> = BTreeMap::new();
+        let mut prev_us: Option<u64> = None;
+        let mut backwards = 0u64;
+        let mut min_us = u64::MAX;
+        let mut at_end = false;
+        loop {
+            // Records come out of the time repair a few records late.
+            let decided = if at_end {
+                match time.finish() {
+                    Some(d) => d,
+                    None => break,
+                }
+            } else {
+                match reader.next_event()? {
+                    None => {
+                        at_end = true;
+                        continue;
+                    }
+                    Some(TlogEvent::Skipped {
                         offset,
                         len,
                         reason,
-                    });
-                    continue;
+                    }) => {
+                        skipped.push(Skipped {
+                            offset,
+                            len,
+                            reason,
+                        });
+                        continue;
+                    }
+                    Some(TlogEvent::Record(r)) => match time.push(r.timestamp_us, r) {
+                        Some(d) => d,
+                        None => continue,
+                    },
                 }
-                TlogEvent::Record(r) => r,
             };
-            let (ts_us, damaged) = time.next(rec.timestamp_us);
+            let (ts_us, damaged, rec) = decided;
             if damaged {
                 bad_timestamps.push(rec.offset);
             }
+            if prev_us.is_some_and(|p| ts_us < p) {
+                backwards += 1;
+            }
+            prev_us = Some(ts_us);
+            min_us = min_us.min(ts_us);
             let t0 = *first_us.get_or_insert(ts_us);
             last_us = last_us.max(ts_us);
             let Ok(msg) = &rec.message else { continue };
@@ -310,13 +353,18 @@ impl Recording {
             };
             heard.insert(sys);
             let recv_s = ts_us.saturating_sub(t0) as f64 * 1e-6;
-            let now = Duration::from_secs_f64(recv_s);
+            let now = crate::timing::secs(recv_s);
             if !fleet.update(&rec.header, msg, now) {
                 continue;
             }
             if let Msg::GLOBAL_POSITION_INT(p) = msg {
                 if p.lat == 0 && p.lon == 0 {
                     unfixed += 1;
+                    continue;
+                }
+                let (lat, lon) = (f64::from(p.lat) * 1e-7, f64::from(p.lon) * 1e-7);
+                if !((-90.0..=90.0).contains(&lat) && (-180.0..=180.0).contains(&lon)) {
+                    *bad_positions.entry(sys).or_default() += 1;
                     continue;
                 }
                 let enu_m =
@@ -335,6 +383,7 @@ impl Recording {
             .into_iter()
             .map(|(sysid, samples)| {
                 let mut v = vehicle_log(sysid, samples);
+                v.bad_positions = bad_positions.get(&sysid).copied().unwrap_or(0);
                 let end = fleet.get(sysid);
                 v.end_armed = end.and_then(|e| e.heartbeat).map(|h| h.armed);
                 v.end_alt_rel_m = end.and_then(|e| e.global).map(|g| g.alt_rel_m);
@@ -345,10 +394,36 @@ impl Recording {
             .into_iter()
             .filter(|s| fleet.get(*s).is_none())
             .collect();
+        let records = reader.stats().records;
+        let mut faults = Vec::new();
+        if records >= 2 && last_us == min_us {
+            faults.push(format!(
+                "all {records} records have the same receive timestamp: the log has no usable clock"
+            ));
+        }
+        if backwards * 10 > records {
+            faults.push(format!(
+                "the receive timestamps go back {backwards} times in {records} records"
+            ));
+        }
+        if bad_timestamps.len() as u64 * 10 > records {
+            faults.push(format!(
+                "{} of {records} records have a damaged timestamp",
+                bad_timestamps.len()
+            ));
+        }
+        for (sys, n) in &bad_positions {
+            if !raw_has(&vehicles, *sys) {
+                faults.push(format!(
+                    "vehicle {sys}: {n} GLOBAL_POSITION_INT with an impossible latitude/longitude, and no valid one"
+                ));
+            }
+        }
         Ok(Recording {
             first_us,
             end_s: last_us.saturating_sub(first_us) as f64 * 1e-6,
-            records: reader.stats().records,
+            records,
+            faults,
             vehicles,
             skipped,
             bad_timestamps,
@@ -456,7 +531,12 @@ fn track(v: &VehicleLog, cell_m: f64, t_steps: impl Fn(&Sample) -> f64) -> Track
 /// from a SITL at a speed-up).
 const REBOOT_BACK_S: f64 = 2.0;
 
+/// A received sample more than this far (log seconds) from every kept one
+/// was lost to the ordering on time_boot_ms, not a repeat.
+pub const COVER_S: f64 = 1.0;
+
 fn vehicle_log(sysid: u8, raw: Vec<Sample>) -> VehicleLog {
+    let raw_recv: Vec<f64> = raw.iter().map(|s| s.recv_s).collect();
     // One run of samples per boot, each increasing in time_boot_ms.
     let mut boots: Vec<Vec<Sample>> = vec![Vec::with_capacity(raw.len())];
     let mut dropped = 0;
@@ -494,11 +574,32 @@ fn vehicle_log(sysid: u8, raw: Vec<Sample>) -> VehicleLog {
         samples = earlier;
     }
     let clock = ClockFit::fit(&samples);
+    let mut kept: Vec<f64> = samples.iter().map(|s| s.recv_s).collect();
+    kept.sort_unstable_by(f64::total_cmp);
+    let mut uncovered = 0;
+    let mut uncovered_span_s: Option<[f64; 2]> = None;
+    for r in raw_recv {
+        let i = kept.partition_point(|&k| k < r);
+        let near = [i.checked_sub(1), Some(i)]
+            .into_iter()
+            .flatten()
+            .filter_map(|j| kept.get(j))
+            .any(|k| (k - r).abs() <= COVER_S);
+        if !near {
+            uncovered += 1;
+            let span = uncovered_span_s.get_or_insert([r, r]);
+            span[0] = span[0].min(r);
+            span[1] = span[1].max(r);
+        }
+    }
     VehicleLog {
         sysid,
         samples,
         clock,
         dropped,
+        uncovered,
+        uncovered_span_s,
+        bad_positions: 0,
         reboots,
         end_armed: None,
         end_alt_rel_m: None,
@@ -562,6 +663,66 @@ pub fn audit(rec: &Recording, planned: Option<&PlannedFlight>, g: AuditGrid) -> 
         None => grid_alone(&common, params),
     }
 }
+
+/// What the audit cannot use, each a finding: an audit fails closed, so
+/// data it cannot check is never a pass. The log's own faults (receive
+/// times, impossible positions); per vehicle, samples lost to a frozen or
+/// damaged time_boot_ms, impossible positions, a clock that does not map
+/// onto the log's; against a plan, a log vehicle the plan does not have
+/// that leaves the terminal cell (it was never planned, so nothing shows
+/// it kept clear), or a plan with no vehicle at all.
+pub fn unusable(rec: &Recording, planned: Option<&PlannedFlight>, g: AuditGrid) -> Vec<String> {
+    let mut out = rec.faults.clone();
+    for v in &rec.vehicles {
+        let id = v.sysid;
+        if v.uncovered > 0 {
+            let [a, b] = v.uncovered_span_s.unwrap_or([0.0, 0.0]);
+            out.push(format!(
+                "vehicle {id}: {} position samples received {a:.3}..{b:.3} s since log start are unusable: \
+                 their time_boot_ms repeated or went back while the vehicle kept reporting (a frozen or damaged clock)",
+                v.uncovered
+            ));
+        }
+        if v.bad_positions > 0 {
+            out.push(format!(
+                "vehicle {id}: {} GLOBAL_POSITION_INT with an impossible latitude/longitude",
+                v.bad_positions
+            ));
+        }
+        if v.clock.rms_residual_s > MAX_CLOCK_RESIDUAL_S {
+            out.push(format!(
+                "vehicle {id}: its clock does not map onto the log's (rms residual {:.3} s > {MAX_CLOCK_RESIDUAL_S} s)",
+                v.clock.rms_residual_s
+            ));
+        }
+    }
+    if let Some(p) = planned {
+        if p.plan.paths.is_empty() {
+            out.push("the plan has no vehicle".into());
+        }
+        for v in &rec.vehicles {
+            if p.plan.paths.iter().any(|x| x.sysid == u32::from(v.sysid)) {
+                continue;
+            }
+            let away = v
+                .samples
+                .iter()
+                .find(|s| z_enu(s.enu_m[0], s.enu_m[1], g.cell_m, "").ok() != Some(TERMINAL));
+            if let Some(s) = away {
+                out.push(format!(
+                    "vehicle {} is in the log but not in the plan, and is outside the terminal cell at {:.3} s since log start: it was never audited against a plan",
+                    v.sysid,
+                    v.log_s(s)
+                ));
+            }
+        }
+    }
+    out
+}
+
+/// A vehicle clock whose samples sit farther than this (RMS, log seconds)
+/// from its fitted line cannot place its positions on the log's clock.
+pub const MAX_CLOCK_RESIDUAL_S: f64 = 1.0;
 
 /// A violation with its times: seconds since the log's first record and on
 /// the clocks of the vehicles involved.
@@ -648,7 +809,7 @@ pub async fn play(
     rate: f64,
     progress: bool,
 ) -> Result<PlayStats, ReplayError> {
-    if !(rate.is_finite() && rate > 0.0) {
+    if !(rate.is_finite() && (1e-3..=1e6).contains(&rate)) {
         return Err(ReplayError::Rate(rate));
     }
     let spec = EndpointSpec::parse(url)?;
@@ -664,17 +825,38 @@ pub async fn play(
     let mut stats = PlayStats::default();
     let start = tokio::time::Instant::now();
     let mut first_us = None;
-    let mut time = TimeBase::default();
+    let mut time: TimeRepair<Vec<u8>> = TimeRepair::default();
     let mut last_report = start;
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
-    while let Some(ev) = reader.next_event().map_err(tlog_err)? {
-        let rec = match ev {
-            TlogEvent::Skipped {
+    let mut at_end = false;
+    loop {
+        let ev = if at_end {
+            None
+        } else {
+            reader.next_event().map_err(tlog_err)?
+        };
+        // Frames come out of the time repair a few records late; a damaged
+        // timestamp is sent at its predecessor's time.
+        let (ts_us, frame) = match ev {
+            None => {
+                at_end = true;
+                match time.finish() {
+                    Some((t, _, f)) => (t, f),
+                    None => break,
+                }
+            }
+            Some(TlogEvent::Record(r)) => {
+                match time.push(r.timestamp_us, reader.last_frame().to_vec()) {
+                    Some((t, _, f)) => (t, f),
+                    None => continue,
+                }
+            }
+            Some(TlogEvent::Skipped {
                 offset,
                 len,
                 reason,
-            } => {
+            }) => {
                 stats.skipped_bytes += len;
                 if progress {
                     eprintln!(
@@ -689,14 +871,11 @@ pub async fn play(
                 }
                 continue;
             }
-            TlogEvent::Record(r) => r,
         };
-        // A damaged timestamp is sent at its predecessor's time.
-        let (ts_us, _) = time.next(rec.timestamp_us);
         let t0 = *first_us.get_or_insert(ts_us);
         // A timestamp before the first (a clock step back) is sent at once.
         let due_s = ts_us.saturating_sub(t0) as f64 * 1e-6 / rate;
-        let due = start + Duration::from_secs_f64(due_s);
+        let due = crate::timing::after(start, crate::timing::secs(due_s));
         tokio::select! {
             _ = tokio::time::sleep_until(due) => {}
             _ = &mut ctrl_c => {
@@ -711,7 +890,7 @@ pub async fn play(
                 peers.push(a);
             }
         }
-        opened.sender.send(None, &peers, reader.last_frame()).await;
+        opened.sender.send(None, &peers, &frame).await;
         stats.frames += 1;
         if progress && last_report.elapsed() >= Duration::from_secs(1) {
             last_report = tokio::time::Instant::now();
@@ -725,7 +904,8 @@ pub async fn play(
     Ok(stats)
 }
 
-/// The planner's input from a fleet state: each vehicle's cell by Z, its
+/// The planner's input from a fleet state (positions beyond the operating
+/// radius refused): each vehicle's cell by Z, its
 /// position in cells and velocity in cells per step. Vehicles already in
 /// the terminal cell are docked: they are returned apart, not planned (the
 /// planner admits one vehicle per start cell, and the terminal holds many).
@@ -739,6 +919,7 @@ pub fn start_fleet(
     states: &[VehicleState],
     cell_m: f64,
     step_s: f64,
+    safety: &crate::config::Safety,
 ) -> Result<StartFleet, ReplayError> {
     let mut out = StartFleet {
         fleet: Vec::new(),
@@ -746,6 +927,12 @@ pub fn start_fleet(
         docked: Vec::new(),
     };
     for s in states {
+        safety
+            .check_range("its recorded position", s.enu_m)
+            .map_err(|e| ReplayError::Vehicle {
+                sysid: s.sysid,
+                what: e.to_string(),
+            })?;
         let cell = z_enu(
             s.enu_m[0],
             s.enu_m[1],
@@ -1031,7 +1218,25 @@ mod tests {
                 age_s: 0.0,
             },
         ];
-        let f = start_fleet(&st, 10.0, 2.0).unwrap();
+        let safety = crate::config::Safety {
+            epsilon_cells: 0.1,
+            rho_cells: 0.2,
+            max_range_m: 2000.0,
+        };
+        let f = start_fleet(&st, 10.0, 2.0, &safety).unwrap();
+        // Beyond the operating radius: refused with the distance.
+        let far = [VehicleState {
+            enu_m: [42_000.0, 0.0],
+            ..st[0]
+        }];
+        let e = start_fleet(&far, 10.0, 2.0, &safety)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("vehicle 4") && e.contains("42000 m") && e.contains("max_range_m = 2000"),
+            "{e}"
+        );
         assert_eq!(f.docked, vec![5]);
         assert_eq!(
             f.fleet,

@@ -378,6 +378,14 @@ pub async fn plan_and_upload(
             cfg.grid.cell_m,
             cfg.grid.step_s,
         )?;
+        // Every mission follows its spline within ε before it is sent.
+        let m = mission_from_samples(&samples, frame, policy, None);
+        let tol_m = cfg.safety.epsilon_cells * cfg.grid.cell_m;
+        if let Err(e) = super::mission::check_follows(path.sysid as u8, &m, &samples, frame, tol_m)
+        {
+            let why = format!("{e}; nothing uploaded");
+            return Ok(stop(e.exit_code(), Some((problems, level1)), why));
+        }
         sampled.push((path.sysid as u8, samples));
     }
     let build = |start_utc_ms: Option<u64>| -> Vec<(u8, Mission)> {
@@ -552,11 +560,7 @@ const REQUIRED_STREAMS: [u32; 1] = [33];
 /// Now plus `s` seconds; far in the future for an enormous `s` (never a
 /// panic on overflow).
 pub(crate) fn deadline_after(s: f64) -> tokio::time::Instant {
-    let now = tokio::time::Instant::now();
-    Duration::try_from_secs_f64(s.max(0.0))
-        .ok()
-        .and_then(|d| now.checked_add(d))
-        .unwrap_or_else(|| now + Duration::from_secs(100 * 365 * 86_400))
+    crate::timing::deadline_after(s)
 }
 
 /// Tells every vehicle in `sysids` to hold where it is (ArduPilot BRAKE,
@@ -605,7 +609,18 @@ fn snapshot(
                     sysid,
                     what: "no position".into(),
                 })?;
+            let refuse = |what: String| BridgeError::Vehicle { sysid, what };
+            crate::geo::Geo {
+                lat_deg: g.lat_deg,
+                lon_deg: g.lon_deg,
+                alt_m: 0.0,
+            }
+            .validate("its reported position")
+            .map_err(|e| refuse(e.to_string()))?;
             let [e, n] = frame.horizontal_enu_m(g.lat_deg, g.lon_deg);
+            cfg.safety
+                .check_range("its reported position", [e, n])
+                .map_err(|e| refuse(e.to_string()))?;
             let [vn, ve, _] = g.vel_ned_mps;
             Ok(Snapshot {
                 sysid,
@@ -739,7 +754,7 @@ async fn take_off(
                 if r.is_ok() {
                     return r;
                 }
-                tokio::time::sleep(Duration::from_secs_f64(ARM_RETRY_S)).await;
+                tokio::time::sleep(crate::timing::secs(ARM_RETRY_S)).await;
                 if climbing(&hub) {
                     return Ok(());
                 }
@@ -805,7 +820,7 @@ async fn vehicle_clocks(
     sysids: &[u8],
     wait_s: f64,
 ) -> Result<(Vec<(u8, UtcFix, f64)>, f64), BridgeError> {
-    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(wait_s);
+    let deadline = deadline_after(wait_s);
     loop {
         let now = hub.now();
         let mut got = Vec::new();

@@ -214,7 +214,7 @@ pub async fn start(
             family: family_of(hub, sysid),
             spline: spline.clone(),
             frame: StreamFrame {
-                plan: plan_frame.clone(),
+                plan: *plan_frame,
                 origin,
                 alt_amsl_m: home_alt + cfg.mission.alt_m,
                 cell_m: cfg.grid.cell_m,
@@ -228,7 +228,7 @@ pub async fn start(
         .iter()
         .filter_map(|(s, _)| clocks.rate_ms_per_s(*s, 0.5))
         .fold(1000.0_f64, f64::max);
-    let period = Duration::from_secs_f64(1.0 / cfg.level0.rate_hz * 1000.0 / rate_ms_per_s);
+    let period = crate::timing::secs(1.0 / cfg.level0.rate_hz * 1000.0 / rate_ms_per_s);
     let shared = Arc::new(Mutex::new(Shared::default()));
     let task = tokio::spawn(stream(
         hub.clone(),
@@ -243,7 +243,7 @@ pub async fn start(
         task: Some(task),
         starts: Vec::new(),
     };
-    let wall = |vehicle_s: f64| Duration::from_secs_f64(vehicle_s * 1000.0 / rate_ms_per_s);
+    let wall = |vehicle_s: f64| crate::timing::secs(vehicle_s * 1000.0 / rate_ms_per_s);
 
     // Into the setpoint mode, held on the start points meanwhile; PX4 only
     // after it has had setpoints for a while.

@@ -48,8 +48,6 @@ pub struct DemoArgs {
 
 pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
     let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let opts = DemoOptions {
         speedup: args.speedup,
         wind_mps: args.wind,
@@ -60,6 +58,9 @@ pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
         scatter_cells: args.scatter,
         ..DemoOptions::default()
     };
+    opts.validate()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let run_opts = RunOptions {
         progress: !args.quiet,
         ..RunOptions::default()

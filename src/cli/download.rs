@@ -20,8 +20,8 @@ pub enum FormatArg {
 pub struct DownloadArgs {
     #[command(flatten)]
     pub link: LinkArgs,
-    /// System id of the vehicle.
-    #[arg(long)]
+    /// System id of the vehicle (1..=255; 0 is broadcast).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
     pub sysid: u8,
     /// Output format (default: from OUT's extension, .plan → plan, else wpl).
     #[arg(long, value_enum)]
@@ -37,6 +37,7 @@ pub fn run(args: DownloadArgs) -> anyhow::Result<u8> {
         None => FileFormat::from_path(&args.out).unwrap_or(FileFormat::Wpl),
     };
     let wait = args.link.wait()?;
+    super::check_writable(&args.out, "the output file")?;
     with_hub(&args.link, |hub| async move {
         let mission = hub.download(args.sysid, wait, None).await?;
         std::fs::write(&args.out, mission.to_text(format))

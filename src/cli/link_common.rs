@@ -37,10 +37,7 @@ impl LinkArgs {
     }
 
     pub fn wait(&self) -> anyhow::Result<Duration> {
-        if !(self.wait_s.is_finite() && self.wait_s > 0.0) {
-            anyhow::bail!("--wait-s must be > 0 seconds, got {}", self.wait_s);
-        }
-        Ok(Duration::from_secs_f64(self.wait_s))
+        Ok(crate::timing::checked_secs("--wait-s", self.wait_s, false)?)
     }
 }
 

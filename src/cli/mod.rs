@@ -53,6 +53,40 @@ pub enum Command {
     Replay(replay::ReplayArgs),
 }
 
+/// A command-line input that cannot be used (a missing or unreadable input
+/// file, an unwritable output, a value out of range): exit 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct InputError(pub String);
+
+impl crate::exit::Coded for InputError {
+    fn exit_code(&self) -> u8 {
+        crate::exit::BAD_INPUT
+    }
+}
+
+/// Checks, before any waiting or flying, that `path` can be written (an
+/// existing file is left as it is; one created for the check is removed).
+pub fn check_writable(path: &std::path::Path, what: &str) -> Result<(), InputError> {
+    let existed = path.exists();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(path)
+        .map_err(|e| InputError(format!("{what} {} cannot be written: {e}", path.display())))?;
+    if !existed {
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(())
+}
+
+/// Reads an input file named by an option; a missing one is bad input.
+pub fn read_input(path: &std::path::Path) -> Result<String, InputError> {
+    std::fs::read_to_string(path)
+        .map_err(|e| InputError(format!("cannot read {}: {e}", path.display())))
+}
+
 /// Runs the parsed command; returns the exit code.
 pub fn run(cli: Cli) -> anyhow::Result<u8> {
     match cli.command {

@@ -163,10 +163,19 @@ fn open(log: &Path, terminal: [f64; 3], own_system_id: u8) -> anyhow::Result<Rec
     for s in &rec.skipped {
         eprintln!("warning: {}: skipped {s}", log.display());
     }
-    for offset in &rec.bad_timestamps {
+    // A few by offset, then how many (never one line per record).
+    const LIST: usize = 5;
+    for offset in rec.bad_timestamps.iter().take(LIST) {
         eprintln!(
-            "warning: {}: record at byte {offset} has a damaged timestamp; its predecessor's is used",
+            "warning: {}: record at byte {offset} has a damaged timestamp; its neighbours' time is used",
             log.display()
+        );
+    }
+    if rec.bad_timestamps.len() > LIST {
+        eprintln!(
+            "warning: {}: {} records have a damaged timestamp in all",
+            log.display(),
+            rec.bad_timestamps.len()
         );
     }
     Ok(rec)
@@ -179,6 +188,13 @@ fn plan_from_log(args: &ReplayArgs, cfg: &Config) -> anyhow::Result<u8> {
         [t.lat_deg, t.lon_deg, t.alt_m],
         cfg.link.system_id,
     )?;
+    if !rec.faults.is_empty() {
+        return Err(replay::ReplayError::Unusable {
+            path: args.log.clone(),
+            faults: rec.faults.clone(),
+        }
+        .into());
+    }
     let default_at = rec.all_positioned_s();
     let at_s = match args.at {
         Some(at) if !(at.is_finite() && (0.0..=rec.end_s).contains(&at)) => {
@@ -248,7 +264,7 @@ fn plan_from_log(args: &ReplayArgs, cfg: &Config) -> anyhow::Result<u8> {
             }
         );
     }
-    let start = replay::start_fleet(&states, cfg.grid.cell_m, cfg.grid.step_s)?;
+    let start = replay::start_fleet(&states, cfg.grid.cell_m, cfg.grid.step_s, &cfg.safety)?;
     if !start.docked.is_empty() {
         let ids: Vec<String> = start.docked.iter().map(|s| s.to_string()).collect();
         println!(
@@ -302,6 +318,14 @@ fn audit_tlog_at(
         c.link.system_id
     });
     let rec = open(log, terminal, own)?;
+    if let Some(t0) = t0_log_s
+        && t0 > rec.end_s
+    {
+        Err(PlanTimeError {
+            path: log.display().to_string(),
+            what: format!("is {:.3} s long: --t0 {t0} is after its end", rec.end_s),
+        })?;
+    }
     let timed;
     let planned = match (planned, t0_log_s) {
         (Some(p), Some(t0)) => {
@@ -355,6 +379,11 @@ fn audit_tlog_at(
     for v in &report.violations {
         println!("VIOLATION {}", replay::describe(v, &rec, planned, *g));
     }
+    // Data the audit cannot use is a finding, never a pass.
+    let unusable = replay::unusable(&rec, planned, *g);
+    for u in &unusable {
+        println!("VIOLATION unusable data: {u}");
+    }
     if let Some(c) = report.min_separation {
         let log_s = c.t_steps * g.step_s;
         println!(
@@ -394,7 +423,7 @@ fn audit_tlog_at(
     for (sysid, why) in &not_landed {
         println!("VIOLATION vehicle {sysid} did not dock: {why}");
     }
-    let ok = report.ok() && not_landed.is_empty();
+    let ok = report.ok() && not_landed.is_empty() && unusable.is_empty();
     println!("P0 {}", if ok { "holds" } else { "FAILS" });
     Ok(if ok { exit::OK } else { exit::UNSAFE })
 }

@@ -37,6 +37,14 @@ pub struct RunArgs {
 
 pub fn run(args: RunArgs) -> anyhow::Result<u8> {
     let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
+    if cfg.link.endpoints.is_empty() {
+        Err(super::InputError(
+            "run needs at least one [link] endpoints entry (udpin:HOST:PORT, udpout:..., tcpout:..., serial:...)".into(),
+        ))?;
+    }
+    if let Some(p) = &args.report {
+        super::check_writable(p, "--report")?;
+    }
     let opts = RunOptions {
         discover: args.discover,
         plan_dir: args.plans.clone(),

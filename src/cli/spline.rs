@@ -67,6 +67,22 @@ pub fn run(args: SplineArgs) -> anyhow::Result<u8> {
         .x0
         .or(args.waypoints.first().copied())
         .context("--waypoints needs at least one value")?;
+    // Level 1 is monotone: the waypoints approach 0 and never cross it.
+    if let Some(w) = args.waypoints.iter().find(|w| !w.is_finite()) {
+        Err(super::InputError(format!(
+            "--waypoints must be finite, got {w}"
+        )))?;
+    }
+    if let Some(k) = (1..args.waypoints.len()).find(|&k| {
+        let (a, b) = (args.waypoints[k - 1], args.waypoints[k]);
+        b.abs() > a.abs() || a * b < 0.0
+    }) {
+        Err(super::InputError(format!(
+            "--waypoints must approach 0 monotonically (never farther, never across 0): waypoint {k} is {} after {}",
+            args.waypoints[k],
+            args.waypoints[k - 1]
+        )))?;
+    }
     let problem = Problem {
         waypoints: args.waypoints.iter().map(|&w| [w, 0.0]).collect(),
         p0: [x0, 0.0],

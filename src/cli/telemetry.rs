@@ -63,18 +63,17 @@ pub fn format_fleet(view: &[VehicleView]) -> String {
 }
 
 pub fn run(args: TelemetryArgs) -> anyhow::Result<u8> {
-    if let Some(d) = args.duration
-        && !(d.is_finite() && d > 0.0)
-    {
-        anyhow::bail!("--duration must be > 0 seconds, got {d}");
-    }
+    // --wait-s bounds the wait for the first vehicle; checked like the others.
+    args.link.wait()?;
+    let duration = args
+        .duration
+        .map(|d| crate::timing::checked_secs("--duration", d, false))
+        .transpose()?;
     with_hub(&args.link, |hub| async move {
         if let Some(path) = &args.tlog {
             hub.record_tlog(path)?;
         }
-        let end = args
-            .duration
-            .map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
+        let end = duration.map(|d| crate::timing::after(tokio::time::Instant::now(), d));
         let mut asked = HashSet::new();
         let mut tick = tokio::time::interval(Duration::from_secs(1));
         loop {

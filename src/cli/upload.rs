@@ -17,8 +17,8 @@ use crate::mission::Mission;
 pub struct UploadArgs {
     #[command(flatten)]
     pub link: LinkArgs,
-    /// System id of the vehicle.
-    #[arg(long)]
+    /// System id of the vehicle (1..=255; 0 is broadcast).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
     pub sysid: u8,
     /// Read the mission back after the upload and compare item by item.
     #[arg(long)]

@@ -49,10 +49,9 @@ pub struct RunReportPlan {
 /// Reads the plan, the grid and the per-vehicle plan time 0 (vehicle clock)
 /// of a `run --report` JSON.
 pub fn load_run_report(path: &Path) -> anyhow::Result<RunReportPlan> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let r: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let text = super::read_input(path)?;
+    let r: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| super::InputError(format!("{} is not JSON: {e}", path.display())))?;
     let bad = |what: &str| ReportError {
         path: path.display().to_string(),
         what: what.to_string(),
@@ -120,10 +119,9 @@ fn plan_of(
 /// has none — plan time 0 then comes from `--t0` — nor a terminal or ρ,
 /// which come from `cfg`.
 pub fn load_audit_plan(path: &Path, cfg: &crate::config::Config) -> anyhow::Result<AuditPlan> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let r: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let text = super::read_input(path)?;
+    let r: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| super::InputError(format!("{} is not JSON: {e}", path.display())))?;
     if r.get("config").is_some() {
         return Ok(AuditPlan::RunReport(load_run_report(path)?));
     }

@@ -21,8 +21,12 @@ pub struct EnuSample {
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SampleError {
-    #[error("spline.samples_per_step must be >= 1, got {0}")]
+    #[error("spline.samples_per_step must be in 1..={MAX_SAMPLES_PER_STEP}, got {0}")]
     SamplesPerStep(u32),
+    #[error(
+        "a spline of {steps} steps at {per_step} samples per step is {n} samples, more than {MAX_SAMPLES}"
+    )]
+    TooMany { steps: f64, per_step: u32, n: f64 },
     #[error("grid.cell_m must be > 0 and finite, got {0}")]
     CellM(f64),
     #[error("grid.step_s must be > 0 and finite, got {0}")]
@@ -35,6 +39,12 @@ impl Coded for SampleError {
     }
 }
 
+/// The most samples per step: a mission item every 1/64 step is already
+/// far denser than an autopilot can use.
+pub const MAX_SAMPLES_PER_STEP: u32 = 64;
+/// The most samples of one spline (a bound on memory whatever the input).
+pub const MAX_SAMPLES: usize = 1_000_000;
+
 /// Samples `spline` at `samples_per_step` points per step, from its start to
 /// its end inclusive (so every integer knot is a sample).
 pub fn sample(
@@ -43,7 +53,7 @@ pub fn sample(
     cell_m: f64,
     step_s: f64,
 ) -> Result<Vec<EnuSample>, SampleError> {
-    if samples_per_step == 0 {
+    if !(1..=MAX_SAMPLES_PER_STEP).contains(&samples_per_step) {
         return Err(SampleError::SamplesPerStep(samples_per_step));
     }
     if !(cell_m > 0.0 && cell_m.is_finite()) {
@@ -53,7 +63,15 @@ pub fn sample(
         return Err(SampleError::StepS(step_s));
     }
     let (t0, t1) = (spline.start_time(), spline.end_time());
-    let n = ((t1 - t0) * f64::from(samples_per_step)).round().max(0.0) as usize;
+    let nf = ((t1 - t0) * f64::from(samples_per_step)).round().max(0.0);
+    if !(nf.is_finite() && nf <= MAX_SAMPLES as f64) {
+        return Err(SampleError::TooMany {
+            steps: t1 - t0,
+            per_step: samples_per_step,
+            n: nf,
+        });
+    }
+    let n = nf as usize;
     let mut out: Vec<EnuSample> = Vec::with_capacity(n + 1);
     for i in 0..=n {
         let t = if n == 0 {
@@ -123,6 +141,14 @@ mod tests {
     fn bad_parameters_are_typed_errors() {
         let s = Spline { pieces: vec![] };
         assert_eq!(sample(&s, 0, 1.0, 1.0), Err(SampleError::SamplesPerStep(0)));
+        assert_eq!(
+            sample(&s, 4_294_967_295, 1.0, 1.0),
+            Err(SampleError::SamplesPerStep(4_294_967_295))
+        );
+        assert_eq!(
+            sample(&s, 65, 1.0, 1.0),
+            Err(SampleError::SamplesPerStep(65))
+        );
         assert_eq!(sample(&s, 1, -3.0, 1.0), Err(SampleError::CellM(-3.0)));
         assert!(matches!(
             sample(&s, 1, 1.0, f64::NAN),

@@ -160,7 +160,7 @@ impl CommandExchange {
     fn send(&mut self, now: Duration) -> Vec<Msg> {
         let confirmation = self.attempts.min(255) as u8;
         self.attempts += 1;
-        self.deadline = Some(now + Duration::from_secs_f64(self.settings.ack_timeout_s));
+        self.deadline = Some(now.saturating_add(crate::timing::secs(self.settings.ack_timeout_s)));
         vec![self.spec.to_msg(self.target, confirmation)]
     }
 
@@ -195,8 +195,9 @@ impl CommandExchange {
             })),
             MavResult::MAV_RESULT_IN_PROGRESS => {
                 self.progress = Some(a.progress);
-                self.deadline =
-                    Some(now + Duration::from_secs_f64(self.settings.in_progress_timeout_s));
+                self.deadline = Some(
+                    now.saturating_add(crate::timing::secs(self.settings.in_progress_timeout_s)),
+                );
             }
             result => self.finish(Err(CommandError::Refused {
                 system_id: self.target.system_id,

@@ -23,6 +23,9 @@ use super::settings::MissionTransferSettings;
 use super::transfer::{Ids, MissionError, MissionNack, Progress, ack, from_legacy_wire, from_wire};
 use crate::mission::MissionItem;
 
+/// The fewest re-requests of one item before a download gives up.
+pub const MIN_ITEM_RETRIES: u32 = 10;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DownloadPhase {
     List,
@@ -172,10 +175,20 @@ impl Download {
             Some(d) if now >= d => {}
             _ => return Vec::new(),
         }
-        if self.retries >= self.settings.retries {
+        // Items get more re-requests than an upload's: at 30 % loss each
+        // way an item exchange fails half the time, and 6 tries lost one
+        // download in three.
+        let limit = match self.phase {
+            DownloadPhase::List => self.settings.retries,
+            _ => self.settings.retries.max(MIN_ITEM_RETRIES),
+        };
+        if self.retries >= limit {
             let (phase, timeout_s) = match self.phase {
-                DownloadPhase::List => ("the mission list request", self.settings.ack_timeout_s),
-                _ => ("the item requests", self.settings.item_timeout_s),
+                DownloadPhase::List => (
+                    "the download's mission list request",
+                    self.settings.ack_timeout_s,
+                ),
+                _ => ("the download's item requests", self.settings.item_timeout_s),
             };
             self.finish(Err(MissionError::Timeout {
                 system_id: self.target.system_id,
@@ -362,9 +375,18 @@ mod tests {
                     Tick(510),
                     Tick(760),
                     Tick(1010),
+                    Tick(1260),
+                    Tick(1510),
+                    Tick(1760),
+                    Tick(2010),
+                    Tick(2260),
+                    Tick(2510),
+                    Tick(2760),
                 ],
-                vec!["LIST", "REQ0", "REQ0", "REQ0", "REQ0"],
-                "Timeout { system_id: 1, phase: \"the item requests\", retries: 3, timeout_s: 0.25",
+                std::iter::once("LIST")
+                    .chain(std::iter::repeat_n("REQ0", 11))
+                    .collect(),
+                "Timeout { system_id: 1, phase: \"the download's item requests\", retries: 10, timeout_s: 0.25",
             ),
             (
                 "cancel sends a cancelling ACK",

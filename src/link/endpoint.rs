@@ -66,11 +66,22 @@ fn host_port(text: &str, rest: &str) -> Result<(String, u16), EndpointError> {
     if host.is_empty() {
         return Err(syntax("empty host"));
     }
+    // All digits and dots is an IPv4 address, never a host name to look up.
+    if host.chars().all(|c| c.is_ascii_digit() || c == '.')
+        && host.parse::<std::net::Ipv4Addr>().is_err()
+    {
+        return Err(syntax(&format!("{host} is not an IPv4 address")));
+    }
     let port = port
         .parse::<u16>()
         .map_err(|_| syntax("port must be an integer in 0..=65535"))?;
     Ok((host.to_string(), port))
 }
+
+/// The baud rates a serial endpoint can be set to (as `serial::speed`).
+pub const BAUDS: [u32; 12] = [
+    9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 1500000, 2000000,
+];
 
 impl EndpointSpec {
     pub fn parse(text: &str) -> Result<Self, EndpointError> {
@@ -100,12 +111,17 @@ impl EndpointSpec {
                         text: text.into(),
                         detail: "expected serial:DEVICE:BAUD".into(),
                     })?;
-                let baud = baud.parse::<u32>().ok().filter(|b| *b > 0).ok_or_else(|| {
-                    EndpointError::Syntax {
+                let baud = baud
+                    .parse::<u32>()
+                    .ok()
+                    .filter(|b| BAUDS.contains(b))
+                    .ok_or_else(|| EndpointError::Syntax {
                         text: text.into(),
-                        detail: format!("baud {baud:?} must be a positive integer"),
-                    }
-                })?;
+                        detail: format!(
+                            "baud {baud:?} is not a standard rate ({})",
+                            BAUDS.map(|b| b.to_string()).join(", ")
+                        ),
+                    })?;
                 if device.is_empty() {
                     return Err(EndpointError::Syntax {
                         text: text.into(),
@@ -579,16 +595,13 @@ mod tests {
         drop(slave_keepalive);
     }
 
-    #[tokio::test]
-    async fn serial_rejects_a_nonstandard_baud_rate() {
-        let (tx, _rx) = mpsc::channel(1);
-        let spec = EndpointSpec::parse("serial:/dev/null:12345").unwrap();
-        let err = open(spec, 0, tx)
-            .await
-            .err()
-            .expect("must fail")
-            .to_string();
-        assert!(err.contains("serial:/dev/null:12345"), "{err}");
+    /// A nonstandard baud rate is bad input when parsed (exit 2), not a
+    /// failed open after the fact (exit 5).
+    #[test]
+    fn serial_rejects_a_nonstandard_baud_rate() {
+        let err = EndpointSpec::parse("serial:/dev/null:12345").unwrap_err();
+        assert_eq!(err.exit_code(), exit::BAD_INPUT);
+        assert!(err.to_string().contains("serial:/dev/null:12345"), "{err}");
     }
 
     #[test]
@@ -632,5 +645,12 @@ mod tests {
         assert!(e("udpin:0.0.0.0:99999").contains("port"));
         assert!(e("serial:/dev/ttyUSB0:fast").contains("baud"));
         assert!(e("tcpout::5760").contains("empty host"));
+        // Bad input at parse time (exit 2), not a failed open (exit 5).
+        assert!(e("udpout:256.1.1.1:5").contains("256.1.1.1 is not an IPv4 address"));
+        assert!(e("serial:/dev/ttyUSB0:12345").contains("not a standard rate"));
+        assert!(EndpointSpec::parse("udpout:10.0.0.1:5").is_ok());
+        for b in BAUDS {
+            assert!(serial::speed_of(b).is_some(), "{b}");
+        }
     }
 }

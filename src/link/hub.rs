@@ -6,7 +6,7 @@
 //! This is the only part of the link layer with tasks, sockets and a clock.
 //! Depends on tokio and the other `link` modules; knows nothing of planning.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -97,8 +97,13 @@ struct Inner {
     endpoints: Vec<Opened>,
     /// system id → (endpoint, peer) of its latest frame.
     routes: Mutex<HashMap<u8, (usize, Peer)>>,
-    /// UDP source addresses heard on each endpoint (for broadcasts).
-    udp_peers: Mutex<Vec<Vec<SocketAddr>>>,
+    /// Frames dropped by signing, per (system id, where from): [unsigned,
+    /// bad signature]; at most [`MAX_REJECT_SOURCES`] sources, the rest
+    /// counted under system id 0, "elsewhere".
+    rejects: Mutex<BTreeMap<(u32, String), [u64; 2]>>,
+    /// UDP source addresses heard on each endpoint (for broadcasts),
+    /// bounded against floods ([`super::peers`]).
+    udp_peers: Mutex<Vec<super::peers::PeerTable>>,
     fleet: Mutex<Fleet>,
     tlog: Mutex<Option<TlogWriter<std::fs::File>>>,
     verifier: Option<Verifier>,
@@ -248,7 +253,8 @@ impl Hub {
                 own.component_id,
                 key.map(|k| Signer::new(k, settings.signing_link_id)),
             )),
-            udp_peers: Mutex::new(vec![Vec::new(); endpoints.len()]),
+            udp_peers: Mutex::new(vec![Default::default(); endpoints.len()]),
+            rejects: Mutex::new(BTreeMap::new()),
             endpoints,
             routes: Mutex::new(HashMap::new()),
             fleet: Mutex::new(Fleet::new(own.system_id, settings.stale_after())),
@@ -416,7 +422,10 @@ impl Hub {
         let first = start(machine, self.now());
         for m in &first {
             if !self.send_to(system_id, m).await {
-                return Err(MissionError::UnknownVehicle { system_id });
+                return Err(MissionError::UnknownVehicle {
+                    system_id,
+                    signing: self.signing_note(),
+                });
             }
         }
         while !machine.finished() {
@@ -451,9 +460,12 @@ impl Hub {
         progress: Option<&watch::Sender<Progress>>,
     ) -> Result<UploadReport, MissionError> {
         let vehicle = self
-            .wait_for_vehicle(system_id, Duration::from_secs_f64(options.wait_vehicle_s))
+            .wait_for_vehicle(system_id, crate::timing::secs(options.wait_vehicle_s))
             .await
-            .map_err(|_| MissionError::UnknownVehicle { system_id })?;
+            .map_err(|_| MissionError::UnknownVehicle {
+                system_id,
+                signing: self.signing_note(),
+            })?;
         let autopilot = vehicle
             .heartbeat
             .map(|h| h.autopilot)
@@ -537,9 +549,21 @@ impl Hub {
             };
             report.attempts = attempt;
             if options.verify && !report.confirmed_by_download {
+                // The mission is stored: a read-back lost on the link is
+                // retried, and never said to have left the old mission.
                 let got = self
                     .download_raw(system_id, target, options.mission_type, None)
-                    .await?;
+                    .await
+                    .map_err(|e| match e {
+                        MissionError::Timeout { .. } | MissionError::LinkClosed { .. } => {
+                            MissionError::Readback {
+                                system_id,
+                                attempts: self.inner.settings.mission.upload_attempts.max(1),
+                                detail: e.to_string(),
+                            }
+                        }
+                        e => e,
+                    })?;
                 verify(system_id, &stored[skip..], got.get(skip..).unwrap_or(&[]))?;
             }
             return Ok(report);
@@ -580,16 +604,32 @@ impl Hub {
         mission_type: MavMissionType,
         progress: Option<&watch::Sender<Progress>>,
     ) -> Result<Vec<crate::mission::MissionItem>, MissionError> {
-        let mut d = Download::new(
-            self.inner.own,
-            target,
-            mission_type,
-            self.inner.settings.mission.clone(),
-        );
-        self.drive(system_id, &mut d, |m, now| m.start(now), progress)
-            .await?;
-        d.take_outcome()
-            .unwrap_or(Err(MissionError::LinkClosed { system_id }))
+        // A download changes nothing on the vehicle: one that timed out in
+        // its items (more re-requests per item than an upload already,
+        // see `download`) starts again while the link still carries
+        // telemetry. A vehicle that never answers the list is reported.
+        let settings = self.inner.settings.mission.clone();
+        let attempts = self.inner.settings.mission.upload_attempts.max(1);
+        let mut attempt = 0;
+        loop {
+            attempt += 1;
+            let mut d = Download::new(self.inner.own, target, mission_type, settings.clone());
+            self.drive(system_id, &mut d, |m, now| m.start(now), progress)
+                .await?;
+            match d
+                .take_outcome()
+                .unwrap_or(Err(MissionError::LinkClosed { system_id }))
+            {
+                Err(MissionError::Timeout { phase, .. })
+                    if phase.contains("item")
+                        && attempt < attempts
+                        && self.heard_recently(system_id) =>
+                {
+                    continue;
+                }
+                r => return r,
+            }
+        }
     }
 
     /// Downloads a vehicle's mission; for ArduPilot item 0 becomes the home.
@@ -602,7 +642,10 @@ impl Hub {
         let vehicle = self
             .wait_for_vehicle(system_id, wait_vehicle)
             .await
-            .map_err(|_| MissionError::UnknownVehicle { system_id })?;
+            .map_err(|_| MissionError::UnknownVehicle {
+                system_id,
+                signing: self.signing_note(),
+            })?;
         let autopilot = vehicle
             .heartbeat
             .map(|h| h.autopilot)
@@ -669,7 +712,7 @@ impl Hub {
         let mut r = super::param::ParamRead::new(
             Ids::new(system_id, component),
             names,
-            Duration::from_secs_f64(cmd.ack_timeout_s.max(0.5)),
+            crate::timing::secs(cmd.ack_timeout_s.max(0.5)),
             cmd.retries,
         );
         self.drive(system_id, &mut r, |m, now| m.start(now), None)
@@ -699,7 +742,66 @@ impl Hub {
     }
 }
 
+/// Sources of signing rejects told apart (bounded against floods).
+const MAX_REJECT_SOURCES: usize = 16;
+
+impl Hub {
+    /// What signing dropped, for an error that a vehicle was never heard:
+    /// "" when nothing was; else how many frames, from which system and
+    /// address, and why (unsigned, or a signature that does not verify:
+    /// another key, or a replayed timestamp).
+    pub fn signing_note(&self) -> String {
+        let r = self.inner.rejects.lock().expect("rejects lock");
+        if r.is_empty() {
+            return String::new();
+        }
+        let total: u64 = r.values().map(|c| c[0] + c[1]).sum();
+        let parts: Vec<String> = r
+            .iter()
+            .map(|((sys, from), [unsigned, bad])| {
+                let who = if *sys == 0 && from == "elsewhere" {
+                    "other sources".to_string()
+                } else {
+                    format!("system {sys} at {from}")
+                };
+                let mut why = Vec::new();
+                if *unsigned > 0 {
+                    why.push(format!("{unsigned} unsigned"));
+                }
+                if *bad > 0 {
+                    why.push(format!(
+                        "{bad} with a signature that does not verify (another key, or replayed)"
+                    ));
+                }
+                format!("{who}: {}", why.join(", "))
+            })
+            .collect();
+        format!(
+            "; signing dropped {total} frames: {} (is the same key set on both sides?)",
+            parts.join("; ")
+        )
+    }
+}
+
 impl Inner {
+    fn note_reject(&self, system_id: u32, peer: Peer, why: super::signing::Rejection) {
+        let from = match peer {
+            Peer::Udp(a) => a.to_string(),
+            Peer::Stream(n) => format!("stream {n}"),
+        };
+        let mut r = self.rejects.lock().expect("rejects lock");
+        let key = if r.len() < MAX_REJECT_SOURCES || r.contains_key(&(system_id, from.clone())) {
+            (system_id, from)
+        } else {
+            (0, "elsewhere".to_string())
+        };
+        let c = r.entry(key).or_default();
+        match why {
+            super::signing::Rejection::Unsigned => c[0] += 1,
+            super::signing::Rejection::BadSignature => c[1] += 1,
+        }
+    }
+
     async fn send(&self, to: Option<(usize, Peer)>, msg: &Msg) {
         let raw = self.encoder.lock().expect("encoder lock").encode(msg);
         let bytes = raw.raw_bytes();
@@ -715,7 +817,8 @@ impl Inner {
             }
             None => {
                 for (i, e) in self.endpoints.iter().enumerate() {
-                    let peers = self.udp_peers.lock().expect("peers lock")[i].clone();
+                    let now = self.start.elapsed();
+                    let peers = self.udp_peers.lock().expect("peers lock")[i].recent(now);
                     e.sender.send(None, &peers, bytes).await;
                     self.stats.frames_out.fetch_add(1, Ordering::Relaxed);
                 }
@@ -765,8 +868,9 @@ async fn receive_loop(inner: std::sync::Weak<Inner>, mut rx: mpsc::Receiver<Chun
         let at = inner.start.elapsed();
         while let Pulled::Frame(slot) = splitter.pull() {
             if let Some(v) = &inner.verifier
-                && v.check(slot.v2()).is_err()
+                && let Err(why) = v.check(slot.v2())
             {
+                inner.note_reject(slot.header().system_id, chunk.peer, why);
                 continue;
             }
             if let Some(w) = inner.tlog.lock().expect("tlog lock").as_mut() {
@@ -788,11 +892,14 @@ async fn receive_loop(inner: std::sync::Weak<Inner>, mut rx: mpsc::Receiver<Chun
                     .insert(sys, (chunk.endpoint, chunk.peer));
             }
             if let Peer::Udp(addr) = chunk.peer {
-                let mut peers = inner.udp_peers.lock().expect("peers lock");
-                let list = &mut peers[chunk.endpoint];
-                if !list.contains(&addr) {
-                    list.push(addr);
-                }
+                let routes = inner.routes.lock().expect("routes lock");
+                let is_route = |a: &SocketAddr| {
+                    routes
+                        .values()
+                        .any(|r| *r == (chunk.endpoint, Peer::Udp(*a)))
+                };
+                inner.udp_peers.lock().expect("peers lock")[chunk.endpoint]
+                    .heard(addr, at, is_route);
             }
             inner
                 .fleet

@@ -16,6 +16,7 @@ pub mod frame;
 pub mod hub;
 pub mod keeper;
 pub mod param;
+pub mod peers;
 pub mod readiness;
 pub mod setpoint;
 pub mod settings;

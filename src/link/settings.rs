@@ -59,10 +59,10 @@ impl Default for MissionTransferSettings {
 
 impl MissionTransferSettings {
     pub fn ack_timeout(&self) -> Duration {
-        Duration::from_secs_f64(self.ack_timeout_s)
+        crate::timing::secs(self.ack_timeout_s)
     }
     pub fn item_timeout(&self) -> Duration {
-        Duration::from_secs_f64(self.item_timeout_s)
+        crate::timing::secs(self.item_timeout_s)
     }
 }
 
@@ -148,14 +148,19 @@ impl Default for LinkSettings {
 }
 
 fn positive(field: &str, v: f64) -> Result<(), SettingsError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(SettingsError {
+    crate::timing::checked_secs(field, v, false)
+        .map(|_| ())
+        .map_err(|_| SettingsError {
             field: field.into(),
-            detail: format!("must be > 0 seconds, got {v}"),
+            detail: if v > crate::timing::MAX_SECS {
+                format!(
+                    "must be at most {:e} seconds, got {v:e}",
+                    crate::timing::MAX_SECS
+                )
+            } else {
+                format!("must be > 0 seconds, got {}", crate::num::show(v))
+            },
         })
-    }
 }
 
 impl LinkSettings {
@@ -237,10 +242,10 @@ impl LinkSettings {
     }
 
     pub fn stale_after(&self) -> Duration {
-        Duration::from_secs_f64(self.stale_after_s)
+        crate::timing::secs(self.stale_after_s)
     }
     pub fn heartbeat_period(&self) -> Duration {
-        Duration::from_secs_f64(self.heartbeat_period_s)
+        crate::timing::secs(self.heartbeat_period_s)
     }
 }
 

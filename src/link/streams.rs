@@ -98,7 +98,7 @@ impl Stream {
 
     /// Whether it arrived recently enough for its rate.
     fn flowing(&self, now: Duration, grace: Duration) -> bool {
-        let period = Duration::from_secs_f64((5.0 / self.rate_hz).clamp(0.0, 60.0));
+        let period = crate::timing::secs((5.0 / self.rate_hz).clamp(0.0, 60.0));
         self.seen_at
             .is_some_and(|at| now.saturating_sub(at) <= grace.max(period))
     }

@@ -72,6 +72,88 @@ impl TimeBase {
     }
 }
 
+/// Records on each side of a record whose timestamps judge it.
+pub const TIME_WINDOW: usize = 4;
+
+/// A log's time base judged by neighbours, so that no single record — not
+/// even the first — can drag the others with it: a record's timestamp is
+/// good when it is within [`MAX_TIMESTAMP_JUMP_US`] of at least half of the
+/// (up to) [`TIME_WINDOW`] records before and after it (raw timestamps); a
+/// damaged one gets the last good record's time, or, before any good one,
+/// the median of its neighbours. A real gap (recording paused) keeps the
+/// records on both sides: each has its own side's half of the window.
+///
+/// Items ride along with their timestamps and come out in order, at most
+/// [`TIME_WINDOW`] records late; call [`TimeRepair::finish`] at the end.
+#[derive(Debug, Clone)]
+pub struct TimeRepair<T> {
+    before: std::collections::VecDeque<u64>,
+    pending: std::collections::VecDeque<(u64, T)>,
+    last_good: Option<u64>,
+}
+
+impl<T> Default for TimeRepair<T> {
+    fn default() -> Self {
+        Self {
+            before: Default::default(),
+            pending: Default::default(),
+            last_good: None,
+        }
+    }
+}
+
+impl<T> TimeRepair<T> {
+    /// Adds a record; returns the oldest one decided, if any:
+    /// (time to use, damaged, item).
+    pub fn push(&mut self, ts_us: u64, item: T) -> Option<(u64, bool, T)> {
+        self.pending.push_back((ts_us, item));
+        (self.pending.len() > TIME_WINDOW).then(|| self.decide())
+    }
+
+    /// The next record still held at the end of the input.
+    pub fn finish(&mut self) -> Option<(u64, bool, T)> {
+        (!self.pending.is_empty()).then(|| self.decide())
+    }
+
+    fn decide(&mut self) -> (u64, bool, T) {
+        let (ts, item) = self
+            .pending
+            .pop_front()
+            .expect("decide is called with a pending record");
+        let neighbours: Vec<u64> = self
+            .before
+            .iter()
+            .copied()
+            .chain(self.pending.iter().map(|p| p.0))
+            .collect();
+        let close = neighbours
+            .iter()
+            .filter(|&&n| n.abs_diff(ts) <= MAX_TIMESTAMP_JUMP_US)
+            .count();
+        let good = 2 * close >= neighbours.len();
+        let t = if good {
+            self.last_good = Some(ts);
+            ts
+        } else {
+            // Before any good record: the earliest neighbour that agrees
+            // with their median (the log's start, not a moment into it).
+            self.last_good.unwrap_or_else(|| {
+                let mut n = neighbours.clone();
+                n.sort_unstable();
+                let median = n[n.len() / 2];
+                n.into_iter()
+                    .find(|t| t.abs_diff(median) <= MAX_TIMESTAMP_JUMP_US)
+                    .unwrap_or(median)
+            })
+        };
+        self.before.push_back(ts);
+        if self.before.len() > TIME_WINDOW {
+            self.before.pop_front();
+        }
+        (t, !good, item)
+    }
+}
+
 /// Microseconds since the Unix epoch now (the tlog time base).
 pub fn now_us() -> u64 {
     std::time::SystemTime::now()
@@ -577,6 +659,61 @@ mod tests {
         assert_eq!(tb.next(0xFDFD_FDA4_EE7E_4DEA), (t + 20_000, true));
         assert_eq!(tb.next(t + 40_000), (t + 40_000, false));
         assert_eq!(tb.next(t - 1), (t - 1, false), "a small step back is real");
+    }
+
+    fn repaired(ts: &[u64]) -> Vec<(u64, bool)> {
+        let mut r = TimeRepair::default();
+        let mut out: Vec<(u64, bool)> = ts
+            .iter()
+            .filter_map(|&t| r.push(t, ()))
+            .map(|(t, d, ())| (t, d))
+            .collect();
+        while let Some((t, d, ())) = r.finish() {
+            out.push((t, d));
+        }
+        out
+    }
+
+    /// A damaged first record used to make every later (good) record
+    /// "damaged" and the log 0 s long; now only it is damaged, and it
+    /// takes its neighbours' time.
+    #[test]
+    fn a_damaged_first_timestamp_is_the_only_one_damaged() {
+        let t = 1_700_000_000_000_000u64;
+        let mut ts: Vec<u64> = (0..20).map(|k| t + k * 20_000).collect();
+        ts[0] = 0xFDFD_FDA4_EE7E_4DEA;
+        let r = repaired(&ts);
+        assert_eq!(r.len(), 20);
+        assert!(r[0].1, "{r:?}");
+        assert!(r[1..].iter().all(|x| !x.1), "{r:?}");
+        assert_eq!(&r[1..].iter().map(|x| x.0).collect::<Vec<_>>(), &ts[1..]);
+        assert_eq!(r[0].0, ts[1], "the log starts where the good records do");
+        // In the middle and at the end: the predecessor's time.
+        let mut ts: Vec<u64> = (0..20).map(|k| t + k * 20_000).collect();
+        ts[7] = 3;
+        ts[19] = u64::MAX;
+        let r = repaired(&ts);
+        let bad: Vec<usize> = (0..20).filter(|&i| r[i].1).collect();
+        assert_eq!(bad, [7, 19]);
+        assert_eq!((r[7].0, r[19].0), (ts[6], ts[18]));
+    }
+
+    #[test]
+    fn a_real_gap_keeps_both_sides() {
+        let t = 1_700_000_000_000_000u64;
+        let ts: Vec<u64> = (0..20)
+            .map(|k| {
+                t + k * 20_000
+                    + if k >= 10 {
+                        5 * MAX_TIMESTAMP_JUMP_US
+                    } else {
+                        0
+                    }
+            })
+            .collect();
+        let r = repaired(&ts);
+        assert!(r.iter().all(|x| !x.1), "{r:?}");
+        assert_eq!(r.iter().map(|x| x.0).collect::<Vec<_>>(), ts);
     }
 
     #[test]

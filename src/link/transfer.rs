@@ -118,7 +118,7 @@ pub enum MissionError {
     },
     #[error(
         "vehicle {system_id} stopped answering during {phase} ({retries} timeouts of {timeout_s} s){}",
-        partial_note(*.may_hold_partial)
+        timeout_note(phase, *.may_hold_partial)
     )]
     Timeout {
         system_id: u8,
@@ -144,10 +144,34 @@ pub enum MissionError {
     BadItem { index: usize, detail: String },
     #[error("vehicle {system_id} holds a different mission than uploaded: {detail}")]
     VerifyMismatch { system_id: u8, detail: String },
-    #[error("vehicle {system_id} is not known on any endpoint (no HEARTBEAT seen)")]
-    UnknownVehicle { system_id: u8 },
+    /// `signing` says what signing dropped (empty when nothing was).
+    #[error("vehicle {system_id} is not known on any endpoint (no HEARTBEAT seen){signing}")]
+    UnknownVehicle { system_id: u8, signing: String },
     #[error("the link closed during the transfer with vehicle {system_id}")]
     LinkClosed { system_id: u8 },
+    /// The upload was ACCEPTED, but reading the mission back (`verify`)
+    /// failed on the link every time: the vehicle holds the new mission,
+    /// unverified.
+    #[error(
+        "vehicle {system_id} accepted the mission (MISSION_ACK ACCEPTED), but reading it back to verify it failed {attempts} times: {detail}; the vehicle holds the uploaded mission, unverified"
+    )]
+    Readback {
+        system_id: u8,
+        attempts: u32,
+        detail: String,
+    },
+}
+
+/// Phases of a download start with this (a download changes nothing on the
+/// vehicle, so its failures never speak of a previous mission).
+pub const DOWNLOAD_PHASE: &str = "the download's";
+
+fn timeout_note(phase: &str, partial: bool) -> &'static str {
+    if phase.starts_with(DOWNLOAD_PHASE) {
+        "; a download leaves the vehicle's mission as it was"
+    } else {
+        partial_note(partial)
+    }
 }
 
 fn partial_note(partial: bool) -> &'static str {
@@ -180,7 +204,15 @@ impl MissionError {
 impl Coded for MissionError {
     fn exit_code(&self) -> u8 {
         match self {
+            // The vehicle's own give-up (its transfer timeout) and
+            // ArduPilot's answer to an item once it stopped receiving: the
+            // link lost the transfer, the vehicle did not refuse it.
+            Self::Rejected {
+                nack: MissionNack::OperationCancelled | MissionNack::Error,
+                ..
+            } => exit::LINK,
             Self::Rejected { .. } | Self::VerifyMismatch { .. } => exit::REJECTED,
+            Self::Readback { .. } => exit::LINK,
             Self::Timeout { .. }
             | Self::Unconfirmed { .. }
             | Self::UnknownVehicle { .. }
@@ -349,6 +381,48 @@ pub fn ack(target: Ids, result: MavMissionResult, mission_type: MavMissionType) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Loss-caused failures are link failures (5), a refusal is 6; a
+    /// download's timeout never speaks of a "previous mission", and a lost
+    /// read-back says the vehicle holds the new one.
+    #[test]
+    fn loss_is_a_link_failure_and_messages_say_what_the_vehicle_holds() {
+        let rejected = |nack| MissionError::Rejected {
+            system_id: 1,
+            nack,
+            may_hold_partial: false,
+        };
+        assert_eq!(
+            rejected(MissionNack::OperationCancelled).exit_code(),
+            exit::LINK
+        );
+        assert_eq!(rejected(MissionNack::Error).exit_code(), exit::LINK);
+        assert_eq!(rejected(MissionNack::NoSpace).exit_code(), exit::REJECTED);
+        let t = MissionError::Timeout {
+            system_id: 1,
+            phase: "the download's item requests",
+            retries: 10,
+            timeout_s: 0.25,
+            may_hold_partial: false,
+        }
+        .to_string();
+        assert!(!t.contains("previous mission"), "{t}");
+        assert!(
+            t.contains("a download leaves the vehicle's mission as it was"),
+            "{t}"
+        );
+        let r = MissionError::Readback {
+            system_id: 1,
+            attempts: 3,
+            detail: t,
+        };
+        assert_eq!(r.exit_code(), exit::LINK);
+        assert!(
+            r.to_string()
+                .contains("holds the uploaded mission, unverified"),
+            "{r}"
+        );
+    }
 
     #[test]
     fn every_mission_result_maps_to_exactly_one_nack() {
