@@ -98,6 +98,28 @@ pub struct FleetConfig {
     pub truth_hz: f64,
     /// Stream ground truth to this file while running (`.csv`, else a JSON array).
     pub truth_path: Option<PathBuf>,
+    /// MAVLink 2 signing key (32 bytes): every frame sent is signed with it
+    /// and only frames signed with it are accepted (unsigned, MAVLink 1,
+    /// wrongly signed and replayed frames are dropped). `None`: no signing.
+    pub signing_key: Option<[u8; 32]>,
+}
+
+/// A signing key as 64 hex digits (`--signing-key`, as MAVProxy's
+/// `signing setup` takes a passphrase's SHA-256: give the digest).
+pub fn parse_signing_key(hex: &str) -> Result<[u8; 32], String> {
+    let hex = hex.trim();
+    if !hex.is_ascii() {
+        return Err("a signing key is 64 hex digits (ASCII)".into());
+    }
+    if hex.len() != 64 {
+        return Err(format!("a signing key is 64 hex digits, got {}", hex.len()));
+    }
+    let mut key = [0u8; 32];
+    for (i, b) in key.iter_mut().enumerate() {
+        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)
+            .map_err(|_| format!("a signing key is 64 hex digits: bad digit at {}", 2 * i))?;
+    }
+    Ok(key)
 }
 
 impl Default for FleetConfig {
@@ -120,6 +142,7 @@ impl Default for FleetConfig {
             faults: LinkFaults::default(),
             truth_hz: 0.0,
             truth_path: None,
+            signing_key: None,
         }
     }
 }
@@ -407,6 +430,20 @@ struct VehicleSchema {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn signing_keys_are_64_hex_digits() {
+        let k = parse_signing_key(&"0a".repeat(32)).unwrap();
+        assert_eq!(k, [10u8; 32]);
+        assert!(parse_signing_key("abc").unwrap_err().contains("got 3"));
+        assert!(
+            parse_signing_key(&"zz".repeat(32))
+                .unwrap_err()
+                .contains("bad digit at 0")
+        );
+        // 64 bytes, not 64 characters: never a panic on a char boundary.
+        assert!(parse_signing_key(&format!("é{}", "0".repeat(62))).is_err());
+    }
 
     const MAVDOCK: &str = r#"
         [terminal]

@@ -56,6 +56,42 @@ pub struct VehicleInfo {
 
 /// Largest number of learned peer addresses kept per vehicle.
 const MAX_PEERS: usize = 8;
+/// A peer not heard for this long (simulated µs) may give its slot to a new
+/// address; until then a full table admits no newcomer, so a flood of new
+/// source addresses cannot push a ground station out.
+const PEER_STALE_US: u64 = 10_000_000;
+
+/// The slot of `src` in a vehicle's peer table (`heard_us` runs alongside
+/// `peers`: when each was last heard), entering it if there is room or a
+/// stale peer to replace; `None` when the table is full of live peers.
+/// Called only for a datagram that held a valid frame.
+fn peer_slot(
+    peers: &mut Vec<(SocketAddr, Option<u8>)>,
+    heard_us: &mut Vec<u64>,
+    src: SocketAddr,
+    now_us: u64,
+) -> Option<usize> {
+    heard_us.resize(peers.len(), now_us);
+    if let Some(i) = peers.iter().position(|(a, _)| *a == src) {
+        heard_us[i] = now_us;
+        return Some(i);
+    }
+    if peers.len() < MAX_PEERS {
+        peers.push((src, None));
+        heard_us.push(now_us);
+        return Some(peers.len() - 1);
+    }
+    let (i, t) = heard_us
+        .iter()
+        .copied()
+        .enumerate()
+        .min_by_key(|(_, t)| *t)?;
+    (now_us.saturating_sub(t) >= PEER_STALE_US).then(|| {
+        peers[i] = (src, None);
+        heard_us[i] = now_us;
+        i
+    })
+}
 /// Most physics steps run between two looks at the inbox (keeps replies prompt
 /// when the machine cannot keep up with the speed-up).
 const MAX_STEPS_PER_BATCH: u32 = 100;
@@ -68,6 +104,10 @@ struct SimVehicle {
     gcs: Option<SocketAddr>,
     /// Addresses that sent to this vehicle, with the system id last seen from each.
     peers: Vec<(SocketAddr, Option<u8>)>,
+    /// When each of `peers` last sent a valid frame, simulated µs.
+    peer_heard_us: Vec<u64>,
+    /// MAVLink 2 signing (`FleetConfig::signing_key`): its own timestamps.
+    signing: Option<mavlink::SigningData>,
     uplink: FaultyLink<Datagram>,
     downlink: FaultyLink<(Option<u8>, Vec<u8>)>,
     silent: bool,
@@ -141,6 +181,33 @@ pub fn encode(sysid: u8, seq: &mut u8, msg: &MavMessage, buf: &mut Vec<u8>) {
     let _ = mavlink::write_v2_msg(buf, header, msg);
 }
 
+/// Signing state for one vehicle: signs what it sends, accepts only frames
+/// signed with `key` (no unsigned ones).
+fn signing_data(key: Option<[u8; 32]>) -> Option<mavlink::SigningData> {
+    key.map(|k| mavlink::SigningData::from_config(mavlink::SigningConfig::new(k, 0, true, false)))
+}
+
+/// [`encode`], signed when `signing` is set.
+fn encode_signed(
+    sysid: u8,
+    seq: &mut u8,
+    msg: &MavMessage,
+    buf: &mut Vec<u8>,
+    signing: Option<&mavlink::SigningData>,
+) {
+    let Some(s) = signing else {
+        return encode(sysid, seq, msg, buf);
+    };
+    let header = MavHeader {
+        system_id: u32::from(sysid),
+        component_id: 1,
+        sequence: *seq,
+    };
+    *seq = seq.wrapping_add(1);
+    // Writing into a Vec cannot fail.
+    let _ = mavlink::write_v2_msg_signed(buf, header, msg, Some(s));
+}
+
 /// A COMMAND_LONG (76) or COMMAND_INT (75) whose command number the dialect
 /// does not name (so it cannot be parsed): its command number and target system.
 pub fn unknown_command(msg_id: u32, payload: &[u8]) -> Option<(u16, u8)> {
@@ -186,7 +253,7 @@ impl SimVehicle {
         if !self.silent {
             for m in &msgs {
                 let mut buf = Vec::with_capacity(64);
-                encode(sysid, &mut self.seq, m, &mut buf);
+                encode_signed(sysid, &mut self.seq, m, &mut buf, self.signing.as_ref());
                 // Replies addressed to one ground station go only where that
                 // system id was heard from, as ArduPilot answers on the link
                 // a request came in on; everything else goes to every peer.
@@ -217,26 +284,24 @@ impl SimVehicle {
             if self.silent {
                 continue;
             }
-            let peer = match self.peers.iter().position(|(a, _)| *a == src) {
-                Some(i) => i,
-                None => {
-                    if self.peers.len() >= MAX_PEERS {
-                        self.peers.remove(0);
-                    }
-                    self.peers.push((src, None));
-                    self.peers.len() - 1
-                }
-            };
+            // Entered on its first valid frame (garbage takes no slot).
+            let mut peer = None;
             let mut reader = MavlinkReader::new(&bytes[..]);
             // Bounded: a datagram holds at most a few frames.
             for _ in 0..64 {
-                match reader.read_any_raw_message::<MavMessage>() {
+                // With a key, unsigned and wrongly signed frames are skipped.
+                match reader.read_any_raw_message_signed::<MavMessage>(self.signing.as_ref()) {
                     Ok(raw) => {
                         let from = Peer {
                             sysid: raw.system_id() as u8,
                             compid: raw.component_id(),
                         };
-                        self.peers[peer].1 = Some(from.sysid);
+                        if peer.is_none() {
+                            peer = peer_slot(&mut self.peers, &mut self.peer_heard_us, src, now_us);
+                        }
+                        if let Some(p) = peer {
+                            self.peers[p].1 = Some(from.sysid);
+                        }
                         match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
                             Ok(msg) => self.v.handle(from, &msg, now_us),
                             Err(_) => {
@@ -406,6 +471,8 @@ impl Fleet {
                 socket: s.clone(),
                 gcs: cfg.gcs,
                 peers: Vec::new(),
+                peer_heard_us: Vec::new(),
+                signing: signing_data(cfg.signing_key),
                 uplink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 2)),
                 downlink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 3)),
                 silent: false,
@@ -616,6 +683,32 @@ async fn sim_task(
 mod tests {
     use super::*;
     use mavlink::dialects::ardupilotmega::{MavCmd, MavResult};
+
+    /// 2,000 new addresses a second used to push the ground station out of
+    /// the 8-peer table (oldest first); now a full table of live peers
+    /// admits no newcomer, and a stale peer's slot is reused.
+    #[test]
+    fn a_flood_of_new_addresses_does_not_evict_the_ground_station() {
+        let (mut peers, mut heard) = (Vec::new(), Vec::new());
+        let gcs: SocketAddr = "127.0.0.1:14550".parse().unwrap();
+        assert_eq!(peer_slot(&mut peers, &mut heard, gcs, 0), Some(0));
+        for k in 0..2_000u64 {
+            let a = SocketAddr::from(([10, 0, (k >> 8) as u8, k as u8], 5000));
+            let now = k * 500; // 2,000 a second
+            peer_slot(&mut peers, &mut heard, a, now);
+            if k % 1000 == 0 {
+                // The ground station keeps talking (1 Hz heartbeats).
+                assert_eq!(peer_slot(&mut peers, &mut heard, gcs, now), Some(0));
+            }
+        }
+        assert_eq!(peers.len(), MAX_PEERS);
+        assert!(peers.iter().any(|p| p.0 == gcs), "{peers:?}");
+        // A peer silent past PEER_STALE_US gives its slot to a newcomer.
+        let late = 2_000 * 500 + PEER_STALE_US;
+        let n: SocketAddr = "127.0.0.1:9".parse().unwrap();
+        assert!(peer_slot(&mut peers, &mut heard, n, late).is_some());
+        assert!(peers.iter().any(|p| p.0 == n));
+    }
 
     #[test]
     fn hand_encoded_unsupported_ack_parses_like_a_real_one() {

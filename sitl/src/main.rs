@@ -47,6 +47,10 @@ struct Args {
     /// Write ground truth here at exit (.csv, else JSON).
     #[arg(long)]
     truth: Option<PathBuf>,
+    /// MAVLink 2 signing key, 64 hex digits: sign every frame, accept only
+    /// frames signed with it.
+    #[arg(long, value_name = "HEX", value_parser = mavdock_sitl::config::parse_signing_key)]
+    signing_key: Option<[u8; 32]>,
 }
 
 fn parse_home(s: &str) -> Result<Geo, String> {
@@ -110,6 +114,9 @@ fn build_config(a: &Args) -> anyhow::Result<FleetConfig> {
     }
     if a.truth.is_some() {
         cfg.truth_path = a.truth.clone();
+    }
+    if a.signing_key.is_some() {
+        cfg.signing_key = a.signing_key;
     }
     cfg.validate()?;
     Ok(cfg)
