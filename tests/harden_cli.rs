@@ -227,3 +227,107 @@ fn impossible_and_far_positions_are_refused() {
         "{t}"
     );
 }
+
+/// Bad input is exit 2, said before anything waits, flies or opens a
+/// socket (issue 15, item 9); huge numbers are printed short.
+#[test]
+fn bad_input_is_exit_2_before_anything_starts() {
+    let dir = TempDir::new("bad-input");
+    let mission = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz_corpus/mission/two.plan");
+    let m = mission.to_str().unwrap();
+    let no_endpoints = dir.join("no-endpoints.toml");
+    std::fs::write(
+        &no_endpoints,
+        "[terminal]\nlat_deg = 47.0\nlon_deg = 8.0\nalt_m = 400.0\n[grid]\ncell_m = 10.0\nstep_s = 4.0\n\
+         [safety]\nepsilon_cells = 0.1\nrho_cells = 0.2\n[link]\nendpoints = []\n[[vehicle]]\nsysid = 1\ncell = [2, 0]\n",
+    )
+    .unwrap();
+    let unwritable = dir.join("no-such-dir/out.plan");
+    let missing = dir.join("missing.json");
+    let url = "udpin:127.0.0.1:0";
+    let rec = recording();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["demo", "--loss", "2"],
+            "--loss must be in [0, 0.95], got 2",
+        ),
+        (
+            vec!["demo", "--wind=-5"],
+            "--wind must be in [0, 50] m/s, got -5",
+        ),
+        (vec!["demo", "--speedup", "0"], "--speedup"),
+        (vec!["demo", "--speedup", "1e-300"], "got 1e-300"),
+        (
+            vec!["telemetry", "--url", url, "--duration", "NaN"],
+            "--duration",
+        ),
+        (
+            vec!["telemetry", "--url", url, "--duration", "0"],
+            "--duration",
+        ),
+        (
+            vec!["telemetry", "--url", url, "--duration", "1e19"],
+            "got 1e19",
+        ),
+        (
+            vec!["telemetry", "--url", url, "--wait-s", "1e300"],
+            "--wait-s",
+        ),
+        (vec!["upload", "--url", url, "--sysid", "0", m], "sysid"),
+        (
+            vec!["upload", "--url", "udpout:256.1.1.1:5", "--sysid", "1", m],
+            "not an IPv4 address",
+        ),
+        (
+            vec![
+                "upload",
+                "--url",
+                "serial:/dev/null:12345",
+                "--sysid",
+                "1",
+                m,
+            ],
+            "not a standard rate",
+        ),
+        (
+            vec![
+                "download",
+                "--url",
+                url,
+                "--sysid",
+                "1",
+                unwritable.to_str().unwrap(),
+            ],
+            "cannot be written",
+        ),
+        (vec!["spline", "--waypoints=-5,-3,-4,-1,0"], "monotonically"),
+        (
+            vec!["run", "--config", no_endpoints.to_str().unwrap()],
+            "endpoints",
+        ),
+        (
+            vec![
+                "replay",
+                rec.to_str().unwrap(),
+                "--verify",
+                "--plan",
+                missing.to_str().unwrap(),
+            ],
+            "cannot read",
+        ),
+    ];
+    for (args, says) in cases {
+        let t0 = std::time::Instant::now();
+        let o = mavdock().args(&args).output().unwrap();
+        let t = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {t}");
+        assert!(t.contains(says), "{args:?}: {t}");
+        assert!(!t.contains("panicked"), "{t}");
+        // Refused at once, not after a wait for a vehicle (--wait-s 10).
+        assert!(
+            t0.elapsed().as_secs_f64() < 5.0,
+            "{args:?} took {:?}",
+            t0.elapsed()
+        );
+    }
+}
