@@ -58,6 +58,10 @@ struct Args {
     /// Fly the simple guidance model instead of the ArduCopter one.
     #[arg(long)]
     simple_guidance: bool,
+    /// MAVLink 2 signing key, 64 hex digits: sign every frame, accept only
+    /// frames signed with it.
+    #[arg(long, value_name = "HEX", value_parser = mavdock_sitl::config::parse_signing_key)]
+    signing_key: Option<[u8; 32]>,
 }
 
 fn parse_home(s: &str) -> Result<Geo, String> {
@@ -125,6 +129,9 @@ fn build_config(a: &Args) -> anyhow::Result<FleetConfig> {
     cfg.streams_on |= a.streams_on;
     cfg.fast_boot |= a.fast_boot;
     cfg.simple_guidance |= a.simple_guidance;
+    if a.signing_key.is_some() {
+        cfg.signing_key = a.signing_key;
+    }
     cfg.validate()?;
     Ok(cfg)
 }
