@@ -214,7 +214,7 @@ pub async fn start(
             family: family_of(hub, sysid),
             spline: spline.clone(),
             frame: StreamFrame {
-                plan: plan_frame.clone(),
+                plan: *plan_frame,
                 origin,
                 alt_amsl_m: home_alt + cfg.mission.alt_m,
                 cell_m: cfg.grid.cell_m,
