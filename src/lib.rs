@@ -18,3 +18,4 @@ pub mod link;
 pub mod mission;
 pub mod plot;
 pub mod report;
+pub mod web;

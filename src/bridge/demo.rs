@@ -36,6 +36,9 @@ pub struct DemoOptions {
     /// offset of up to this many cells per axis (seeded by `seed`): where
     /// drones sit after landing anywhere in their cells.
     pub scatter_cells: f64,
+    /// Ground stations to forward the fleet's traffic to (`--forward`,
+    /// [`crate::link::forward`]).
+    pub forward: Vec<String>,
 }
 
 impl Default for DemoOptions {
@@ -51,6 +54,7 @@ impl Default for DemoOptions {
             truth_hz: 10.0,
             vehicle_limits: Vec::new(),
             scatter_cells: 0.0,
+            forward: Vec::new(),
         }
     }
 }
@@ -154,6 +158,7 @@ pub async fn demo(
     if let Some(p) = tlog {
         hub.record_tlog(p)?;
     }
+    let _forward = crate::link::forward::start(&hub, &opts.forward).await?;
     let mut fc = sitl_config(&cfg, opts);
     fc.gcs = hub.local_addr(0);
     let fleet = mavdock_sitl::Fleet::start(fc)

@@ -11,6 +11,8 @@
 //! - [`monitor`]: follow the flight on the vehicles' own clocks, tracking
 //!   error and P0 live, speed corrections, holds; the final P0 verdict.
 //! - [`report`]: the final table and the `--report` JSON.
+//! - [`live`]: the live state of a run for the operator's view (plan,
+//!   positions, statuses, errors, separation, clock).
 //! - [`demo`]: the SITL in-process and `run` against it over loopback.
 //! - [`replay`]: a tlog as per-vehicle tracks: state at a moment, the Def. 2.2
 //!   audit, playback to a ground station.
@@ -19,6 +21,7 @@
 //! mission, report, plot) and on `mavdock_sitl` for the demo only.
 
 pub mod demo;
+pub mod live;
 pub mod mission;
 pub mod monitor;
 pub mod replay;

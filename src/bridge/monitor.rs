@@ -252,7 +252,11 @@ pub async fn monitor(
     clocks: &Clocks,
     stream: Option<&super::setpoints::SetpointFlight>,
     progress: bool,
+    live: Option<&super::live::Live>,
 ) -> FlightResult {
+    if let Some(l) = live {
+        l.phase("flying", Some("starting"));
+    }
     let cell_m = cfg.grid.cell_m;
     let step_s = cfg.grid.step_s;
     let eps = cfg.safety.epsilon_cells;
@@ -437,6 +441,9 @@ pub async fn monitor(
                         v.status = Some(Status::Docked);
                     }
                 }
+                if let Some(l) = live {
+                    publish(l, &w);
+                }
                 if progress {
                     let t = w.iter().map(Watch::now_t).fold(0.0, f64::max);
                     if t - last_print >= 1.0 {
@@ -494,6 +501,29 @@ pub async fn monitor(
             .collect(),
         p0: report,
     }
+}
+
+/// What the monitor knows, for the operator's view.
+fn publish(live: &super::live::Live, w: &[Watch<'_>]) {
+    let samples: Vec<super::live::FlightSample> = w
+        .iter()
+        .filter(|v| !v.points.is_empty())
+        .map(|v| {
+            let t = v.now_t();
+            super::live::FlightSample {
+                sysid: v.sysid,
+                t_steps: t,
+                status: v.status,
+                err_cells: v
+                    .last_pos()
+                    .filter(|_| t >= 0.0)
+                    .map(|p| dist(p, v.spline.position(t.min(v.spline.end_time())))),
+                max_err_cells: v.max_err,
+                events: &v.events,
+            }
+        })
+        .collect();
+    live.flight(&samples);
 }
 
 /// Holds the given vehicles (BRAKE) and, transitively, every active vehicle

@@ -112,6 +112,8 @@ pub struct RunOptions {
     pub plan_dir: Option<PathBuf>,
     /// Show progress bars and per-vehicle progress on stderr.
     pub progress: bool,
+    /// The live state the operator's view reads ([`super::live`]).
+    pub live: Option<super::live::Live>,
 }
 
 /// The outcome of a run: the exit code and everything the report holds.
@@ -141,6 +143,11 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         what: format!("terminal: {e}"),
     })?;
     let clocks = monitor::Clocks::spawn(hub);
+    if let Some(l) = &opts.live {
+        l.config(cfg);
+        l.phase("waiting for the fleet", None);
+        l.follow(hub, &frame, cfg.grid.cell_m);
+    }
     // Ask every vehicle for its streams from its first HEARTBEAT on
     // (ArduPilot sends nothing else until asked), and keep them flowing.
     let streams = hub.keep_streams();
@@ -173,7 +180,12 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         start_utc_ms,
         ..
     } = match plan_and_upload(cfg, hub, &clocks, &sysids, &frame, opts).await? {
-        Planned::Stopped(outcome) => return Ok(*outcome),
+        Planned::Stopped(outcome) => {
+            if let Some(l) = &opts.live {
+                l.finish(&outcome);
+            }
+            return Ok(*outcome);
+        }
         Planned::Uploaded(up) => *up,
     };
     let flying = sysids_of(&jobs);
@@ -206,6 +218,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
                 &clocks,
                 None,
                 opts.progress,
+                opts.live.as_ref(),
             )
             .await
         }
@@ -229,6 +242,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
                 &clocks,
                 Some(&stream),
                 opts.progress,
+                opts.live.as_ref(),
             )
             .await;
             tracing::info!("{} setpoints sent", stream.sent());
@@ -245,13 +259,17 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         Some(&flight),
         None,
     );
-    Ok(RunOutcome {
+    let outcome = RunOutcome {
         code,
         report,
         plan,
         level1: Some((problems, level1)),
         flight: Some(flight),
-    })
+    };
+    if let Some(l) = &opts.live {
+        l.finish(&outcome);
+    }
+    Ok(outcome)
 }
 
 /// What [`plan_and_upload`] ends with.
@@ -307,6 +325,10 @@ pub async fn plan_and_upload(
     )?;
     let plan = start.plan.clone();
     let p2 = discrete::p2(&plan);
+    if let Some(l) = &opts.live {
+        l.plan(cfg, &plan, start.level1.as_ref().map(|x| &x.1));
+        l.phase("uploading", Some("uploading"));
+    }
     if opts.progress {
         eprint!("{}", crate::cli::plan::render(&plan, &p2));
     }
@@ -411,6 +433,9 @@ pub async fn plan_and_upload(
         }
     };
     let jobs = build(start_utc_ms);
+    if let Some(l) = &opts.live {
+        l.phase("starting", Some("starting"));
+    }
     Ok(Planned::Uploaded(Box::new(Uploaded {
         snap,
         plan,

@@ -44,6 +44,18 @@ pub struct DemoArgs {
     /// uniform random offset of up to CELLS per axis (seeded by --seed).
     #[arg(long, value_name = "CELLS", default_value_t = 0.0)]
     pub scatter: f64,
+    /// Forward every vehicle frame to this ground station, and its
+    /// commands to the vehicles (link syntax, e.g. udpout:127.0.0.1:14550);
+    /// repeatable.
+    #[arg(long, value_name = "URL")]
+    pub forward: Vec<String>,
+    /// Also write per-vehicle time plots (each axis against time: planned,
+    /// cell bounds, waypoints, flown) and the fleet plot into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+    /// Serve the live view on ADDR (HOST:PORT, or a port on 127.0.0.1).
+    #[arg(long, value_name = "ADDR", value_parser = crate::web::parse_addr)]
+    pub web: Option<std::net::SocketAddr>,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
@@ -58,20 +70,37 @@ pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
         seed: args.seed,
         truth_path: Some(args.out.join("truth.csv")),
         scatter_cells: args.scatter,
+        forward: args.forward.clone(),
         ..DemoOptions::default()
     };
     let run_opts = RunOptions {
         progress: !args.quiet,
+        live: args.web.map(|_| crate::bridge::live::Live::new()),
         ..RunOptions::default()
     };
     let tlog = args.out.join("flight.tlog");
     let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
-    let d = rt.block_on(demo(&cfg, &opts, &run_opts, Some(&tlog)))?;
+    let d = rt.block_on(async {
+        let _web = match &run_opts.live {
+            Some(live) => super::view::serve_live(args.web, live).await?,
+            None => None,
+        };
+        anyhow::Ok(demo(&cfg, &opts, &run_opts, Some(&tlog)).await?)
+    })?;
     let code = super::run::finish(&d.outcome, Some(&args.out.join("report.json")))?;
-    if let (Some((problems, fleet)), Some(flight)) = (&d.outcome.level1, &d.outcome.flight) {
+    let html = args.out.join("flight.html");
+    write_html(&html, &d.outcome)?;
+    println!("wrote {}", html.display());
+    if let Some((problems, fleet)) = &d.outcome.level1 {
+        use crate::report::flight_plots;
+        let vs = flight_plots::of_run(&d.outcome.plan, problems, fleet, d.outcome.flight.as_ref());
         let svg = args.out.join("flight.svg");
-        crate::bridge::report::flown_svg(&svg, problems, fleet, flight)?;
+        flight_plots::fleet_svg(&svg, &vs)?;
         println!("wrote {}", svg.display());
+        if let Some(dir) = &args.plots {
+            let files = flight_plots::write_plots(dir, &vs, cfg.safety.epsilon_cells)?;
+            println!("wrote {} plots into {}", files.len(), dir.display());
+        }
     }
     println!(
         "wrote {}, {}, {}",
@@ -80,4 +109,19 @@ pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
         args.out.join("truth.csv").display()
     );
     Ok(code)
+}
+
+/// The flight as one HTML file (the monitor's telemetry tracks), as
+/// `mavdock view` writes it.
+fn write_html(out: &std::path::Path, outcome: &crate::bridge::RunOutcome) -> anyhow::Result<()> {
+    use crate::web::recorded;
+    let r = serde_json::to_value(&outcome.report)?;
+    let plan = recorded::plan_of_report(&r)?;
+    let tracks = outcome
+        .flight
+        .as_ref()
+        .map(recorded::flight_tracks)
+        .unwrap_or_default();
+    let rec = recorded::recording(&r, &tracks, "telemetry");
+    super::view::write(out, &recorded::html("mavdock demo flight", &plan, &rec))
 }

@@ -16,6 +16,7 @@ pub mod spline;
 pub mod telemetry;
 pub mod upload;
 pub mod verify;
+pub mod view;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -51,6 +52,9 @@ pub enum Command {
     /// A recorded flight (tlog): plan from its state at a moment, audit it
     /// with Def. 2.2 (--verify), or play it back to a ground station (--to).
     Replay(replay::ReplayArgs),
+    /// One self-contained HTML file that plays a flight back (report and
+    /// its tlog or ground truth).
+    View(view::ViewArgs),
 }
 
 /// Runs the parsed command; returns the exit code.
@@ -65,5 +69,6 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::Demo(a) => demo::run(a),
         Command::Verify(a) => verify::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::View(a) => view::run(a),
     }
 }

@@ -23,6 +23,11 @@ pub struct TelemetryArgs {
     /// Record every frame to this .tlog file.
     #[arg(long)]
     pub tlog: Option<PathBuf>,
+    /// Forward every vehicle frame to this ground station, and its
+    /// commands to the vehicles (link syntax, e.g. udpout:127.0.0.1:14550);
+    /// repeatable.
+    #[arg(long, value_name = "URL")]
+    pub forward: Vec<String>,
 }
 
 /// One table line per vehicle.
@@ -72,6 +77,7 @@ pub fn run(args: TelemetryArgs) -> anyhow::Result<u8> {
         if let Some(path) = &args.tlog {
             hub.record_tlog(path)?;
         }
+        let _forward = crate::link::forward::start(&hub, &args.forward).await?;
         let end = args
             .duration
             .map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));

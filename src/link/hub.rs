@@ -75,6 +75,15 @@ pub struct Inbound {
     pub at: Duration,
 }
 
+/// A received frame as it came in (signature intact), for forwarding
+/// ([`super::forward`]).
+#[derive(Debug, Clone)]
+pub struct RawFrame {
+    pub endpoint: usize,
+    pub system_id: u32,
+    pub bytes: Vec<u8>,
+}
+
 /// Traffic counters.
 #[derive(Debug, Default)]
 pub struct HubStats {
@@ -109,6 +118,8 @@ struct Inner {
     by_vehicle: Mutex<VehicleSubs>,
     next_sub: AtomicU64,
     stats: HubStats,
+    /// Raw-frame subscribers ([`Hub::subscribe_raw`]).
+    raw_subs: Mutex<Vec<mpsc::Sender<RawFrame>>>,
 }
 
 /// Frames of one vehicle, for one protocol driver; unregisters on drop.
@@ -258,6 +269,7 @@ impl Hub {
             by_vehicle: Mutex::new(HashMap::new()),
             next_sub: AtomicU64::new(0),
             stats: HubStats::default(),
+            raw_subs: Mutex::new(Vec::new()),
             settings,
         });
         let hub = Self { inner };
@@ -300,6 +312,34 @@ impl Hub {
     /// Every received frame from now on.
     pub fn subscribe(&self) -> broadcast::Receiver<Inbound> {
         self.inner.events.subscribe()
+    }
+
+    /// Every valid frame received from now on, raw (a full queue drops
+    /// frames, as a lossy link would).
+    pub fn subscribe_raw(&self) -> mpsc::Receiver<RawFrame> {
+        let (tx, rx) = mpsc::channel(4096);
+        self.inner.raw_subs.lock().expect("raw lock").push(tx);
+        rx
+    }
+
+    /// Sends a frame as it is (someone else's, signature intact) to one
+    /// vehicle's route; false if the vehicle has not been heard.
+    pub async fn send_raw_to(&self, system_id: u8, bytes: &[u8]) -> bool {
+        let route = self
+            .inner
+            .routes
+            .lock()
+            .expect("routes lock")
+            .get(&system_id)
+            .copied();
+        let Some(route) = route else { return false };
+        self.inner.send_bytes(Some(route), bytes).await;
+        true
+    }
+
+    /// Sends a frame as it is on every endpoint to every peer.
+    pub async fn broadcast_raw(&self, bytes: &[u8]) {
+        self.inner.send_bytes(None, bytes).await;
     }
 
     fn subscribe_vehicle(&self, system_id: u8) -> VehicleSubscription {
@@ -702,7 +742,10 @@ impl Hub {
 impl Inner {
     async fn send(&self, to: Option<(usize, Peer)>, msg: &Msg) {
         let raw = self.encoder.lock().expect("encoder lock").encode(msg);
-        let bytes = raw.raw_bytes();
+        self.send_bytes(to, raw.raw_bytes()).await;
+    }
+
+    async fn send_bytes(&self, to: Option<(usize, Peer)>, bytes: &[u8]) {
         if let Some(w) = self.tlog.lock().expect("tlog lock").as_mut() {
             let _ = w.write_frame(now_us(), bytes);
         }
@@ -773,6 +816,22 @@ async fn receive_loop(inner: std::sync::Weak<Inner>, mut rx: mpsc::Receiver<Chun
                 let _ = w.write_frame(now_us(), slot.bytes());
             }
             let header = slot.header();
+            {
+                let mut subs = inner.raw_subs.lock().expect("raw lock");
+                if !subs.is_empty() {
+                    let raw = RawFrame {
+                        endpoint: chunk.endpoint,
+                        system_id: header.system_id,
+                        bytes: slot.bytes().to_vec(),
+                    };
+                    subs.retain(|tx| {
+                        !matches!(
+                            tx.try_send(raw.clone()),
+                            Err(mpsc::error::TrySendError::Closed(_))
+                        )
+                    });
+                }
+            }
             let Ok(msg) = slot.decode() else {
                 inner.stats.undecodable.fetch_add(1, Ordering::Relaxed);
                 continue;

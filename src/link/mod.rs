@@ -12,6 +12,7 @@ pub mod command;
 pub mod download;
 pub mod endpoint;
 pub mod fleet;
+pub mod forward;
 pub mod frame;
 pub mod hub;
 pub mod keeper;
@@ -28,7 +29,7 @@ pub mod transfer;
 pub mod upload;
 
 pub use frame::Msg;
-pub use hub::{FleetUpload, Hub, HubError, Inbound, UploadOptions};
+pub use hub::{FleetUpload, Hub, HubError, Inbound, RawFrame, UploadOptions};
 pub use keeper::Streams;
 pub use settings::LinkSettings;
 pub use transfer::{Ids, MissionError, Progress};

@@ -2,5 +2,6 @@
 //! QGC .plan files later). Plain serde structs built from the hierarchy's
 //! results; no planning here. Writes files only when a caller asks.
 
+pub mod flight_plots;
 pub mod level1;
 pub mod plan;
