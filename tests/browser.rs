@@ -161,7 +161,7 @@ fn http_get(addr: &str, path: &str) -> std::io::Result<String> {
 }
 
 const SYSIDS: std::ops::RangeInclusive<u32> = 1..=16;
-const FLIGHT_STATUSES: [&str; 5] = ["starting", "flying", "held", "docked", "lost"];
+const FLIGHT_STATUSES: [&str; 6] = ["starting", "flying", "landing", "held", "docked", "lost"];
 
 struct Demo {
     child: Child,
@@ -303,6 +303,8 @@ fn live_page_during_a_demo_and_the_written_html() {
     assert!(o.status.success(), "{}", cli_common::text(&o));
     let v = drawn(&chrome(&bin, &file_url(&view, "#t=end"), "--dump-dom"));
     assert_eq!(v.table, final_status, "view of the tlog at its end");
+    // A marker needs a position: every vehicle has its track from the tlog.
+    assert_eq!(v.markers, final_status);
     chrome(
         &bin,
         &file_url(&view, "#t=0.5"),

@@ -1,7 +1,7 @@
 //! The live state of a run, for the operator's view ([`crate::web`]): the
 //! grid and the plan (each vehicle's cells per step and its spline), and per
 //! vehicle its latest position and trail, status (waiting, uploading,
-//! starting, flying, held with the reason, docked, lost), tracking error
+//! starting, flying, landing, held with the reason, docked, lost), tracking error
 //! against ε, plus the fleet's current minimum separation against ρ and the
 //! clock in plan steps.
 //!
@@ -90,7 +90,8 @@ impl PlanView {
 #[derive(Debug, Clone, Default, Serialize, PartialEq)]
 pub struct LiveVehicle {
     pub sysid: u32,
-    /// waiting, uploading, starting, flying, held, docked, lost, blocked.
+    /// waiting, uploading, starting, flying, landing, held, docked, lost,
+    /// blocked.
     pub status: String,
     /// Why it is held or lost (the monitor's event).
     pub reason: Option<String>,
@@ -237,6 +238,19 @@ impl Live {
                 v.t_steps = Some(m.t_steps);
                 t_max = Some(t_max.map_or(m.t_steps, |t| t.max(m.t_steps)));
                 v.status = status_name(m.status, m.t_steps).to_string();
+                // Past its dock step inside the terminal cell, still armed:
+                // it is landing (docked once it disarms there).
+                let dock = s
+                    .plan
+                    .vehicles
+                    .iter()
+                    .find(|p| p.sysid == u32::from(m.sysid));
+                if m.status.is_none()
+                    && dock.is_some_and(|p| m.t_steps >= f64::from(p.dock_step))
+                    && v.pos.is_some_and(super::run::in_terminal)
+                {
+                    v.status = "landing".into();
+                }
                 v.reason = match m.status {
                     Some(Status::Held) => m
                         .events
@@ -450,14 +464,44 @@ mod tests {
     #[test]
     fn trails_keep_moves_not_repeats() {
         let live = Live::new();
-        for k in 0..10 {
-            live.position(7, [1.0, 0.0], 5.0);
-            live.position(7, [1.0 + f64::from(k) * 0.1, 0.0], 5.0);
+        // Repeats and jitter below TRAIL_STEP_CELLS add nothing.
+        for x in [1.0, 1.0, 1.0, 1.01, 1.05, 1.06, 1.2, 1.2] {
+            live.position(7, [x, 0.0], 5.0);
         }
         let snap = live.snapshot();
         let v = &snap.state.vehicles[0];
-        assert_eq!(v.trail.len(), 10);
+        assert_eq!(v.trail, [[1.0, 0.0], [1.05, 0.0], [1.2, 0.0]]);
+        assert_eq!(v.pos, Some([1.2, 0.0]));
         assert_eq!(v.status, "waiting");
+    }
+
+    #[test]
+    fn past_its_dock_step_in_the_terminal_it_is_landing() {
+        let live = Live::new();
+        live.inner.lock().unwrap().plan.vehicles.push(PlanVehicle {
+            sysid: 3,
+            cells: vec![Cell { x: 1, y: 0 }, Cell { x: 0, y: 0 }],
+            dock_step: 1,
+            holds: 0,
+            pieces: Vec::new(),
+        });
+        live.position(3, [0.6, 0.0], 20.0);
+        let at = |t: f64| {
+            live.flight(&[FlightSample {
+                sysid: 3,
+                t_steps: t,
+                status: None,
+                err_cells: None,
+                max_err_cells: 0.0,
+                events: &[],
+            }]);
+            live.snapshot().state.vehicles[0].status.clone()
+        };
+        assert_eq!(at(0.9), "flying");
+        assert_eq!(at(1.2), "flying", "not in the terminal cell yet");
+        live.position(3, [0.1, 0.0], 5.0);
+        assert_eq!(at(1.3), "landing");
+        assert_eq!(at(-0.5), "starting");
     }
 
     #[test]

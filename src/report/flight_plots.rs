@@ -128,9 +128,8 @@ pub fn fleet_svg(path: &Path, vehicles: &[FlownVehicle<'_>]) -> Result<(), PlotE
             .into_iter()
             .map(|p| (p.1, p.2))
             .collect();
-        chart
-            .draw_series(DashedLineSeries::new(planned, 6, 4, c.stroke_width(2)))
-            .map_err(|x| e(&x))?;
+        // Flown first and translucent, the plan dashed on top: where they
+        // coincide both stay visible.
         if let Some(t) = v.track {
             let flown: Vec<(f64, f64)> = t
                 .points
@@ -138,9 +137,12 @@ pub fn fleet_svg(path: &Path, vehicles: &[FlownVehicle<'_>]) -> Result<(), PlotE
                 .map(|p| (p.pos_cells[0], p.pos_cells[1]))
                 .collect();
             chart
-                .draw_series([PathElement::new(flown, c.stroke_width(3))])
+                .draw_series([PathElement::new(flown, c.mix(0.5).stroke_width(4))])
                 .map_err(|x| e(&x))?;
         }
+        chart
+            .draw_series(DashedLineSeries::new(planned, 6, 4, c.stroke_width(1)))
+            .map_err(|x| e(&x))?;
         if let Some(s) = v.waypoints.first() {
             chart
                 .draw_series([
@@ -323,6 +325,93 @@ pub fn of_run<'a>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use crate::hierarchy::flight::TrackPoint;
+    use crate::hierarchy::spline::Piece;
+
+    #[test]
+    fn plots_hold_the_plan_the_flight_and_the_legend() {
+        // Two cells west of the terminal along x: (2, 0) -> (1, 0) -> (0, 0).
+        let spline = Spline {
+            pieces: vec![
+                Piece {
+                    t0: 0.0,
+                    t1: 1.0,
+                    p0: [2.0, 0.0],
+                    v0: [0.0, 0.0],
+                    p1: [1.0, 0.0],
+                    v1: [-1.0, 0.0],
+                },
+                Piece {
+                    t0: 1.0,
+                    t1: 2.0,
+                    p0: [1.0, 0.0],
+                    v0: [-1.0, 0.0],
+                    p1: [0.0, 0.0],
+                    v1: [0.0, 0.0],
+                },
+            ],
+        };
+        let track = Track {
+            sysid: 7,
+            points: (0..=20)
+                .map(|k| TrackPoint {
+                    t_steps: f64::from(k) * 0.1,
+                    pos_cells: [2.0 - f64::from(k) * 0.1, 0.05],
+                })
+                .collect(),
+        };
+        let waypoints = [[2.0, 0.0], [1.0, 0.0], [0.0, 0.0]];
+        let v = FlownVehicle {
+            sysid: 7,
+            waypoints: &waypoints,
+            spline: &spline,
+            track: Some(&track),
+        };
+        let dir = std::env::temp_dir().join(format!("mavdock-plots-{}", std::process::id()));
+        let files = write_plots(&dir, &[v], 0.1).unwrap();
+        let names: Vec<String> = files
+            .iter()
+            .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names, ["fleet.svg", "vehicle-7.svg"]);
+        let fleet = std::fs::read_to_string(&files[0]).unwrap();
+        let one = std::fs::read_to_string(&files[1]).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        let RGBColor(r, g, b) = colour(7);
+        let c = format!("#{r:02X}{g:02X}{b:02X}");
+        let texts = |svg: &str| -> Vec<String> {
+            svg.split("<text")
+                .skip(1)
+                .filter_map(|t| {
+                    let body = &t[t.find('>')? + 1..];
+                    Some(body[..body.find("</text>")?].trim().to_string())
+                })
+                .collect()
+        };
+        let labels = texts(&fleet);
+        for text in [
+            "planned spline (dashed)",
+            "flown track (solid)",
+            "terminal cell",
+            "7",
+        ] {
+            assert!(
+                labels.iter().any(|l| l == text),
+                "fleet plot lacks {text}: {labels:?}"
+            );
+        }
+        assert!(fleet.contains(&c), "the vehicle's colour {c}");
+        for text in [
+            "vehicle 7: x (east)(t), cells",
+            "vehicle 7: y (north)(t), cells",
+            "knot bounds",
+            "waypoints (cell centres)",
+            "flown",
+        ] {
+            assert!(one.contains(text), "time plot lacks {text}");
+        }
+    }
 
     #[test]
     fn colours_match_the_page_hues() {
