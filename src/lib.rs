@@ -20,3 +20,4 @@ pub mod num;
 pub mod plot;
 pub mod report;
 pub mod timing;
+pub mod web;

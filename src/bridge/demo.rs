@@ -41,6 +41,9 @@ pub struct DemoOptions {
     /// autopilot's): for tests of the bridge's own mechanisms (speed
     /// corrections) that need a vehicle without ArduCopter's controller.
     pub simple_sitl: bool,
+    /// Ground stations to forward the fleet's traffic to (`--forward`,
+    /// [`crate::link::forward`]).
+    pub forward: Vec<String>,
 }
 
 /// A demo option outside what the simulation can do.
@@ -101,6 +104,7 @@ impl Default for DemoOptions {
             vehicle_limits: Vec::new(),
             scatter_cells: 0.0,
             simple_sitl: false,
+            forward: Vec::new(),
         }
     }
 }
@@ -214,6 +218,7 @@ pub async fn demo(
     if let Some(p) = tlog {
         hub.record_tlog(p)?;
     }
+    let _forward = crate::link::forward::start(&hub, &opts.forward).await?;
     let mut fc = sitl_config(&cfg, opts);
     fc.gcs = hub.local_addr(0);
     let fleet = mavdock_sitl::Fleet::start(fc)

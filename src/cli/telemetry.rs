@@ -23,6 +23,11 @@ pub struct TelemetryArgs {
     /// Record every frame to this .tlog file.
     #[arg(long)]
     pub tlog: Option<PathBuf>,
+    /// Forward every vehicle frame to this ground station, and its
+    /// commands to the vehicles (link syntax, e.g. udpout:127.0.0.1:14550);
+    /// repeatable.
+    #[arg(long, value_name = "URL")]
+    pub forward: Vec<String>,
 }
 
 /// One table line per vehicle.
@@ -73,6 +78,7 @@ pub fn run(args: TelemetryArgs) -> anyhow::Result<u8> {
         if let Some(path) = &args.tlog {
             hub.record_tlog(path)?;
         }
+        let _forward = crate::link::forward::start(&hub, &args.forward).await?;
         let end = duration.map(|d| crate::timing::after(tokio::time::Instant::now(), d));
         let mut asked = HashSet::new();
         let mut tick = tokio::time::interval(Duration::from_secs(1));
