@@ -328,7 +328,7 @@ pub async fn start(
                     .map(|m| (*s, m.1.clone(), spline.clone()))
             })
             .collect(),
-        plan: plan_frame.clone(),
+        plan: *plan_frame,
         cell_m: cfg.grid.cell_m,
     });
     let mut flight = SetpointFlight {
