@@ -79,6 +79,9 @@ async fn a_second_station_sees_every_vehicle_and_commands_one() {
         .unwrap();
     let port = fwd.local_addrs[0].unwrap().port();
     let mut cfg = FleetConfig::grid(3, 5.0);
+    // ArduCopter refuses GUIDED until its EKF has a position: boot at once.
+    cfg.fast_boot = true;
+    cfg.gps_fix_s = 0.5;
     cfg.gcs = hub.local_addr(0);
     cfg.speedup = 5.0;
     cfg.physics_hz = 10.0;
