@@ -219,7 +219,7 @@ fn live_page_during_a_demo_and_the_written_html() {
     let Some(bin) = chromium() else { return };
     let dir = TempDir::new("demo");
     let shots = artefacts();
-    let mut demo = start_demo(dir.path(), "3");
+    let mut demo = start_demo(dir.path(), "2");
     let url = format!("http://{}/", demo.addr);
 
     // Wait for the flight (plan time 0 passed on some vehicle).

@@ -324,7 +324,6 @@ impl Live {
                 }
                 v.trail.push(pos);
             }
-            s.frame.min_separation = min_separation(&s.vehicles);
         });
     }
 
@@ -383,6 +382,8 @@ impl Live {
     pub fn snapshot(&self) -> Snapshot {
         let s = self.inner.lock().expect("live lock");
         let mut state = s.frame.clone();
+        // Per reader (10 Hz), not per position sample.
+        state.min_separation = min_separation(&s.vehicles);
         state.vehicles = s
             .vehicles
             .iter()
