@@ -9,7 +9,9 @@
 //! deletions, duplications, splices), keeping some mutants as new seeds.
 //! A default run is a few thousand executions per target (deterministic);
 //! `MAVDOCK_FUZZ_SECS=S` runs each target for S seconds instead (CI runs it
-//! bounded). A panicking input is written to
+//! bounded), `MAVDOCK_FUZZ_EXECS=N` for N executions (with both, whichever
+//! ends first; `cargo test --profile fuzz` keeps overflow checks at full
+//! optimisation for long runs). A panicking input is written to
 //! `target/tmp/fuzz-crash-<target>.bin` and fails the test. Executions and
 //! rates are printed.
 
@@ -117,7 +119,17 @@ fn fuzz(name: &str, mut target: impl FnMut(&[u8])) -> u64 {
         .ok()
         .and_then(|s| s.parse::<f64>().ok())
         .filter(|s| s.is_finite() && *s > 0.0);
-    let max_execs: u64 = if budget.is_some() { u64::MAX } else { 3_000 };
+    // A fixed count (the 10 M per target, measured once) beats a
+    // time budget for a report: it does not depend on the machine's load.
+    let execs_wanted = std::env::var("MAVDOCK_FUZZ_EXECS")
+        .ok()
+        .and_then(|s| s.parse::<u64>().ok())
+        .filter(|n| *n > 0);
+    let max_execs: u64 = match (execs_wanted, budget) {
+        (Some(n), _) => n,
+        (None, Some(_)) => u64::MAX,
+        (None, None) => 3_000,
+    };
     let deadline = budget.map(|s| Instant::now() + Duration::from_secs_f64(s.min(3600.0)));
     let mut pool = seeds(name);
     let n_seeds = pool.len();
