@@ -37,25 +37,12 @@ pub struct DemoArgs {
     /// Output directory for report.json, flight.tlog, flight.svg, truth.csv.
     #[arg(long, value_name = "DIR", default_value = "mavdock-demo")]
     pub out: PathBuf,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
     /// Start the SITL's vehicles off their configured positions by a
     /// uniform random offset of up to CELLS per axis (seeded by --seed).
     #[arg(long, value_name = "CELLS", default_value_t = 0.0)]
     pub scatter: f64,
-    /// Forward every vehicle frame to this ground station, and its
-    /// commands to the vehicles (link syntax, e.g. udpout:127.0.0.1:14550);
-    /// repeatable.
-    #[arg(long, value_name = "URL")]
-    pub forward: Vec<String>,
-    /// Also write per-vehicle time plots (each axis against time: planned,
-    /// cell bounds, waypoints, flown) and the fleet plot into DIR.
-    #[arg(long, value_name = "DIR")]
-    pub plots: Option<PathBuf>,
-    /// Serve the live view on ADDR (HOST:PORT, or a port on 127.0.0.1).
-    #[arg(long, value_name = "ADDR", value_parser = crate::web::parse_addr)]
-    pub web: Option<std::net::SocketAddr>,
+    #[command(flatten)]
+    pub operator: super::operator_args::OperatorArgs,
 }
 
 pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
@@ -68,22 +55,22 @@ pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
         seed: args.seed,
         truth_path: Some(args.out.join("truth.csv")),
         scatter_cells: args.scatter,
-        forward: args.forward.clone(),
+        forward: args.operator.forward.clone(),
         ..DemoOptions::default()
     };
     opts.validate()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let run_opts = RunOptions {
-        progress: !args.quiet,
-        live: args.web.map(|_| crate::bridge::live::Live::new()),
+        progress: !args.operator.quiet,
+        live: args.operator.live(),
         ..RunOptions::default()
     };
     let tlog = args.out.join("flight.tlog");
     let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     let d = rt.block_on(async {
         let _web = match &run_opts.live {
-            Some(live) => super::view::serve_live(args.web, live).await?,
+            Some(live) => super::view::serve_live(args.operator.web, live).await?,
             None => None,
         };
         anyhow::Ok(demo(&cfg, &opts, &run_opts, Some(&tlog)).await?)
@@ -98,10 +85,7 @@ pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
         let svg = args.out.join("flight.svg");
         flight_plots::fleet_svg(&svg, &vs)?;
         println!("wrote {}", svg.display());
-        if let Some(dir) = &args.plots {
-            let files = flight_plots::write_plots(dir, &vs, cfg.safety.epsilon_cells)?;
-            println!("wrote {} plots into {}", files.len(), dir.display());
-        }
+        args.operator.write_plots(&vs, cfg.safety.epsilon_cells)?;
     }
     println!(
         "wrote {}, {}, {}",

@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 pub mod demo;
 pub mod download;
 pub mod link_common;
+pub mod operator_args;
 pub mod plan;
 pub mod replay;
 pub mod run;

@@ -30,21 +30,8 @@ pub struct RunArgs {
     /// Write each mission as a QGroundControl .plan file into this directory.
     #[arg(long, value_name = "DIR")]
     pub plans: Option<PathBuf>,
-    /// No progress output.
-    #[arg(long)]
-    pub quiet: bool,
-    /// Forward every vehicle frame to this ground station, and its
-    /// commands to the vehicles (link syntax, e.g. udpout:127.0.0.1:14550);
-    /// repeatable.
-    #[arg(long, value_name = "URL")]
-    pub forward: Vec<String>,
-    /// Write the fleet plot and per-vehicle time plots (planned, cell
-    /// bounds, waypoints, flown) into DIR.
-    #[arg(long, value_name = "DIR")]
-    pub plots: Option<PathBuf>,
-    /// Serve the live view on ADDR (HOST:PORT, or a port on 127.0.0.1).
-    #[arg(long, value_name = "ADDR", value_parser = crate::web::parse_addr)]
-    pub web: Option<std::net::SocketAddr>,
+    #[command(flatten)]
+    pub operator: super::operator_args::OperatorArgs,
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<u8> {
@@ -60,17 +47,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<u8> {
     let opts = RunOptions {
         discover: args.discover,
         plan_dir: args.plans.clone(),
-        progress: !args.quiet,
-        live: args.web.map(|_| crate::bridge::live::Live::new()),
+        progress: !args.operator.quiet,
+        live: args.operator.live(),
     };
     let rt = tokio::runtime::Runtime::new().context("cannot start the async runtime")?;
     let outcome = rt.block_on(async {
         let _web = match &opts.live {
-            Some(live) => super::view::serve_live(args.web, live).await?,
+            Some(live) => super::view::serve_live(args.operator.web, live).await?,
             None => None,
         };
         let hub = Hub::open(cfg.link.clone()).await?;
-        let _forward = crate::link::forward::start(&hub, &args.forward).await?;
+        let _forward = crate::link::forward::start(&hub, &args.operator.forward).await?;
         if let Some(p) = &args.tlog {
             hub.record_tlog(p)?;
         }
@@ -78,11 +65,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<u8> {
         hub.stop_tlog()?;
         anyhow::Ok(out?)
     })?;
-    if let (Some(dir), Some((problems, fleet))) = (&args.plots, &outcome.level1) {
+    if let Some((problems, fleet)) = &outcome.level1 {
         use crate::report::flight_plots;
         let vs = flight_plots::of_run(&outcome.plan, problems, fleet, outcome.flight.as_ref());
-        let files = flight_plots::write_plots(dir, &vs, cfg.safety.epsilon_cells)?;
-        println!("wrote {} plots into {}", files.len(), dir.display());
+        args.operator.write_plots(&vs, cfg.safety.epsilon_cells)?;
     }
     finish(&outcome, args.report.as_deref())
 }
