@@ -232,9 +232,20 @@ pub fn unknown_command(msg_id: u32, payload: &[u8]) -> Option<(u16, u8)> {
 }
 
 /// Encodes COMMAND_ACK(command, UNSUPPORTED) by hand: the typed message cannot
-/// carry a command number outside the dialect. MAVLink 2, trailing zeros trimmed.
-pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, buf: &mut Vec<u8>) {
+/// carry a command number outside the dialect. MAVLink 2, trailing zeros
+/// trimmed; signed with `signing` when set (a signing peer drops unsigned
+/// frames, so an unsigned reply would look like no reply at all).
+pub fn encode_unsupported_ack(
+    sysid: u8,
+    seq: &mut u8,
+    command: u16,
+    to: Peer,
+    buf: &mut Vec<u8>,
+    signing: Option<&mavlink::SigningData>,
+) {
     use mavlink::MessageData;
+    /// MAVLINK_IFLAG_SIGNED: a 13-byte signature follows the CRC.
+    const IFLAG_SIGNED: u8 = 0x01;
     let [c0, c1] = command.to_le_bytes();
     // command, result, progress, result_param2 (i32), target_system, target_component
     let mut payload = vec![c0, c1, 3, 0, 0, 0, 0, 0, to.sysid, to.compid];
@@ -243,7 +254,9 @@ pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, b
     }
     let id = mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA::ID;
     buf.clear();
-    buf.extend_from_slice(&[0xFD, payload.len() as u8, 0, 0, *seq, sysid, 1]);
+    // The incompatibility flags are under the CRC, so set before it.
+    let iflags = if signing.is_some() { IFLAG_SIGNED } else { 0 };
+    buf.extend_from_slice(&[0xFD, payload.len() as u8, iflags, 0, *seq, sysid, 1]);
     buf.extend_from_slice(&id.to_le_bytes()[..3]);
     buf.extend_from_slice(&payload);
     let crc = mavlink::calculate_crc(
@@ -252,6 +265,16 @@ pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, b
     );
     buf.extend_from_slice(&crc.to_le_bytes());
     *seq = seq.wrapping_add(1);
+    if let Some(s) = signing {
+        // Let the crate fill link id, timestamp and signature, as it does
+        // for every typed frame (same key, same timestamp sequence).
+        let mut frame = [0u8; mavlink::consts::MAX_FRAME_SIZE];
+        frame[..buf.len()].copy_from_slice(buf);
+        let mut raw = mavlink::MAVLinkV2MessageRaw::from_bytes_unparsed(frame);
+        s.sign_message(&mut raw);
+        buf.clear();
+        buf.extend_from_slice(raw.raw_bytes());
+    }
 }
 
 impl SimVehicle {
@@ -326,6 +349,7 @@ impl SimVehicle {
                                         command,
                                         from,
                                         &mut buf,
+                                        self.signing.as_ref(),
                                     );
                                     self.downlink.send(now_us, (Some(from.sysid), buf));
                                 }
@@ -762,6 +786,7 @@ mod tests {
             MavCmd::MAV_CMD_DO_SET_SERVO as u16,
             to,
             &mut a,
+            None,
         );
         let typed = MavMessage::COMMAND_ACK(mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA {
             command: MavCmd::MAV_CMD_DO_SET_SERVO,
@@ -776,7 +801,7 @@ mod tests {
         assert_eq!(a, b);
         // An unnamed command number still yields a CRC-valid frame.
         let mut c = Vec::new();
-        encode_unsupported_ack(3, &mut seq_a, 31_337, to, &mut c);
+        encode_unsupported_ack(3, &mut seq_a, 31_337, to, &mut c, None);
         let raw = MavlinkReader::new(&c[..])
             .read_any_raw_message::<MavMessage>()
             .unwrap();

@@ -10,7 +10,7 @@
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::Parser;
 use mavdock_sitl::{Fleet, FleetConfig, Geo};
 
@@ -24,14 +24,14 @@ struct Args {
     /// Fleet file: config/sitl.toml style, or a mavdock config ([terminal], [grid], [[vehicle]]).
     #[arg(long, conflicts_with_all = ["vehicles", "home", "spacing_m"])]
     config: Option<PathBuf>,
-    /// Quick fleet of N vehicles (sysid 1..=N) on a square grid.
-    #[arg(long)]
+    /// Quick fleet of N vehicles (sysid 1..=N) on a square grid, 1..=255.
+    #[arg(long, value_parser = parse_vehicles)]
     vehicles: Option<usize>,
     /// Fleet origin: LAT,LON,ALT_M (degrees, degrees, metres AMSL).
     #[arg(long, value_parser = parse_home)]
     home: Option<Geo>,
-    /// Grid spacing of the quick fleet.
-    #[arg(long, default_value_t = 10.0)]
+    /// Grid spacing of the quick fleet, metres (0, 10000].
+    #[arg(long, default_value_t = 10.0, value_parser = parse_spacing_m)]
     spacing_m: f64,
     /// UDP port of the first vehicle (vehicle k gets PORT + k); 0 = ephemeral.
     #[arg(long)]
@@ -39,8 +39,8 @@ struct Args {
     /// Ground-station address every vehicle sends to.
     #[arg(long, value_parser = parse_addr)]
     gcs: Option<SocketAddr>,
-    /// Simulation speed-up factor.
-    #[arg(long)]
+    /// Simulation speed-up factor, [0.01, 10000].
+    #[arg(long, value_parser = parse_speedup)]
     speedup: Option<f64>,
     /// Seed of wind, GPS noise and faults.
     #[arg(long)]
@@ -86,6 +86,46 @@ fn parse_home(s: &str) -> Result<Geo, String> {
     Ok(g)
 }
 
+// The numeric flags are checked by clap's value parsers, so a nonsense
+// number (0 vehicles, NaN, inf, a negative spacing) is clap's usage error:
+// exit code 2, a message naming the flag, before anything binds a socket.
+
+fn parse_vehicles(s: &str) -> Result<usize, String> {
+    let n: usize = s
+        .trim()
+        .parse()
+        .map_err(|e| format!("not a whole number: {e}"))?;
+    if !(1..=255).contains(&n) {
+        return Err(format!(
+            "must be 1..=255 (one MAVLink system id each), got {n}"
+        ));
+    }
+    Ok(n)
+}
+
+/// A finite f64 in `[lo, hi]` (`lo_open`: `(lo, hi]`).
+fn finite_in(s: &str, lo: f64, lo_open: bool, hi: f64) -> Result<f64, String> {
+    let x: f64 = s.trim().parse().map_err(|e| format!("not a number: {e}"))?;
+    let low_ok = if lo_open { x > lo } else { x >= lo };
+    if !(x.is_finite() && low_ok && x <= hi) {
+        let open = if lo_open { '(' } else { '[' };
+        return Err(format!(
+            "must be a finite number in {open}{lo}, {hi}], got {s}"
+        ));
+    }
+    Ok(x)
+}
+
+fn parse_spacing_m(s: &str) -> Result<f64, String> {
+    // 10 km between neighbours already spreads 255 vehicles over 160 km.
+    finite_in(s, 0.0, true, 10_000.0)
+}
+
+fn parse_speedup(s: &str) -> Result<f64, String> {
+    // The same bounds as FleetConfig::validate (sitl.speedup).
+    finite_in(s, 0.01, false, 10_000.0)
+}
+
 fn parse_addr(s: &str) -> Result<SocketAddr, String> {
     s.to_socket_addrs()
         .map_err(|e| format!("{s:?} is not HOST:PORT: {e}"))?
@@ -93,15 +133,25 @@ fn parse_addr(s: &str) -> Result<SocketAddr, String> {
         .ok_or_else(|| format!("{s:?} resolves to no address"))
 }
 
+/// Bad input: exit code 2 (see `main`).
+fn invalid(msg: String) -> anyhow::Error {
+    mavdock_sitl::ConfigError::Invalid(msg).into()
+}
+
 fn build_config(a: &Args) -> anyhow::Result<FleetConfig> {
     let mut cfg = match (&a.config, a.vehicles) {
         (Some(path), _) => FleetConfig::from_file(path)?,
         (None, Some(n)) => {
+            // Checked by the value parsers already; kept for callers of
+            // build_config that bypass clap.
             if n == 0 || n > 255 {
-                bail!("--vehicles must be 1..=255, got {n}");
+                return Err(invalid(format!("--vehicles must be 1..=255, got {n}")));
             }
             if !(a.spacing_m.is_finite() && a.spacing_m > 0.0) {
-                bail!("--spacing-m must be > 0, got {}", a.spacing_m);
+                return Err(invalid(format!(
+                    "--spacing-m must be > 0, got {}",
+                    a.spacing_m
+                )));
             }
             let mut c = FleetConfig::grid(n, a.spacing_m);
             if let Some(h) = a.home {
@@ -109,7 +159,7 @@ fn build_config(a: &Args) -> anyhow::Result<FleetConfig> {
             }
             c
         }
-        (None, None) => bail!("give --config FILE or --vehicles N"),
+        (None, None) => return Err(invalid("give --config FILE or --vehicles N".into())),
     };
     if let Some(p) = a.base_port {
         cfg.base_port = p;

@@ -79,11 +79,50 @@ fn bad_input_is_exit_code_2_with_a_message() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("sitl.speedup must be > 0, got -1"), "{err}");
+    assert!(
+        err.contains("'-1' for '--speedup") && err.contains("[0.01, 10000]"),
+        "{err}"
+    );
     let out = Command::new(env!("CARGO_BIN_EXE_mavdock-sitl"))
         .args(["--config", "/nonexistent/fleet.toml"])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/fleet.toml"));
+}
+
+/// Nonsense numbers are clap usage errors: exit code 2, a message naming the
+/// flag, nothing bound (issue 15: `--vehicles 0`, `--spacing-m NaN`).
+#[test]
+fn nonsense_numbers_are_exit_code_2_naming_the_flag() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["--vehicles", "0"], "--vehicles"),
+        (&["--vehicles", "256"], "--vehicles"),
+        (&["--vehicles=-3"], "--vehicles"),
+        (&["--vehicles", "2", "--spacing-m", "NaN"], "--spacing-m"),
+        (&["--vehicles", "2", "--spacing-m", "inf"], "--spacing-m"),
+        (&["--vehicles", "2", "--spacing-m", "0"], "--spacing-m"),
+        (&["--vehicles", "2", "--spacing-m=-5"], "--spacing-m"),
+        (&["--vehicles", "2", "--spacing-m", "1e300"], "--spacing-m"),
+        (&["--vehicles", "2", "--speedup", "NaN"], "--speedup"),
+        (&["--vehicles", "2", "--speedup", "inf"], "--speedup"),
+        (&["--vehicles", "2", "--speedup", "0"], "--speedup"),
+    ];
+    for (args, flag) in cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_mavdock-sitl"))
+            .args(*args)
+            .args(["--base-port", "0"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(flag), "{args:?} does not name {flag}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?} started a fleet");
+    }
+    // Neither a fleet file nor a quick fleet: also bad input.
+    let out = Command::new(env!("CARGO_BIN_EXE_mavdock-sitl"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--vehicles"));
 }

@@ -699,36 +699,88 @@ async fn nav_delay_waits_for_a_utc_time_of_day() {
     fleet.shutdown().await.unwrap();
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_command_number_outside_the_dialect_is_acked_unsupported() {
+/// Sends COMMAND_LONG with command 31337 (outside the dialect, so encoded by
+/// hand; signed with `key` if given) and returns the COMMAND_ACK frame that
+/// comes back, whole.
+async fn unknown_command_ack_frame(g: &Gcs, key: Option<[u8; 32]>) -> Vec<u8> {
     use mavlink::MessageData;
-    let (fleet, g) = connect(fleet_cfg(1, 20.0)).await;
-    // COMMAND_LONG with command 31337, encoded by hand (the typed API cannot).
     let mut payload = vec![0u8; 28];
     payload.extend_from_slice(&31_337u16.to_le_bytes());
     payload.extend_from_slice(&[1, 1]); // target system, component
-    let mut frame = vec![0xFD, payload.len() as u8, 0, 0, 0, 255, 190, 76, 0, 0];
+    let iflags = u8::from(key.is_some()); // MAVLINK_IFLAG_SIGNED
+    let mut frame = vec![0xFD, payload.len() as u8, iflags, 0, 0, 255, 190, 76, 0, 0];
     frame.extend_from_slice(&payload);
     let crc = mavlink::calculate_crc(&frame[1..], COMMAND_LONG_DATA::EXTRA_CRC);
     frame.extend_from_slice(&crc.to_le_bytes());
+    if let Some(k) = key {
+        let signer =
+            mavlink::SigningData::from_config(mavlink::SigningConfig::new(k, 7, true, false));
+        let mut bytes = [0u8; mavlink::consts::MAX_FRAME_SIZE];
+        bytes[..frame.len()].copy_from_slice(&frame);
+        let mut raw = mavlink::MAVLinkV2MessageRaw::from_bytes_unparsed(bytes);
+        signer.sign_message(&mut raw);
+        frame = raw.raw_bytes().to_vec();
+    }
     g.sock.send_to(&frame, g.to).await.unwrap();
     let deadline = tokio::time::Instant::now() + WAIT;
     let mut buf = [0u8; 2048];
-    let ack = loop {
+    loop {
         let (n, _) = tokio::time::timeout_at(deadline, g.sock.recv_from(&mut buf))
             .await
             .expect("no ack")
             .unwrap();
+        // Any frame, signed or not (read without a key, the signature is
+        // not checked); the caller judges the signature.
         let Ok(raw) = mavlink::MavlinkReader::new(&buf[..n]).read_any_raw_message::<MavMessage>()
         else {
             continue;
         };
         if raw.message_id() == 77 {
-            break raw.payload().to_vec();
+            break buf[..n].to_vec();
         }
-    };
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_command_number_outside_the_dialect_is_acked_unsupported() {
+    let (fleet, g) = connect(fleet_cfg(1, 20.0)).await;
+    let frame = unknown_command_ack_frame(&g, None).await;
+    let raw = mavlink::MavlinkReader::new(&frame[..])
+        .read_any_raw_message::<MavMessage>()
+        .unwrap();
+    let ack = raw.payload();
     assert_eq!(u16::from_le_bytes([ack[0], ack[1]]), 31_337);
     assert_eq!(ack[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+    fleet.shutdown().await.unwrap();
+}
+
+/// With `signing_key` every frame is signed, the hand-encoded UNSUPPORTED
+/// ack too: a ground station that accepts only signed frames would
+/// otherwise never see the refusal (issue 15).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_signing_the_unsupported_ack_is_signed_with_the_key() {
+    let key = [0x5au8; 32];
+    let mut cfg = fleet_cfg(1, 20.0);
+    cfg.signing_key = Some(key);
+    let (fleet, g) = connect(cfg).await;
+    let frame = unknown_command_ack_frame(&g, Some(key)).await;
+    assert_eq!(frame[2] & 0x01, 0x01, "not flagged signed: {frame:02x?}");
+    let verify =
+        mavlink::SigningData::from_config(mavlink::SigningConfig::new(key, 0, true, false));
+    let raw = mavlink::MavlinkReader::new(&frame[..])
+        .read_any_raw_message_signed::<MavMessage>(Some(&verify))
+        .expect("the ack verifies with the fleet's key");
+    let ack = raw.payload();
+    assert_eq!(u16::from_le_bytes([ack[0], ack[1]]), 31_337);
+    assert_eq!(ack[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+    // With another key it does not verify.
+    let other =
+        mavlink::SigningData::from_config(mavlink::SigningConfig::new([1; 32], 0, true, false));
+    assert!(
+        mavlink::MavlinkReader::new(&frame[..])
+            .read_any_raw_message_signed::<MavMessage>(Some(&other))
+            .is_err()
+    );
     fleet.shutdown().await.unwrap();
 }
 
