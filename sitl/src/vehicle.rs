@@ -72,6 +72,22 @@ impl Mode {
         self as u32
     }
 
+    /// The name in ArduCopter's "Mode change to … failed" text ("Guided"
+    /// as seen on the reference binary; the others by the same pattern).
+    pub fn display_name(self) -> &'static str {
+        match self {
+            Mode::Stabilize => "Stabilize",
+            Mode::AltHold => "AltHold",
+            Mode::Auto => "Auto",
+            Mode::Guided => "Guided",
+            Mode::Loiter => "Loiter",
+            Mode::Rtl => "RTL",
+            Mode::Land => "Land",
+            Mode::PosHold => "PosHold",
+            Mode::Brake => "Brake",
+        }
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Mode::Stabilize => "STABILIZE",
@@ -951,11 +967,19 @@ impl Vehicle {
         let Some(mode) = Mode::from_custom(custom) else {
             return MavResult::MAV_RESULT_FAILED;
         };
-        if mode.needs_position() && !self.boot.origin {
-            self.text(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "Mode change failed: requires position",
+        // ArduCopter's position_ok(): disarmed, the EKF's predicted position
+        // (there from the origin on) will do; armed, it needs an absolute
+        // one (the EKF using GPS). So on the reference binary an arm in
+        // STABILIZE followed by GUIDED is refused until "EKF3 IMU0 is using
+        // GPS", and the vehicle stays armed in STABILIZE (as MAVSDK's
+        // arm-then-takeoff shows).
+        let position_ok = self.boot.origin && (!self.armed || self.boot.ekf_gps);
+        if mode.needs_position() && !position_ok {
+            let text = format!(
+                "Mode change to {} failed: requires position",
+                mode.display_name()
             );
+            self.text(MavSeverity::MAV_SEVERITY_WARNING, &text);
             return MavResult::MAV_RESULT_FAILED;
         }
         if mode == Mode::Auto && self.mission.is_empty() {
@@ -1693,6 +1717,109 @@ mod tests {
             (e[0] - 6.0).abs() < 0.15 && e[1].abs() < 0.05,
             "ended the delay at {e:?}, not at (6, 0)"
         );
+    }
+
+    /// The reference binary, armed in STABILIZE after the pre-arm checks
+    /// pass but before its EKF uses GPS, refuses GUIDED ("Mode change to
+    /// Guided failed: requires position", seen with MAVSDK's arm then
+    /// take-off) and stays armed; disarmed, GUIDED is taken from the EKF
+    /// origin on; once the EKF uses GPS, armed too.
+    #[test]
+    fn guided_while_armed_needs_the_ekf_using_gps() {
+        let frame = LocalFrame::new(crate::geo::Geo::default());
+        let p = VehicleParams {
+            sysid: 1,
+            limits: Limits::default(),
+            wind: Wind::default(),
+            gps_noise: GpsNoise::default(),
+            boot: BootTimes::arducopter(1.0),
+            streams_on: false,
+            simple_guidance: false,
+            param_overrides: Vec::new(),
+            disarm_delay_s: 0.0,
+            legacy_mission_request: false,
+            telemetry_interval_us: 100_000,
+            seed: 1,
+        };
+        let mut v = Vehicle::new(p, frame, [0.0, 0.0, 0.0]);
+        let gcs = Peer {
+            sysid: 255,
+            compid: 190,
+        };
+        let mut now_us = 0u64;
+        let mut run_to = |v: &mut Vehicle, t_s: f64| {
+            while (now_us as f64) < t_s * 1e6 {
+                now_us += 20_000;
+                v.step(now_us, 0.02);
+            }
+            v.drain_outbox().for_each(drop);
+            now_us
+        };
+        // (COMMAND_ACK result, STATUSTEXTs) of one COMMAND_LONG.
+        let command = |v: &mut Vehicle, cmd: MavCmd, p1: f32, p2: f32, now_us: u64| {
+            let c = mavlink::dialects::ardupilotmega::COMMAND_LONG_DATA {
+                target_system: 1,
+                target_component: 1,
+                command: cmd,
+                confirmation: 0,
+                param1: p1,
+                param2: p2,
+                param3: 0.0,
+                param4: 0.0,
+                param5: 0.0,
+                param6: 0.0,
+                param7: 0.0,
+            };
+            v.handle(gcs, &MavMessage::COMMAND_LONG(c), now_us);
+            let (mut result, mut texts) = (None, Vec::new());
+            for m in v.drain_outbox() {
+                match m {
+                    MavMessage::COMMAND_ACK(a) if a.command == cmd => result = Some(a.result),
+                    MavMessage::STATUSTEXT(t) => {
+                        let n = t.text.iter().position(|b| *b == 0).unwrap_or(t.text.len());
+                        texts.push(String::from_utf8_lossy(&t.text[..n]).into_owned());
+                    }
+                    _ => {}
+                }
+            }
+            (result, texts)
+        };
+        let guided = Mode::Guided.custom() as f32;
+        let set_mode = MavCmd::MAV_CMD_DO_SET_MODE;
+        let arm = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM;
+        // Armable (1 + 13 s), the EKF not yet using GPS (1 + 25 s).
+        let t = run_to(&mut v, 15.0);
+        assert_eq!(
+            command(&mut v, arm, 1.0, 0.0, t).0,
+            Some(MavResult::MAV_RESULT_ACCEPTED)
+        );
+        let (r, texts) = command(&mut v, set_mode, 1.0, guided, t);
+        assert_eq!(r, Some(MavResult::MAV_RESULT_FAILED));
+        assert!(
+            texts
+                .iter()
+                .any(|t| t == "Mode change to Guided failed: requires position"),
+            "{texts:?}"
+        );
+        assert!(v.armed() && v.mode == Mode::Stabilize);
+        // Disarmed, the predicted position will do.
+        assert_eq!(
+            command(&mut v, arm, 0.0, 0.0, t).0,
+            Some(MavResult::MAV_RESULT_ACCEPTED)
+        );
+        let (r, _) = command(&mut v, set_mode, 1.0, guided, t);
+        assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+        assert_eq!(v.mode, Mode::Guided);
+        // Once the EKF uses GPS, GUIDED is taken armed too.
+        let (r, _) = command(&mut v, set_mode, 1.0, 0.0, t);
+        assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
+        let t = run_to(&mut v, 27.0);
+        assert_eq!(
+            command(&mut v, arm, 1.0, 0.0, t).0,
+            Some(MavResult::MAV_RESULT_ACCEPTED)
+        );
+        let (r, _) = command(&mut v, set_mode, 1.0, guided, t);
+        assert_eq!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
     }
 
     /// 2026-12-15 04:30:15.250 UTC, ms since the Unix epoch.

@@ -1,5 +1,7 @@
 //! Interop with independent peers from the workspace virtualenv: pymavlink
-//! flies a full mission cycle, MAVProxy connects and reads parameters.
+//! flies a full mission cycle, MAVProxy connects and reads parameters
+//! (quickly, with no fence breach), MAVSDK (mavsdk-grpc's mavsdk_server)
+//! sees the vehicle armable, uploads, flies and lands a mission.
 //! Fails (never skips) when `.venv` is missing.
 
 use std::io::{BufRead, BufReader};
@@ -10,8 +12,12 @@ use std::time::{Duration, Instant};
 use mavdock_sitl::{Fleet, FleetConfig};
 
 fn venv_bin(name: &str) -> PathBuf {
+    venv_path(&format!("bin/{name}"))
+}
+
+fn venv_path(rel: &str) -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let p = root.join(".venv/bin").join(name);
+    let p = root.join(".venv").join(rel);
     assert!(
         p.exists(),
         "{} is missing: create the venv with `python3 -m venv .venv && .venv/bin/pip install -q -r tests/peers/requirements.txt` in the workspace root",
@@ -112,4 +118,106 @@ async fn mavproxy_connects_and_reads_parameters() {
     let all = lines.join("\n");
     assert!(all.contains("online system 1"), "MAVProxy output:\n{all}");
     assert!(all.contains(&expect), "MAVProxy output:\n{all}");
+}
+
+/// MAVSDK (mavsdk-grpc 4.0.5): its mavsdk_server (started by the script,
+/// gRPC on a port it picks, `udpout` to the vehicle) connects to the
+/// ArduCopter defaults (streams off, ArduPilot's boot), sets telemetry
+/// rates as a MAVSDK user with ArduPilot must, sees `is_armable` and
+/// `health_all_ok`, ON_GROUND / not in air, uploads a mission with
+/// mission_raw, arms and takes off (refused until the EKF uses GPS, as on
+/// the reference binary, so retried), flies the mission and lands at its
+/// LAND item. The same script passes against the reference ArduCopter.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavsdk_sees_armable_and_landed_state_and_flies_a_mission() {
+    let python = venv_bin("python");
+    let server = venv_path("lib/python3.11/site-packages/mavsdk_grpc/bin/mavsdk_server");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop_mavsdk.py");
+    let mut cfg = FleetConfig::grid(1, 10.0); // the ArduCopter defaults
+    // 10x: the ~35 s boot in 3.5 s; MAVSDK's command timeouts are wall
+    // time, so not much faster.
+    cfg.speedup = 10.0;
+    cfg.truth_hz = 10.0;
+    let fleet = Fleet::start(cfg).await.unwrap();
+    let port = fleet.vehicles()[0].addr.port();
+    let out = tokio::task::spawn_blocking(move || {
+        Command::new(python)
+            .arg(script)
+            .arg(server)
+            .arg(port.to_string())
+            .arg("50") // the script's own deadline, wall seconds
+            .output()
+    })
+    .await
+    .unwrap()
+    .expect("run python");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let history = fleet.truth_history();
+    let now = fleet.truth();
+    fleet.shutdown().await.unwrap();
+    assert!(
+        out.status.success() && stdout.lines().any(|l| l == "OK"),
+        "MAVSDK script failed:\n{stdout}\n{stderr}"
+    );
+    // MAVSDK's view, step by step, in order.
+    let steps = [
+        "armable global=True home=True local=True",
+        "health_all_ok",
+        "on_ground",
+        "uploaded 5",
+        "armed, taking off",
+        "in_air",
+        "mission started",
+        "landing item",
+        "landing",
+        "landed",
+    ];
+    let events: Vec<&str> = stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("EVENT "))
+        .collect();
+    let mut at = 0;
+    for s in steps {
+        let i = events[at..]
+            .iter()
+            .position(|e| {
+                // "  2.03 armable …": the wall time, then what happened.
+                e.trim_start()
+                    .split_once(' ')
+                    .is_some_and(|(_, what)| what.starts_with(s))
+            })
+            .unwrap_or_else(|| panic!("no {s:?} after {:?} in\n{stdout}", events.get(at)));
+        at += i + 1;
+    }
+    // The SITL's view: armable only after ArduCopter's boot, flew to 10 m,
+    // landed 30 m N / 30 m E of the start, disarmed.
+    let v = &now[0];
+    assert!(v.landed && !v.armed, "{v:?}");
+    assert!(
+        (v.pos_enu_m[0] - 30.0).abs() < 1.0 && (v.pos_enu_m[1] - 30.0).abs() < 1.0,
+        "landed at {:?}",
+        v.pos_enu_m
+    );
+    let top_m = history
+        .iter()
+        .map(|t| t.pos_enu_m[2])
+        .fold(f64::MIN, f64::max);
+    assert!(
+        (top_m - 10.0).abs() < 1.0,
+        "highest {top_m} m, not the 10 m take-off"
+    );
+    let first_airborne_s = history
+        .iter()
+        .find(|t| !t.landed)
+        .map(|t| t.time_s)
+        .expect("never left the ground");
+    assert!(
+        first_airborne_s >= mavdock_sitl::boot::BootTimes::arducopter(10.0).ekf_gps_s,
+        "took off at {first_airborne_s} s, before the EKF used GPS"
+    );
+    assert!(
+        history.iter().any(|t| t.mission_seq == 4 && !t.landed),
+        "the LAND item was never flown"
+    );
 }
