@@ -118,6 +118,12 @@ pub struct FleetConfig {
     /// and only frames signed with it are accepted (unsigned, MAVLink 1,
     /// wrongly signed and replayed frames are dropped). `None`: no signing.
     pub signing_key: Option<[u8; 32]>,
+    /// Put the frames a vehicle sends to one peer at one instant into one
+    /// datagram (up to [`crate::fleet::MAX_PACKED_DATAGRAM_BYTES`]) instead of
+    /// one datagram per frame as ArduPilot does: MAVLink over UDP is a byte
+    /// stream, so pymavlink, MAVSDK and the bridge read every frame, and a
+    /// large fleet sends ~5x fewer datagrams.
+    pub pack_datagrams: bool,
 }
 
 /// A signing key as 64 hex digits (`--signing-key`, as MAVProxy's
@@ -163,6 +169,7 @@ impl Default for FleetConfig {
             truth_hz: 0.0,
             truth_path: None,
             signing_key: None,
+            pack_datagrams: false,
         }
     }
 }
@@ -341,6 +348,7 @@ impl FleetConfig {
         cfg.legacy_mission_request = s.legacy_mission_request.unwrap_or(d.legacy_mission_request);
         cfg.fast_boot = s.fast_boot.unwrap_or(d.fast_boot);
         cfg.streams_on = s.streams_on.unwrap_or(d.streams_on);
+        cfg.pack_datagrams = s.pack_datagrams.unwrap_or(d.pack_datagrams);
         cfg.simple_guidance = s.simple_guidance.unwrap_or(d.simple_guidance);
         cfg.params = s.params.unwrap_or_default().into_iter().collect();
         cfg.limits = s.limits.unwrap_or_default();
@@ -455,6 +463,7 @@ struct SitlSchema {
     legacy_mission_request: Option<bool>,
     fast_boot: Option<bool>,
     streams_on: Option<bool>,
+    pack_datagrams: Option<bool>,
     simple_guidance: Option<bool>,
     params: Option<std::collections::BTreeMap<String, f32>>,
     truth_hz: Option<f64>,

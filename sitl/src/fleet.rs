@@ -110,6 +110,10 @@ struct SimVehicle {
     signing: Option<mavlink::SigningData>,
     uplink: FaultyLink<Datagram>,
     downlink: FaultyLink<(Option<u8>, Vec<u8>)>,
+    /// `FleetConfig::pack_datagrams`.
+    pack: bool,
+    /// Scratch: the downlink packets due now (kept for its allocation).
+    due: Vec<(Option<u8>, Vec<u8>)>,
     silent: bool,
     silent_at_us: Option<u64>,
     seq: u8,
@@ -277,6 +281,34 @@ pub fn encode_unsupported_ack(
     }
 }
 
+/// Largest packed datagram: several frames fit, and it stays under a
+/// 1500-byte Ethernet MTU less IPv6 and UDP headers (no fragments).
+pub const MAX_PACKED_DATAGRAM_BYTES: usize = 1_400;
+
+/// Packs `(peer, frame)` into datagrams of whole frames, per peer, in order,
+/// each at most `max_bytes` long unless a single frame is longer.
+pub fn pack(frames: &[(SocketAddr, &[u8])], max_bytes: usize) -> Vec<(SocketAddr, Vec<u8>)> {
+    let mut out: Vec<(SocketAddr, Vec<u8>)> = Vec::new();
+    // Index in `out` of each peer's open datagram (a vehicle has few peers).
+    let mut open: Vec<(SocketAddr, usize)> = Vec::new();
+    for (to, frame) in frames {
+        match open.iter_mut().find(|(a, _)| a == to) {
+            Some((_, i)) if out[*i].1.len() + frame.len() <= max_bytes => {
+                out[*i].1.extend_from_slice(frame);
+            }
+            Some((_, i)) => {
+                *i = out.len();
+                out.push((*to, frame.to_vec()));
+            }
+            None => {
+                open.push((*to, out.len()));
+                out.push((*to, frame.to_vec()));
+            }
+        }
+    }
+    out
+}
+
 impl SimVehicle {
     /// Encodes the outbox into the downlink and sends whatever is due.
     fn flush(&mut self, now_us: u64) {
@@ -294,20 +326,42 @@ impl SimVehicle {
                 self.downlink.send(now_us, (target, buf));
             }
         }
-        while let Some((target, pkt)) = self.downlink.pop_due(now_us) {
+        // Everything due now leaves in one batch (one sendmmsg on Linux),
+        // one datagram per frame; UDP: a full buffer or an unreachable
+        // peer is a lost packet.
+        let mut due = std::mem::take(&mut self.due);
+        while let Some(p) = self.downlink.pop_due(now_us) {
+            due.push(p);
+        }
+        if due.is_empty() {
+            self.due = due;
+            return;
+        }
+        let mut batch: Vec<(SocketAddr, &[u8])> = Vec::with_capacity(due.len() * 2);
+        for (target, pkt) in &due {
             if target.is_none()
                 && let Some(g) = self.gcs
                 && !self.peers.iter().any(|(a, _)| *a == g)
             {
-                let _ = self.socket.try_send_to(&pkt, g);
+                batch.push((g, pkt));
             }
             for (addr, s) in &self.peers {
-                if target.is_none() || target == *s {
-                    // UDP: a full buffer or an unreachable peer is a lost packet.
-                    let _ = self.socket.try_send_to(&pkt, *addr);
+                if target.is_none() || *target == *s {
+                    batch.push((*addr, pkt));
                 }
             }
         }
+        if self.pack {
+            let packed = pack(&batch, MAX_PACKED_DATAGRAM_BYTES);
+            let refs: Vec<(SocketAddr, &[u8])> =
+                packed.iter().map(|(a, b)| (*a, b.as_slice())).collect();
+            crate::udp_batch::send_batch(&self.socket, &refs);
+        } else {
+            crate::udp_batch::send_batch(&self.socket, &batch);
+        }
+        drop(batch);
+        due.clear();
+        self.due = due;
     }
 
     /// Delivers the inbound datagrams due by `now_us` to the vehicle.
@@ -526,6 +580,8 @@ impl Fleet {
                 signing: signing_data(cfg.signing_key),
                 uplink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 2)),
                 downlink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 3)),
+                due: Vec::new(),
+                pack: cfg.pack_datagrams,
                 silent: false,
                 silent_at_us: vc.silent_at_s.map(|t| (t * 1e6) as u64),
                 seq: 0,
@@ -807,6 +863,35 @@ mod tests {
             .unwrap();
         assert_eq!(raw.message_id(), 77);
         assert_eq!(&raw.payload()[..3], &[0x69, 0x7A, 3]);
+    }
+
+    #[test]
+    fn packing_keeps_whole_frames_per_peer_in_order_under_the_size() {
+        let a: SocketAddr = "127.0.0.1:1".parse().unwrap();
+        let b: SocketAddr = "127.0.0.1:2".parse().unwrap();
+        let f = |n: u8, len: usize| vec![n; len];
+        let frames = [f(1, 40), f(2, 40), f(3, 50), f(4, 30), f(5, 200)];
+        let list: Vec<(SocketAddr, &[u8])> = vec![
+            (a, &frames[0]),
+            (b, &frames[1]),
+            (a, &frames[2]),
+            (a, &frames[3]), // 40 + 50 + 30 > 100: a new datagram for a
+            (b, &frames[4]), // longer than the limit alone: sent whole
+        ];
+        let p = pack(&list, 100);
+        let shape: Vec<(u16, Vec<u8>)> = p
+            .iter()
+            .map(|(to, d)| {
+                let mut ids: Vec<u8> = d.clone();
+                ids.dedup();
+                (to.port(), ids)
+            })
+            .collect();
+        assert_eq!(
+            shape,
+            vec![(1, vec![1, 3]), (2, vec![2]), (1, vec![4]), (2, vec![5]),]
+        );
+        assert_eq!(p.iter().map(|(_, d)| d.len()).sum::<usize>(), 360);
     }
 
     #[test]

@@ -40,6 +40,7 @@ pub mod psc;
 pub mod scurve;
 pub mod streams;
 pub mod truth;
+pub mod udp_batch;
 pub mod vehicle;
 
 pub use config::{ConfigError, FleetConfig, VehicleConfig};

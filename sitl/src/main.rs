@@ -3,7 +3,7 @@
 //!     mavdock-sitl --config FILE
 //!     mavdock-sitl --vehicles N [--home LAT,LON,ALT_M] [--spacing-m M] [--base-port PORT]
 //!                  [--gcs HOST:PORT] [--speedup X] [--seed S] [--truth OUT]
-//!                  [--streams-on] [--fast-boot] [--simple-guidance]
+//!                  [--streams-on] [--fast-boot] [--simple-guidance] [--pack-datagrams]
 //!
 //! Prints `sysid N udp 127.0.0.1:PORT` per vehicle once all are listening.
 
@@ -55,6 +55,10 @@ struct Args {
     /// Finish booting at the GPS fix instead of ArduCopter's ~35 s boot.
     #[arg(long)]
     fast_boot: bool,
+    /// Pack the frames sent to one peer at one instant into one datagram
+    /// (ArduPilot sends one frame per datagram; fewer syscalls for big fleets).
+    #[arg(long)]
+    pack_datagrams: bool,
     /// Fly the simple guidance model instead of the ArduCopter one.
     #[arg(long)]
     simple_guidance: bool,
@@ -179,6 +183,7 @@ fn build_config(a: &Args) -> anyhow::Result<FleetConfig> {
     cfg.streams_on |= a.streams_on;
     cfg.fast_boot |= a.fast_boot;
     cfg.simple_guidance |= a.simple_guidance;
+    cfg.pack_datagrams |= a.pack_datagrams;
     if a.signing_key.is_some() {
         cfg.signing_key = a.signing_key;
     }

@@ -845,3 +845,46 @@ async fn by_default_streams_start_only_when_requested() {
     assert_eq!((p[0].lat, p[0].lon), (0, 0), "before the fix at 10 s");
     fleet.shutdown().await.unwrap();
 }
+
+/// `pack_datagrams`: the frames due at one instant share a datagram, each
+/// whole and CRC-valid, read back to back as a MAVLink byte stream; the
+/// default is one frame per datagram, as ArduPilot sends.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn packed_datagrams_hold_several_whole_frames() {
+    for pack in [false, true] {
+        let mut cfg = fleet_cfg(1, 5.0);
+        cfg.pack_datagrams = pack;
+        let (fleet, mut g) = connect(cfg).await;
+        g.heartbeat().await;
+        let mut buf = [0u8; 2048];
+        let (mut most, mut frames) = (0usize, 0usize);
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(2);
+        while frames < 100 {
+            let (n, _) = tokio::time::timeout_at(deadline, g.sock.recv_from(&mut buf))
+                .await
+                .expect("telemetry")
+                .unwrap();
+            let mut r = mavlink::MavlinkReader::new(&buf[..n]);
+            let mut k = 0;
+            while let Ok(raw) = r.read_any_raw_message::<MavMessage>() {
+                <MavMessage as mavlink::Message>::parse(
+                    raw.version(),
+                    raw.message_id(),
+                    raw.payload(),
+                )
+                .expect("a whole frame");
+                k += 1;
+            }
+            assert!(k >= 1, "a datagram without a frame");
+            assert!(n <= mavdock_sitl::fleet::MAX_PACKED_DATAGRAM_BYTES);
+            most = most.max(k);
+            frames += k;
+        }
+        fleet.shutdown().await.unwrap();
+        if pack {
+            assert!(most >= 4, "at most {most} frames in a packed datagram");
+        } else {
+            assert_eq!(most, 1, "unpacked: one frame per datagram");
+        }
+    }
+}

@@ -1,0 +1,92 @@
+//! Scale measurement: how fast a fleet of N vehicles runs when every one
+//! streams its telemetry to one ground station over loopback UDP.
+//!
+//!     cargo build --release -p mavdock-sitl --example scale
+//!     taskset -c 0 target/release/examples/scale [VEHICLES] [WALL_S] [--no-telemetry] [--pack]
+//!
+//! The fleet runs at the highest speed-up the configuration allows, so the
+//! simulation clock advances as fast as one core can step it; the achieved
+//! speed-up is simulated seconds over wall seconds. Every vehicle streams at
+//! the default rates from boot (`streams_on`: HEARTBEAT, SYS_STATUS,
+//! GLOBAL_POSITION_INT, LOCAL_POSITION_NED, GPS_RAW_INT, VFR_HUD at 10 Hz,
+//! ATTITUDE at 4 Hz, the rest at 1 Hz, one datagram each, as ArduPilot
+//! sends them) to one ground-station socket, drained by a thread of this
+//! process (so on one core the receiving is paid for too, as a ground
+//! station on the same machine would). `--pack`: `pack_datagrams`, the
+//! frames due at one instant to one peer in one datagram.
+
+use std::net::UdpSocket;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use mavdock_sitl::{Fleet, FleetConfig};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let telemetry = !args.iter().any(|a| a == "--no-telemetry");
+    let pack = args.iter().any(|a| a == "--pack");
+    let nums: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
+    let vehicles: usize = nums.first().map_or(Ok(255), |s| s.parse())?;
+    let wall_s: f64 = nums.get(1).map_or(Ok(10.0), |s| s.parse())?;
+
+    let gcs = UdpSocket::bind("127.0.0.1:0")?;
+    gcs.set_read_timeout(Some(Duration::from_millis(100)))?;
+    let mut cfg = FleetConfig::grid(vehicles, 10.0);
+    cfg.speedup = 10_000.0; // the most FleetConfig::validate allows: as fast as it can
+    cfg.streams_on = telemetry;
+    cfg.pack_datagrams = pack;
+    cfg.gcs = Some(gcs.local_addr()?);
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let (datagrams, bytes) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+    let drain = {
+        let (stop, datagrams, bytes) = (stop.clone(), datagrams.clone(), bytes.clone());
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 2048];
+            while !stop.load(Ordering::Relaxed) {
+                if let Ok(n) = gcs.recv(&mut buf) {
+                    datagrams.fetch_add(1, Ordering::Relaxed);
+                    bytes.fetch_add(n as u64, Ordering::Relaxed);
+                }
+            }
+        })
+    };
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let (sim_s, wall) = rt.block_on(async {
+        let fleet = Fleet::start(cfg).await?;
+        // Past the first second (sockets, first streams) before measuring.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let (t0, s0, d0, b0) = (
+            Instant::now(),
+            fleet.sim_time_s(),
+            datagrams.load(Ordering::Relaxed),
+            bytes.load(Ordering::Relaxed),
+        );
+        tokio::time::sleep(Duration::from_secs_f64(wall_s)).await;
+        let wall = t0.elapsed().as_secs_f64();
+        let sim = fleet.sim_time_s() - s0;
+        let got = datagrams.load(Ordering::Relaxed) - d0;
+        let got_bytes = bytes.load(Ordering::Relaxed) - b0;
+        fleet.shutdown().await?;
+        anyhow::Ok(((sim, got, got_bytes), wall))
+    })?;
+    stop.store(true, Ordering::Relaxed);
+    let _ = drain.join();
+    let (sim, got, got_bytes) = sim_s;
+    println!(
+        "{vehicles} vehicles, telemetry {}{}: {sim:.1} s simulated in {wall:.1} s wall = {:.1}x speed-up; \
+         ground station received {got} datagrams ({:.0}/s wall, {:.1} per vehicle per simulated s), {:.0} bytes per vehicle per simulated s",
+        if telemetry { "on" } else { "off" },
+        if pack { ", packed" } else { "" },
+        sim / wall,
+        got as f64 / wall,
+        got as f64 / vehicles as f64 / sim.max(1e-9),
+        got_bytes as f64 / vehicles as f64 / sim.max(1e-9),
+    );
+    Ok(())
+}
