@@ -33,6 +33,7 @@ pub mod config;
 pub mod dynamics;
 pub mod faults;
 pub mod fleet;
+pub mod ftp;
 pub mod geo;
 pub mod mission;
 pub mod params;

@@ -36,7 +36,6 @@ use crate::streams::{Streams, data_stream_ids};
 mod copter;
 mod telemetry;
 use copter::{CopterState, Tuning};
-use telemetry::ftp_nak;
 
 /// ArduCopter flight modes, numbered as ArduCopter's custom_mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -243,6 +242,8 @@ pub struct Vehicle {
     landed_armed_since_us: Option<u64>,
     streams: Streams,
     params: Params,
+    /// MAVLink FTP: `@PARAM/param.pck` for parameter downloads.
+    ftp: crate::ftp::FtpServer,
     tuning: Tuning,
     copter: CopterState,
     out: Vec<MavMessage>,
@@ -392,6 +393,7 @@ impl Vehicle {
             landed_armed_since_us: None,
             streams,
             params,
+            ftp: crate::ftp::FtpServer::default(),
             tuning,
             copter: CopterState::default(),
             out: Vec::new(),
@@ -622,7 +624,16 @@ impl Vehicle {
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
                 // The target was checked above (target_of).
-                self.out.push(ftp_nak(from, &f.payload));
+                for payload in self.ftp.handle(&f.payload, &self.params) {
+                    self.out.push(MavMessage::FILE_TRANSFER_PROTOCOL(
+                        mavlink::dialects::ardupilotmega::FILE_TRANSFER_PROTOCOL_DATA {
+                            target_network: 0,
+                            target_system: from.sysid,
+                            target_component: from.compid,
+                            payload,
+                        },
+                    ));
+                }
             }
             MavMessage::MISSION_COUNT(_)
             | MavMessage::MISSION_ITEM_INT(_)

@@ -274,19 +274,25 @@ fn boot_follows_arducopter_and_arming_is_refused_until_ready() {
     assert_eq!(ess(&s), MavLandedState::MAV_LANDED_STATE_IN_AIR);
 }
 
+/// Seen on the reference binary with MAVSDK's arm then take-off (COMMAND_ACK
+/// 4 to DO_SET_MODE GUIDED, "Mode change to Guided failed: requires
+/// position", repeated until "EKF3 IMU0 is using GPS"): armed, GUIDED needs
+/// the EKF's absolute position; the vehicle stays armed in STABILIZE.
 #[test]
-fn a_takeoff_before_the_ekf_uses_gps_is_refused_and_the_vehicle_disarms() {
+fn guided_while_armed_before_the_ekf_uses_gps_is_refused() {
     let mut s = Sim::landed();
     s.run_until(24.0);
     s.set_mode(0);
     assert_eq!(s.arm().0, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(s.set_mode(4), MavResult::MAV_RESULT_FAILED);
+    assert!(s.v.armed());
+    assert_eq!(s.v.truth(s.now_us).mode, mavdock_sitl::Mode::Stabilize);
+    // Once the EKF uses GPS the same request is taken.
+    s.run_until(36.0);
+    if !s.v.armed() {
+        assert_eq!(s.arm().0, MavResult::MAV_RESULT_ACCEPTED);
+    }
     assert_eq!(s.set_mode(4), MavResult::MAV_RESULT_ACCEPTED);
-    let (r, _) = s.command(
-        MavCmd::MAV_CMD_NAV_TAKEOFF,
-        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
-    );
-    assert_eq!(r, MavResult::MAV_RESULT_FAILED);
-    assert!(!s.v.armed());
 }
 
 #[test]

@@ -57,25 +57,42 @@ async fn pymavlink_uploads_downloads_arms_takes_off_and_sees_the_landing() {
     assert!(truth[1].landed, "the other vehicle never moved");
 }
 
+/// MAVProxy's parameter fetch from "online" to "Received N parameters",
+/// at most. MAVProxy starts it 1 s after the vehicle comes online and reads
+/// `@PARAM/param.pck` over MAVLink FTP in one burst: ~1.0 s here and 1.09 s
+/// on the reference ArduCopter (measured with the same modules). Ignoring
+/// FTP cost ~11 s (12 retries before PARAM_REQUEST_LIST), a NAK ~2.0 s (the
+/// fall-back waits for MAVProxy's next 1 s check), so 1.8 s tells them
+/// apart with 0.8 s to spare on a loaded machine.
+const MAVPROXY_PARAM_FETCH_MAX_S: f64 = 1.8;
+
+/// MAVProxy 1.8.75 with the modules that matter here (link, param, mode,
+/// ftp, fence): it comes online, fetches every parameter over FTP within
+/// [`MAVPROXY_PARAM_FETCH_MAX_S`] and, once it has seen SYS_STATUS ("fence
+/// present", as on the reference binary), prints no "fence breach".
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn mavproxy_connects_and_reads_parameters() {
+async fn mavproxy_connects_fetches_parameters_over_ftp_quickly_without_fence_breach() {
     let mavproxy = venv_bin("mavproxy.py");
     let python = venv_bin("python");
-    let mut cfg = FleetConfig::grid(1, 10.0); // the ArduCopter defaults: streams off, FTP NAKed
+    let mut cfg = FleetConfig::grid(1, 10.0); // the ArduCopter defaults: streams off
     cfg.speedup = 5.0;
     let fleet = Fleet::start(cfg).await.unwrap();
     let port = fleet.vehicles()[0].addr.port();
     let state = std::env::temp_dir().join(format!("mavdock-sitl-mavproxy-{}", std::process::id()));
-    let received = format!("Received {} parameters", mavdock_sitl::params::TABLE.len());
+    let received = format!(
+        "Received {} parameters (ftp)",
+        mavdock_sitl::params::TABLE.len()
+    );
     let expect = received.clone();
     let lines = tokio::task::spawn_blocking(move || {
         let mut child = Command::new(python)
+            .arg("-u") // unbuffered: the lines' arrival times are the measurement
             .arg(mavproxy)
             .arg(format!("--master=udpout:127.0.0.1:{port}"))
             .args([
                 "--daemon",
                 "--non-interactive",
-                "--default-modules=link,param,mode",
+                "--default-modules=link,param,mode,ftp,fence",
             ])
             .arg(format!("--state-basedir={}", state.display()))
             .current_dir(std::env::temp_dir())
@@ -87,19 +104,22 @@ async fn mavproxy_connects_and_reads_parameters() {
         let stdout = child.stdout.take().unwrap();
         std::thread::spawn(move || {
             for l in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(l).is_err() {
+                if tx.send((Instant::now(), l)).is_err() {
                     break;
                 }
             }
         });
         let deadline = Instant::now() + Duration::from_secs(20);
-        let mut seen = Vec::new();
+        let mut seen: Vec<(Instant, String)> = Vec::new();
+        let done = |seen: &[(Instant, String)]| {
+            seen.iter().any(|(_, l)| l.contains(&received))
+                && seen.iter().any(|(_, l)| l.contains("fence present"))
+        };
         while let Some(left) = deadline.checked_duration_since(Instant::now()) {
             match rx.recv_timeout(left) {
                 Ok(l) => {
-                    let done = l.contains(&received);
                     seen.push(l);
-                    if done {
+                    if done(&seen) {
                         break;
                     }
                 }
@@ -115,9 +135,28 @@ async fn mavproxy_connects_and_reads_parameters() {
     .await
     .unwrap();
     fleet.shutdown().await.unwrap();
-    let all = lines.join("\n");
-    assert!(all.contains("online system 1"), "MAVProxy output:\n{all}");
-    assert!(all.contains(&expect), "MAVProxy output:\n{all}");
+    let all = lines
+        .iter()
+        .map(|(_, l)| l.as_str())
+        .collect::<Vec<_>>()
+        .join("\n");
+    let at = |what: &str| {
+        lines
+            .iter()
+            .find(|(_, l)| l.contains(what))
+            .map(|(t, _)| *t)
+            .unwrap_or_else(|| panic!("no {what:?} in MAVProxy output:\n{all}"))
+    };
+    let fetch_s = at(&expect)
+        .duration_since(at("online system 1"))
+        .as_secs_f64();
+    eprintln!("MAVProxy parameter fetch: {fetch_s:.2} s after online");
+    assert!(
+        fetch_s <= MAVPROXY_PARAM_FETCH_MAX_S,
+        "parameter fetch took {fetch_s:.2} s (bound {MAVPROXY_PARAM_FETCH_MAX_S} s):\n{all}"
+    );
+    at("fence present"); // SYS_STATUS was seen by the fence module
+    assert!(!all.contains("fence breach"), "MAVProxy output:\n{all}");
 }
 
 /// MAVSDK (mavsdk-grpc 4.0.5): its mavsdk_server (started by the script,

@@ -5,47 +5,14 @@
 //! SYS_STATUS bits from the boot state, EXTENDED_SYS_STATE landed state).
 
 use mavlink::dialects::ardupilotmega::{
-    ATTITUDE_DATA, EXTENDED_SYS_STATE_DATA, FILE_TRANSFER_PROTOCOL_DATA, GLOBAL_POSITION_INT_DATA,
-    GPS_GLOBAL_ORIGIN_DATA, GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, HOME_POSITION_DATA,
-    LOCAL_POSITION_NED_DATA, MISSION_CURRENT_DATA, MavAutopilot, MavLandedState, MavMessage,
-    MavModeFlag, MavState, MavSysStatusSensor, MavSysStatusSensorExtended, MavType, MavVtolState,
-    MissionState, SYS_STATUS_DATA, SYSTEM_TIME_DATA, VFR_HUD_DATA,
+    ATTITUDE_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA,
+    GPS_RAW_INT_DATA, GpsFixType, HEARTBEAT_DATA, HOME_POSITION_DATA, LOCAL_POSITION_NED_DATA,
+    MISSION_CURRENT_DATA, MavAutopilot, MavLandedState, MavMessage, MavModeFlag, MavState,
+    MavSysStatusSensor, MavSysStatusSensorExtended, MavType, MavVtolState, MissionState,
+    SYS_STATUS_DATA, SYSTEM_TIME_DATA, VFR_HUD_DATA,
 };
 
 use super::{Mode, Nav, Vehicle, norm2};
-use crate::mission::Peer;
-
-/// FTP opcodes and error codes (MAVLink FTP).
-const FTP_NAK: u8 = 129;
-const FTP_ERR_FAIL: u8 = 1;
-const FTP_ERR_FILE_NOT_FOUND: u8 = 10;
-const FTP_OPEN_FILE_RO: u8 = 4;
-const FTP_LIST_DIRECTORY: u8 = 3;
-
-/// A NAK for any FTP request: this vehicle has no file system, so MAVProxy
-/// and MAVSDK fall back to PARAM_REQUEST_LIST at once. Payload layout:
-/// seq (u16), session, opcode, size, req_opcode, burst_complete, padding,
-/// offset (u32), data.
-pub(super) fn ftp_nak(to: Peer, req: &[u8; 251]) -> MavMessage {
-    let mut payload = [0u8; 251];
-    let seq = u16::from_le_bytes([req[0], req[1]]).wrapping_add(1);
-    payload[..2].copy_from_slice(&seq.to_le_bytes());
-    payload[2] = req[2];
-    payload[3] = FTP_NAK;
-    payload[4] = 1;
-    payload[5] = req[3];
-    payload[12] = if matches!(req[3], FTP_OPEN_FILE_RO | FTP_LIST_DIRECTORY) {
-        FTP_ERR_FILE_NOT_FOUND
-    } else {
-        FTP_ERR_FAIL
-    };
-    MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
-        target_network: 0,
-        target_system: to.sysid,
-        target_component: to.compid,
-        payload,
-    })
-}
 
 impl Vehicle {
     pub(super) fn streams_due(&mut self, now_us: u64) {
