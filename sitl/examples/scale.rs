@@ -11,9 +11,15 @@
 //! GLOBAL_POSITION_INT, LOCAL_POSITION_NED, GPS_RAW_INT, VFR_HUD at 10 Hz,
 //! ATTITUDE at 4 Hz, the rest at 1 Hz, one datagram each, as ArduPilot
 //! sends them) to one ground-station socket, drained by a thread of this
-//! process (so on one core the receiving is paid for too, as a ground
-//! station on the same machine would). `--pack`: `pack_datagrams`, the
+//! process (so on one core the receiving is paid for too), which polls the
+//! socket every millisecond instead of blocking in recv (woken by every
+//! datagram it would preempt the simulation each time, which a ground
+//! station on its own core does not). `--pack`: `pack_datagrams`, the
 //! frames due at one instant to one peer in one datagram.
+//!
+//! On a shared machine the process gets only part of its core, so it also
+//! prints simulated seconds per CPU second it used (user + system, all its
+//! threads): the speed-up one whole core would give.
 
 use std::net::UdpSocket;
 use std::sync::Arc;
@@ -21,6 +27,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use mavdock_sitl::{Fleet, FleetConfig};
+
+/// How long the ground-station thread sleeps when its socket is empty.
+const RECV_POLL: Duration = Duration::from_millis(1);
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -31,7 +40,11 @@ fn main() -> anyhow::Result<()> {
     let wall_s: f64 = nums.get(1).map_or(Ok(10.0), |s| s.parse())?;
 
     let gcs = UdpSocket::bind("127.0.0.1:0")?;
-    gcs.set_read_timeout(Some(Duration::from_millis(100)))?;
+    // Polled, not blocking: a receiver blocked in recv is woken by every
+    // datagram and, on the one core, preempts the simulation each time; a
+    // ground station on its own core would not. 1 ms between polls is
+    // ~50 datagrams at 255 vehicles x 20x, far below the socket buffer.
+    gcs.set_nonblocking(true)?;
     let mut cfg = FleetConfig::grid(vehicles, 10.0);
     cfg.speedup = 10_000.0; // the most FleetConfig::validate allows: as fast as it can
     cfg.streams_on = telemetry;
@@ -45,9 +58,12 @@ fn main() -> anyhow::Result<()> {
         std::thread::spawn(move || {
             let mut buf = [0u8; 2048];
             while !stop.load(Ordering::Relaxed) {
-                if let Ok(n) = gcs.recv(&mut buf) {
-                    datagrams.fetch_add(1, Ordering::Relaxed);
-                    bytes.fetch_add(n as u64, Ordering::Relaxed);
+                match gcs.recv(&mut buf) {
+                    Ok(n) => {
+                        datagrams.fetch_add(1, Ordering::Relaxed);
+                        bytes.fetch_add(n as u64, Ordering::Relaxed);
+                    }
+                    Err(_) => std::thread::sleep(RECV_POLL),
                 }
             }
         })
@@ -61,6 +77,7 @@ fn main() -> anyhow::Result<()> {
         let fleet = Fleet::start(cfg).await?;
         // Past the first second (sockets, first streams) before measuring.
         tokio::time::sleep(Duration::from_millis(500)).await;
+        let c0 = cpu_s();
         let (t0, s0, d0, b0) = (
             Instant::now(),
             fleet.sim_time_s(),
@@ -70,23 +87,39 @@ fn main() -> anyhow::Result<()> {
         tokio::time::sleep(Duration::from_secs_f64(wall_s)).await;
         let wall = t0.elapsed().as_secs_f64();
         let sim = fleet.sim_time_s() - s0;
+        let cpu = cpu_s() - c0;
         let got = datagrams.load(Ordering::Relaxed) - d0;
         let got_bytes = bytes.load(Ordering::Relaxed) - b0;
         fleet.shutdown().await?;
-        anyhow::Ok(((sim, got, got_bytes), wall))
+        anyhow::Ok(((sim, got, got_bytes, cpu), wall))
     })?;
     stop.store(true, Ordering::Relaxed);
     let _ = drain.join();
-    let (sim, got, got_bytes) = sim_s;
+    let (sim, got, got_bytes, cpu) = sim_s;
     println!(
-        "{vehicles} vehicles, telemetry {}{}: {sim:.1} s simulated in {wall:.1} s wall = {:.1}x speed-up; \
-         ground station received {got} datagrams ({:.0}/s wall, {:.1} per vehicle per simulated s), {:.0} bytes per vehicle per simulated s",
+        "{vehicles} vehicles, telemetry {}{}: {sim:.1} s simulated in {wall:.1} s wall = {:.1}x speed-up \
+         ({cpu:.1} CPU s: {:.1}x per CPU second); ground station received {got} datagrams ({:.0}/s wall, {:.1} per vehicle per simulated s), {:.0} bytes per vehicle per simulated s",
         if telemetry { "on" } else { "off" },
         if pack { ", packed" } else { "" },
         sim / wall,
+        sim / cpu.max(1e-9),
         got as f64 / wall,
         got as f64 / vehicles as f64 / sim.max(1e-9),
         got_bytes as f64 / vehicles as f64 / sim.max(1e-9),
     );
     Ok(())
+}
+
+/// CPU seconds (user + system) this process has used so far.
+fn cpu_s() -> f64 {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: getrusage only writes the struct it is given.
+        let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+        if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } == 0 {
+            let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+            return t(u.ru_utime) + t(u.ru_stime);
+        }
+    }
+    f64::NAN
 }
