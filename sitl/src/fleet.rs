@@ -110,6 +110,10 @@ struct SimVehicle {
     signing: Option<mavlink::SigningData>,
     uplink: FaultyLink<Datagram>,
     downlink: FaultyLink<(Option<u8>, Vec<u8>)>,
+    /// `FleetConfig::pack_datagrams`.
+    pack: bool,
+    /// Scratch: the downlink packets due now (kept for its allocation).
+    due: Vec<(Option<u8>, Vec<u8>)>,
     silent: bool,
     silent_at_us: Option<u64>,
     seq: u8,
@@ -232,9 +236,20 @@ pub fn unknown_command(msg_id: u32, payload: &[u8]) -> Option<(u16, u8)> {
 }
 
 /// Encodes COMMAND_ACK(command, UNSUPPORTED) by hand: the typed message cannot
-/// carry a command number outside the dialect. MAVLink 2, trailing zeros trimmed.
-pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, buf: &mut Vec<u8>) {
+/// carry a command number outside the dialect. MAVLink 2, trailing zeros
+/// trimmed; signed with `signing` when set (a signing peer drops unsigned
+/// frames, so an unsigned reply would look like no reply at all).
+pub fn encode_unsupported_ack(
+    sysid: u8,
+    seq: &mut u8,
+    command: u16,
+    to: Peer,
+    buf: &mut Vec<u8>,
+    signing: Option<&mavlink::SigningData>,
+) {
     use mavlink::MessageData;
+    /// MAVLINK_IFLAG_SIGNED: a 13-byte signature follows the CRC.
+    const IFLAG_SIGNED: u8 = 0x01;
     let [c0, c1] = command.to_le_bytes();
     // command, result, progress, result_param2 (i32), target_system, target_component
     let mut payload = vec![c0, c1, 3, 0, 0, 0, 0, 0, to.sysid, to.compid];
@@ -243,7 +258,9 @@ pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, b
     }
     let id = mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA::ID;
     buf.clear();
-    buf.extend_from_slice(&[0xFD, payload.len() as u8, 0, 0, *seq, sysid, 1]);
+    // The incompatibility flags are under the CRC, so set before it.
+    let iflags = if signing.is_some() { IFLAG_SIGNED } else { 0 };
+    buf.extend_from_slice(&[0xFD, payload.len() as u8, iflags, 0, *seq, sysid, 1]);
     buf.extend_from_slice(&id.to_le_bytes()[..3]);
     buf.extend_from_slice(&payload);
     let crc = mavlink::calculate_crc(
@@ -252,6 +269,44 @@ pub fn encode_unsupported_ack(sysid: u8, seq: &mut u8, command: u16, to: Peer, b
     );
     buf.extend_from_slice(&crc.to_le_bytes());
     *seq = seq.wrapping_add(1);
+    if let Some(s) = signing {
+        // Let the crate fill link id, timestamp and signature, as it does
+        // for every typed frame (same key, same timestamp sequence).
+        let mut frame = [0u8; mavlink::consts::MAX_FRAME_SIZE];
+        frame[..buf.len()].copy_from_slice(buf);
+        let mut raw = mavlink::MAVLinkV2MessageRaw::from_bytes_unparsed(frame);
+        s.sign_message(&mut raw);
+        buf.clear();
+        buf.extend_from_slice(raw.raw_bytes());
+    }
+}
+
+/// Largest packed datagram: several frames fit, and it stays under a
+/// 1500-byte Ethernet MTU less IPv6 and UDP headers (no fragments).
+pub const MAX_PACKED_DATAGRAM_BYTES: usize = 1_400;
+
+/// Packs `(peer, frame)` into datagrams of whole frames, per peer, in order,
+/// each at most `max_bytes` long unless a single frame is longer.
+pub fn pack(frames: &[(SocketAddr, &[u8])], max_bytes: usize) -> Vec<(SocketAddr, Vec<u8>)> {
+    let mut out: Vec<(SocketAddr, Vec<u8>)> = Vec::new();
+    // Index in `out` of each peer's open datagram (a vehicle has few peers).
+    let mut open: Vec<(SocketAddr, usize)> = Vec::new();
+    for (to, frame) in frames {
+        match open.iter_mut().find(|(a, _)| a == to) {
+            Some((_, i)) if out[*i].1.len() + frame.len() <= max_bytes => {
+                out[*i].1.extend_from_slice(frame);
+            }
+            Some((_, i)) => {
+                *i = out.len();
+                out.push((*to, frame.to_vec()));
+            }
+            None => {
+                open.push((*to, out.len()));
+                out.push((*to, frame.to_vec()));
+            }
+        }
+    }
+    out
 }
 
 impl SimVehicle {
@@ -271,20 +326,42 @@ impl SimVehicle {
                 self.downlink.send(now_us, (target, buf));
             }
         }
-        while let Some((target, pkt)) = self.downlink.pop_due(now_us) {
+        // Everything due now leaves in one batch (one sendmmsg on Linux),
+        // one datagram per frame; UDP: a full buffer or an unreachable
+        // peer is a lost packet.
+        let mut due = std::mem::take(&mut self.due);
+        while let Some(p) = self.downlink.pop_due(now_us) {
+            due.push(p);
+        }
+        if due.is_empty() {
+            self.due = due;
+            return;
+        }
+        let mut batch: Vec<(SocketAddr, &[u8])> = Vec::with_capacity(due.len() * 2);
+        for (target, pkt) in &due {
             if target.is_none()
                 && let Some(g) = self.gcs
                 && !self.peers.iter().any(|(a, _)| *a == g)
             {
-                let _ = self.socket.try_send_to(&pkt, g);
+                batch.push((g, pkt));
             }
             for (addr, s) in &self.peers {
-                if target.is_none() || target == *s {
-                    // UDP: a full buffer or an unreachable peer is a lost packet.
-                    let _ = self.socket.try_send_to(&pkt, *addr);
+                if target.is_none() || *target == *s {
+                    batch.push((*addr, pkt));
                 }
             }
         }
+        if self.pack {
+            let packed = pack(&batch, MAX_PACKED_DATAGRAM_BYTES);
+            let refs: Vec<(SocketAddr, &[u8])> =
+                packed.iter().map(|(a, b)| (*a, b.as_slice())).collect();
+            crate::udp_batch::send_batch(&self.socket, &refs);
+        } else {
+            crate::udp_batch::send_batch(&self.socket, &batch);
+        }
+        drop(batch);
+        due.clear();
+        self.due = due;
     }
 
     /// Delivers the inbound datagrams due by `now_us` to the vehicle.
@@ -326,6 +403,7 @@ impl SimVehicle {
                                         command,
                                         from,
                                         &mut buf,
+                                        self.signing.as_ref(),
                                     );
                                     self.downlink.send(now_us, (Some(from.sysid), buf));
                                 }
@@ -502,6 +580,8 @@ impl Fleet {
                 signing: signing_data(cfg.signing_key),
                 uplink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 2)),
                 downlink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 3)),
+                due: Vec::new(),
+                pack: cfg.pack_datagrams,
                 silent: false,
                 silent_at_us: vc.silent_at_s.map(|t| (t * 1e6) as u64),
                 seq: 0,
@@ -762,6 +842,7 @@ mod tests {
             MavCmd::MAV_CMD_DO_SET_SERVO as u16,
             to,
             &mut a,
+            None,
         );
         let typed = MavMessage::COMMAND_ACK(mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA {
             command: MavCmd::MAV_CMD_DO_SET_SERVO,
@@ -776,12 +857,41 @@ mod tests {
         assert_eq!(a, b);
         // An unnamed command number still yields a CRC-valid frame.
         let mut c = Vec::new();
-        encode_unsupported_ack(3, &mut seq_a, 31_337, to, &mut c);
+        encode_unsupported_ack(3, &mut seq_a, 31_337, to, &mut c, None);
         let raw = MavlinkReader::new(&c[..])
             .read_any_raw_message::<MavMessage>()
             .unwrap();
         assert_eq!(raw.message_id(), 77);
         assert_eq!(&raw.payload()[..3], &[0x69, 0x7A, 3]);
+    }
+
+    #[test]
+    fn packing_keeps_whole_frames_per_peer_in_order_under_the_size() {
+        let a: SocketAddr = "127.0.0.1:1".parse().unwrap();
+        let b: SocketAddr = "127.0.0.1:2".parse().unwrap();
+        let f = |n: u8, len: usize| vec![n; len];
+        let frames = [f(1, 40), f(2, 40), f(3, 50), f(4, 30), f(5, 200)];
+        let list: Vec<(SocketAddr, &[u8])> = vec![
+            (a, &frames[0]),
+            (b, &frames[1]),
+            (a, &frames[2]),
+            (a, &frames[3]), // 40 + 50 + 30 > 100: a new datagram for a
+            (b, &frames[4]), // longer than the limit alone: sent whole
+        ];
+        let p = pack(&list, 100);
+        let shape: Vec<(u16, Vec<u8>)> = p
+            .iter()
+            .map(|(to, d)| {
+                let mut ids: Vec<u8> = d.clone();
+                ids.dedup();
+                (to.port(), ids)
+            })
+            .collect();
+        assert_eq!(
+            shape,
+            vec![(1, vec![1, 3]), (2, vec![2]), (1, vec![4]), (2, vec![5]),]
+        );
+        assert_eq!(p.iter().map(|(_, d)| d.len()).sum::<usize>(), 360);
     }
 
     #[test]

@@ -33,6 +33,7 @@ pub mod config;
 pub mod dynamics;
 pub mod faults;
 pub mod fleet;
+pub mod ftp;
 pub mod geo;
 pub mod mission;
 pub mod params;
@@ -40,6 +41,7 @@ pub mod psc;
 pub mod scurve;
 pub mod streams;
 pub mod truth;
+pub mod udp_batch;
 pub mod vehicle;
 
 pub use config::{ConfigError, FleetConfig, VehicleConfig};
