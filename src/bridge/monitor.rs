@@ -5,7 +5,11 @@
 //! corrections once the error passes 0.45ε (re-sent as each mission leg
 //! begins, whose own speed item would end them), and holds (BRAKE) a vehicle
 //! whose error exceeds ε or whose link is lost, together with the vehicles
-//! whose remaining plan passes near it. At the end the full P0 checker
+//! whose remaining plan passes near it. A plan with a settle phase (plan
+//! time < 0, [`crate::hierarchy::start`]) is judged from its splines' start
+//! on: the ε rule and the live separation apply there too (separation
+//! against min(ρ, d₀ − 2ε) for a pair that starts d₀ apart, as P0 and the
+//! settle predicate say), and the tracks P0 judges include it. At the end the full P0 checker
 //! ([`crate::hierarchy::flight::p0`]) gives the verdict on the recorded tracks.
 //!
 //! The [`Clocks`] task and the monitor loop are the only tasks here.
@@ -344,12 +348,14 @@ pub async fn monitor(
                         if v.points.last().is_some_and(|p| p.t_steps >= t) {
                             continue;
                         }
-                        // Keep one sample before time 0 so P0 sees the start.
-                        if t < 0.0 && v.points.last().is_some_and(|p| p.t_steps < 0.0) {
+                        // Keep one sample before the spline's start (plan
+                        // time 0, or the settle phase's start) so P0 sees it.
+                        let begin = v.spline.start_time().min(0.0);
+                        if t < begin && v.points.last().is_some_and(|p| p.t_steps < begin) {
                             v.points.pop();
                         }
                         v.points.push(TrackPoint { t_steps: t, pos_cells: pos });
-                        if t < 0.0 || !v.active() {
+                        if t < begin || !v.active() {
                             continue;
                         }
                         let planned = v.spline.position(t.min(v.spline.end_time()));
@@ -405,10 +411,19 @@ pub async fn monitor(
                         let (me, my_t) = (pos, t);
                         for (j, o) in w.iter().enumerate() {
                             if j == i { continue; }
+                            // In the settle phase a pair that starts closer
+                            // than rho + 2 eps is certified only not to come
+                            // closer than it started.
+                            let bound = if my_t < 0.0 {
+                                let (a, b) = (w[i].spline, o.spline);
+                                rho.min(dist(a.position(a.start_time()), b.position(b.start_time())) - 2.0 * eps)
+                            } else {
+                                rho
+                            };
                             if let Some(q) = o.last_pos()
                                 && (o.now_t() - my_t).abs() < 0.1
                                 && !in_terminal(me) && !in_terminal(q)
-                                && dist(me, q) <= rho
+                                && dist(me, q) <= bound
                             {
                                 let text = format!("vehicles {} and {}: {:.3} cells apart at t = {my_t:.2} steps", w[i].sysid, o.sysid, dist(me, q));
                                 to_hold.push((i, text));
@@ -483,7 +498,11 @@ pub async fn monitor(
         .iter()
         .filter_map(|v| v.held_at.map(|t| (u32::from(v.sysid), t)))
         .collect();
-    let report = p0_abandoned(&tracks, Some(plan), P0Params { rho_cells: rho }, &abandoned);
+    let params = P0Params {
+        rho_cells: rho,
+        epsilon_cells: eps,
+    };
+    let report = p0_abandoned(&tracks, Some(plan), params, &abandoned);
     FlightResult {
         vehicles: w
             .into_iter()
@@ -516,7 +535,7 @@ fn publish(live: &super::live::Live, w: &[Watch<'_>]) {
                 status: v.status,
                 err_cells: v
                     .last_pos()
-                    .filter(|_| t >= 0.0)
+                    .filter(|_| t >= v.spline.start_time().min(0.0))
                     .map(|p| dist(p, v.spline.position(t.min(v.spline.end_time())))),
                 max_err_cells: v.max_err,
                 events: &v.events,

@@ -651,8 +651,11 @@ pub struct AuditGrid {
 /// docking on each vehicle's clock from its plan time 0, separation on the
 /// common clock), or from the grid alone on the common clock.
 pub fn audit(rec: &Recording, planned: Option<&PlannedFlight>, g: AuditGrid) -> P0Report {
+    // Separation is judged on the common clock, which has no plan time 0
+    // to tell a settle phase by: ε is not used.
     let params = P0Params {
         rho_cells: g.rho_cells,
+        epsilon_cells: 0.0,
     };
     let common = rec.common_tracks(g.cell_m, g.step_s);
     match planned {

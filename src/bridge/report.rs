@@ -87,7 +87,10 @@ impl RunReport {
                             crate::hierarchy::flight::p0(
                                 &[me.track.clone(), o.track.clone()],
                                 None,
-                                crate::hierarchy::flight::P0Params { rho_cells: 0.0 },
+                                crate::hierarchy::flight::P0Params {
+                                    rho_cells: 0.0,
+                                    epsilon_cells: 0.0,
+                                },
                             )
                             .min_separation
                             .map(|c| c.distance_cells * cell_m)

@@ -206,7 +206,16 @@ pub fn run(args: VerifyArgs) -> anyhow::Result<u8> {
         .into_iter()
         .map(|(sysid, points)| Track { sysid, points })
         .collect();
-    let report = p0(&tracks, Some(plan), P0Params { rho_cells: rho });
+    let report = p0(
+        &tracks,
+        Some(plan),
+        P0Params {
+            rho_cells: rho,
+            // Strict before plan time 0: a start-state hazard pair must
+            // not come closer at all than it started.
+            epsilon_cells: 0.0,
+        },
+    );
     for v in &report.violations {
         println!("VIOLATION {v}");
     }

@@ -11,7 +11,12 @@
 //! - docking: Z(x(p)) is the terminal cell at the dock step p (without a plan:
 //!   p is the start level);
 //! - separation: ‖x_i(t) − x_j(t)‖ > ρ for all t while both are outside the
-//!   terminal cell.
+//!   terminal cell. Before plan time 0 (the settle phase of a fleet planned
+//!   from where it really was, [`super::start`]) the bound is
+//!   min(ρ, d₀ − 2ε), d₀ the pair's distance at its first common sample: a
+//!   pair that starts closer than ρ is a hazard of the start state (reported
+//!   at planning), and the settle phase is certified to bring it no closer
+//!   than it started (P1), which ε-tracking vehicles keep within 2ε.
 //!
 //! Without a plan and without a known time 0 (a recorded flight audited from
 //! the grid alone, [`grid_alone`]): every change of cell along the track
@@ -53,6 +58,9 @@ pub struct Track {
 pub struct P0Params {
     /// The required separation ρ.
     pub rho_cells: f64,
+    /// The tracking bound ε: before plan time 0 a pair is judged against
+    /// min(ρ, d₀ − 2ε) (see the module docs). 0: against min(ρ, d₀).
+    pub epsilon_cells: f64,
 }
 
 /// One thing P0 found wrong.
@@ -295,7 +303,12 @@ pub fn p0_clocks(
         report.docked_step.push((tr.sysid, docked));
     }
 
-    let (closest, close_calls) = separation(&good_common, params.rho_cells);
+    let (closest, close_calls) = separation(
+        &good_common,
+        params.rho_cells,
+        // A common clock has its own origin: no plan time 0 to split at.
+        common.is_none().then_some(params),
+    );
     report.min_separation = closest;
     report.violations.extend(close_calls);
     report
@@ -391,7 +404,8 @@ pub fn grid_alone(tracks: &[Track], params: P0Params) -> P0Report {
         }
         report.docked_step.push((tr.sysid, docked));
     }
-    let (closest, close_calls) = separation(&good, params.rho_cells);
+    // No time 0 here: negative times are not a settle phase.
+    let (closest, close_calls) = separation(&good, params.rho_cells, None);
     report.min_separation = closest;
     report.violations.extend(close_calls);
     report
@@ -518,34 +532,75 @@ fn approach(
 
 /// The exact minimum distance of every pair of piecewise-linear tracks
 /// while both are outside the terminal cell, and one violation per pair
-/// (its closest approach) that comes within `rho`.
-fn separation(tracks: &[&Track], rho: f64) -> (Option<Closest>, Vec<P0Violation>) {
+/// (its closest approach) that comes within `rho` — before plan time 0,
+/// with `settle`, within min(ρ, d₀ − 2ε) (see the module docs).
+fn separation(
+    tracks: &[&Track],
+    rho: f64,
+    settle: Option<P0Params>,
+) -> (Option<Closest>, Vec<P0Violation>) {
     let mut best: Option<Closest> = None;
     let mut close = Vec::new();
     for (i, a) in tracks.iter().enumerate() {
         for b in &tracks[i + 1..] {
-            let Some(c) = pair_min(a, b) else { continue };
-            if best.is_none_or(|x| c.distance_cells < x.distance_cells) {
-                best = Some(c);
+            let windows = match settle {
+                Some(p) => {
+                    let d0 = start_distance(a, b).filter(|(t, _)| *t < 0.0);
+                    let before = d0.map(|(_, d)| rho.min(d - 2.0 * p.epsilon_cells));
+                    [
+                        (f64::NEG_INFINITY, 0.0, before),
+                        (0.0, f64::INFINITY, Some(rho)),
+                    ]
+                }
+                None => [
+                    (f64::NEG_INFINITY, f64::INFINITY, Some(rho)),
+                    (0.0, 0.0, None),
+                ],
+            };
+            let mut pair: Option<Closest> = None;
+            for (from, to, bound) in windows {
+                let Some(bound) = bound else { continue };
+                let Some(c) = pair_min(a, b, from, to) else {
+                    continue;
+                };
+                if pair.is_none_or(|x| c.distance_cells < x.distance_cells) {
+                    pair = Some(c);
+                }
+                if c.distance_cells <= bound
+                    && !close
+                        .iter()
+                        .any(|v: &P0Violation| v.involves(a.sysid) && v.involves(b.sysid))
+                {
+                    close.push(P0Violation::Separation {
+                        sysids: c.sysids,
+                        t_steps: c.t_steps,
+                        distance_cells: c.distance_cells,
+                    });
+                }
             }
-            if c.distance_cells <= rho {
-                close.push(P0Violation::Separation {
-                    sysids: c.sysids,
-                    t_steps: c.t_steps,
-                    distance_cells: c.distance_cells,
-                });
+            if let Some(c) = pair
+                && best.is_none_or(|x| c.distance_cells < x.distance_cells)
+            {
+                best = Some(c);
             }
         }
     }
     (best, close)
 }
 
-/// Closest approach of two tracks over their common span, excluding times
-/// when either is inside the terminal cell.
-fn pair_min(a: &Track, b: &Track) -> Option<Closest> {
+/// The first common sample time of two tracks and their distance then.
+fn start_distance(a: &Track, b: &Track) -> Option<(f64, f64)> {
+    let t = a.points.first()?.t_steps.max(b.points.first()?.t_steps);
+    let (pa, pb) = (a.position_at(t)?, b.position_at(t)?);
+    Some((t, (pa[0] - pb[0]).hypot(pa[1] - pb[1])))
+}
+
+/// Closest approach of two tracks over their common span within
+/// [`from`, `to`], excluding times when either is inside the terminal cell.
+fn pair_min(a: &Track, b: &Track, from: f64, to: f64) -> Option<Closest> {
     let (a0, a1) = (a.points.first()?.t_steps, a.points.last()?.t_steps);
     let (b0, b1) = (b.points.first()?.t_steps, b.points.last()?.t_steps);
-    let (lo, hi) = (a0.max(b0), a1.min(b1));
+    let (lo, hi) = (a0.max(b0).max(from), a1.min(b1).min(to));
     if lo > hi {
         return None;
     }
@@ -557,6 +612,7 @@ fn pair_min(a: &Track, b: &Track) -> Option<Closest> {
         .chain(&b.points)
         .map(|p| p.t_steps)
         .filter(|&t| t >= lo && t <= hi)
+        .chain([lo, hi])
         .collect();
     ts.sort_by(f64::total_cmp);
     ts.dedup();
@@ -636,7 +692,67 @@ mod tests {
         Cell::new(x, y)
     }
 
-    const PARAMS: P0Params = P0Params { rho_cells: 0.5 };
+    const PARAMS: P0Params = P0Params {
+        rho_cells: 0.5,
+        epsilon_cells: 0.1,
+    };
+
+    /// Two vehicles 0.3 cells apart at plan time -1 (a start-state hazard,
+    /// ρ = 0.5 here) that part during the settle phase: judged against
+    /// their start distance less 2ε (0.1) before 0, against ρ after.
+    #[test]
+    fn a_hazard_pair_in_the_settle_phase_is_judged_by_its_start_distance() {
+        let pair = |closest_before: f64, at_zero: f64| {
+            let line = |sysid: u32, sign: f64| Track {
+                sysid,
+                points: [
+                    (-1.0, 0.15),
+                    (-0.5, closest_before / 2.0),
+                    (0.0, at_zero / 2.0),
+                    (1.0, at_zero / 2.0),
+                ]
+                .iter()
+                .map(|&(t, x)| TrackPoint {
+                    t_steps: t,
+                    pos_cells: [3.0 + sign * x, 2.0],
+                })
+                .collect(),
+            };
+            p0(&[line(1, 1.0), line(2, -1.0)], None, PARAMS)
+        };
+        let sep = |r: &P0Report| {
+            r.violations
+                .iter()
+                .filter(|v| matches!(v, P0Violation::Separation { .. }))
+                .count()
+        };
+        // Parts from 0.3 to 0.8: no separation violation, though the pair
+        // was within ρ; the minimum is still reported as it was.
+        let parted = pair(0.35, 0.8);
+        assert_eq!(sep(&parted), 0, "{:?}", parted.violations);
+        assert!((parted.min_separation.unwrap().distance_cells - 0.3).abs() < 1e-12);
+        // Closes in to 0.05 < 0.3 - 2 eps before 0: a violation.
+        let closed = pair(0.05, 0.8);
+        assert_eq!(sep(&closed), 1, "{:?}", closed.violations);
+        // Still within ρ at plan time 0 and after: a violation.
+        let stayed = pair(0.35, 0.4);
+        assert_eq!(sep(&stayed), 1, "{:?}", stayed.violations);
+        // From the grid alone there is no plan time 0: ρ throughout.
+        let t = |sysid: u32, sign: f64| Track {
+            sysid,
+            points: vec![
+                TrackPoint {
+                    t_steps: -1.0,
+                    pos_cells: [3.0 + sign * 0.15, 2.0],
+                },
+                TrackPoint {
+                    t_steps: 0.0,
+                    pos_cells: [3.0 + sign * 0.4, 2.0],
+                },
+            ],
+        };
+        assert_eq!(sep(&grid_alone(&[t(1, 1.0), t(2, -1.0)], PARAMS)), 1);
+    }
 
     #[test]
     fn a_held_vehicle_s_remaining_steps_are_abandoned_not_violated() {
@@ -759,7 +875,7 @@ mod tests {
                 },
             ],
         };
-        let (closest, v) = separation(&[&a, &b], 0.5);
+        let (closest, v) = separation(&[&a, &b], 0.5, None);
         let closest = closest.unwrap();
         assert!((closest.t_steps - 0.5).abs() < 1e-12);
         assert!(closest.distance_cells.abs() < 1e-12);
