@@ -73,6 +73,14 @@ pub const BRAKE_FRACTION: f64 = 0.5;
 /// asks less of the vehicles.
 pub const SETTLE_STEPS: [u32; 7] = [1, 2, 3, 4, 6, 8, 12];
 
+/// The settle moves (rest to rest inside a cell) ask at most this fraction
+/// of the acceleration limit: a cubic rest-to-rest move jumps to its peak
+/// acceleration at once, which a jerk-limited position controller
+/// (ArduCopter's PSC_JERK_NE) follows late. Flown in the SITL, a crowded
+/// cell's leaver at 3.3 m/s² lagged past ε (0.113 cells) in its settle
+/// phase; a settle at about 1 m/s² tracked (tests/e2e_start.rs).
+pub const SETTLE_ACCEL_FRACTION: f64 = 0.25;
+
 /// Pairs closer than ρ + 2ε + this at their rest points settle (cells).
 pub const CLOSE_MARGIN_CELLS: f64 = 0.05;
 
@@ -713,16 +721,25 @@ fn resolve_crowding(starts: &mut [Start]) -> Result<(), StartError> {
         leavers.sort_by_key(|&i| starts[i].measured.sysid);
         for i in leavers {
             let rest = starts[i].rest_cells;
-            let free = [(1, 0), (-1, 0), (0, 1), (0, -1)]
+            let mut candidates: Vec<Cell> = [(1, 0), (-1, 0), (0, 1), (0, -1)]
                 .into_iter()
                 .map(|(dx, dy)| Cell::new(cell.x + dx, cell.y + dy))
                 .filter(|n| !taken.contains(n))
-                .min_by(|a, b| {
-                    dist(rest, a.centre())
-                        .total_cmp(&dist(rest, b.centre()))
-                        .then(a.level().cmp(&b.level()))
-                        .then(a.cmp(b))
-                });
+                .collect();
+            candidates.sort_by(|a, b| {
+                dist(rest, a.centre())
+                    .total_cmp(&dist(rest, b.centre()))
+                    .then(a.level().cmp(&b.level()))
+                    .then(a.cmp(b))
+            });
+            // The nearest free neighbour whose level stays feasible (a
+            // neighbour that blocks its level would trade a crowded cell
+            // for a refused fleet); else the nearest.
+            let free = candidates
+                .iter()
+                .copied()
+                .find(|&n| level_feasible_with(starts, n))
+                .or(candidates.first().copied());
             let Some(n) = free else {
                 let mut distances = Vec::new();
                 for (k, &a) in group.iter().enumerate() {
@@ -752,6 +769,23 @@ fn resolve_crowding(starts: &mut [Start]) -> Result<(), StartError> {
         }
     }
     Ok(())
+}
+
+/// Whether the level of `extra` is feasible (Assumption 3.1, no holds) with
+/// a vehicle added in `extra` to the distinct start cells at that level.
+fn level_feasible_with(starts: &[Start], extra: Cell) -> bool {
+    let level = extra.level();
+    let mut cells: BTreeSet<Cell> = starts
+        .iter()
+        .map(|s| s.cell)
+        .filter(|c| c.level() == level)
+        .collect();
+    cells.insert(extra);
+    let fleet: Vec<Vehicle> = (1..)
+        .zip(cells)
+        .map(|(sysid, cell)| Vehicle { sysid, cell })
+        .collect();
+    discrete::plan_with(&fleet, &PlanOptions::default()).is_ok_and(|p| p.unplanned.is_empty())
 }
 
 /// Vehicles closer than `below` at their rest points or at the snapshot
@@ -905,6 +939,11 @@ fn forced_axis(s: &Start, r: f64) -> Option<usize> {
 
 /// The settle pieces on [−S, 0] of every planned vehicle (in `planned`
 /// order) for the shortest S in [`SETTLE_STEPS`] within the limits.
+///
+/// A vehicle's move is straight from its rest point to its start point
+/// unless that brings it closer to another than they started: then it first
+/// moves radially away from the other, inside its cells, and turns from
+/// there (a crowded cell's leaver passing its keeper).
 fn settle_phase(
     planned: &[&Start],
     p: &StartParams,
@@ -912,12 +951,15 @@ fn settle_phase(
     required: f64,
 ) -> Result<(u32, Vec<Vec<Piece>>), StartError> {
     let mut why = String::new();
-    for steps in SETTLE_STEPS {
+    let mut vias: Vec<Option<[f64; 2]>> = vec![None; planned.len()];
+    let mut steps_k = 0;
+    while let Some(&steps) = SETTLE_STEPS.get(steps_k) {
+        steps_k += 1;
         let s = f64::from(steps);
         let mut all = Vec::with_capacity(planned.len());
         let mut ok = true;
-        for st in planned {
-            let pieces = settle_pieces(st, s, a_brake);
+        for (st, via) in planned.iter().zip(&vias) {
+            let pieces = settle_pieces(st, *via, s, a_brake);
             let Some(pieces) = pieces else {
                 ok = false;
                 why = format!(
@@ -930,7 +972,21 @@ fn settle_phase(
                 pieces: pieces.clone(),
             };
             let d = Demand::of(st.measured.sysid, &spline, p.cell_m, p.step_s);
-            if let Err(e) = capability::check(&[d], &p.limits) {
+            let moves = Spline {
+                pieces: pieces
+                    .iter()
+                    .filter(|q| q.v0 == [0.0, 0.0])
+                    .copied()
+                    .collect(),
+            };
+            let gentle = Limits {
+                max_accel_mps2: p.limits.max_accel_mps2 * SETTLE_ACCEL_FRACTION,
+                ..p.limits
+            };
+            let dm = Demand::of(st.measured.sysid, &moves, p.cell_m, p.step_s);
+            if let Err(e) =
+                capability::check(&[d], &p.limits).and_then(|()| capability::check(&[dm], &gentle))
+            {
                 ok = false;
                 why = e.to_string();
                 break;
@@ -946,6 +1002,12 @@ fn settle_phase(
         let bad = settle_separation(&sysids, &refs, required, -s);
         if let Some(v) = bad.first() {
             why = v.to_string();
+            if let SettleViolation::TooClose { a, b, .. } = v
+                && detour(planned, &mut vias, *a, *b).is_some()
+            {
+                // The same S again, with the detour.
+                steps_k -= 1;
+            }
             continue;
         }
         return Ok((steps, all));
@@ -956,9 +1018,39 @@ fn settle_phase(
     })
 }
 
+/// Gives the one of `a`, `b` that moves farther (and has no detour yet) a
+/// via point radially away from the other's rest point, as far as its own
+/// measured cell allows; its index, or `None` if both have one already.
+fn detour(planned: &[&Start], vias: &mut [Option<[f64; 2]>], a: u32, b: u32) -> Option<usize> {
+    let ia = planned.iter().position(|s| s.measured.sysid == a)?;
+    let ib = planned.iter().position(|s| s.measured.sysid == b)?;
+    let moves = |i: usize| dist(planned[i].rest_cells, planned[i].start_cells);
+    let mut order = [(ia, ib), (ib, ia)];
+    order.sort_by(|x, y| moves(y.0).total_cmp(&moves(x.0)));
+    let (me, other) = order.into_iter().find(|(me, _)| vias[*me].is_none())?;
+    let (p, q) = (planned[me].rest_cells, planned[other].rest_cells);
+    let d = dist(p, q);
+    let dir = if d > 1e-6 {
+        [(p[0] - q[0]) / d, (p[1] - q[1]) / d]
+    } else {
+        // On top of each other: any direction is as good.
+        [1.0, 0.0]
+    };
+    // As far out as 0.45 cells from the other, clipped into its measured
+    // cell (a margin inside the border).
+    let c = planned[me].measured_cell.centre();
+    let mut via = [q[0] + dir[0] * 0.45, q[1] + dir[1] * 0.45];
+    for k in 0..2 {
+        via[k] = via[k].clamp(c[k] - 0.45, c[k] + 0.45);
+    }
+    vias[me] = Some(via);
+    Some(me)
+}
+
 /// Brake (constant deceleration) to the rest point, then move at rest-to-rest
-/// to the start point, on [−s, 0]; `None` if braking takes longer than s.
-fn settle_pieces(st: &Start, s: f64, a_brake: f64) -> Option<Vec<Piece>> {
+/// to the start point (through `via`, at rest there, if given), on [−s, 0];
+/// `None` if braking takes longer than s.
+fn settle_pieces(st: &Start, via: Option<[f64; 2]>, s: f64, a_brake: f64) -> Option<Vec<Piece>> {
     let v = st.measured.vel_cells_per_step;
     let speed = v[0].hypot(v[1]);
     let t_brake = if speed > 0.0 { speed / a_brake } else { 0.0 };
@@ -978,10 +1070,26 @@ fn settle_pieces(st: &Start, s: f64, a_brake: f64) -> Option<Vec<Piece>> {
         });
         t += t_brake;
     }
+    let mut from = st.rest_cells;
+    if let Some(v) = via {
+        // Time split by length: the two legs at about the same pace.
+        let (l1, l2) = (dist(from, v), dist(v, st.start_cells));
+        let mid = t + (0.0 - t) * l1 / (l1 + l2).max(1e-9);
+        pieces.push(Piece {
+            t0: t,
+            t1: mid,
+            p0: from,
+            v0: [0.0, 0.0],
+            p1: v,
+            v1: [0.0, 0.0],
+        });
+        t = mid;
+        from = v;
+    }
     pieces.push(Piece {
         t0: t,
         t1: 0.0,
-        p0: st.rest_cells,
+        p0: from,
         v0: [0.0, 0.0],
         p1: st.start_cells,
         v1: [0.0, 0.0],

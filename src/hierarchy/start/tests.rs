@@ -223,6 +223,34 @@ fn two_vehicles_in_one_cell_are_separated_into_a_free_neighbour() {
 }
 
 #[test]
+fn a_crowded_vehicle_moves_to_the_free_neighbour_that_keeps_its_level_feasible() {
+    // Vehicle 16 landed 1.6 m from vehicle 4's centre in (2, 1), a hazard.
+    // Its nearest free neighbour (2, 2) would be a fifth vehicle at level 4
+    // (blocked: 3 in NE); (2, 0) is one more at level 2, which is feasible.
+    let mut fleet: Vec<Measured> = DEFAULT_CELLS
+        .iter()
+        .map(|&(sysid, x, y)| {
+            Measured::at_centre(Vehicle {
+                sysid,
+                cell: Cell::new(x, y),
+            })
+        })
+        .collect();
+    fleet[15].pos_cells = [2.15, 1.05];
+    let sp = plan_from_states(&fleet, &params(Policy::Refuse)).unwrap();
+    assert_eq!(sp.hazards.len(), 1, "{:?}", sp.hazards);
+    assert_eq!(sp.hazards[0].sysids, [4, 16]);
+    let moved = sp.start(16).unwrap();
+    assert_eq!(moved.cell, Cell::new(2, 0), "{moved:?}");
+    assert!(matches!(
+        &moved.settle,
+        Some(SettleReason::Crowded { with, moved_to: Some(c) }) if with == &vec![4] && *c == Cell::new(2, 0)
+    ));
+    assert_eq!(sp.start(4).unwrap().cell, Cell::new(2, 1));
+    assert_certified(&sp, "crowded default fleet");
+}
+
+#[test]
 fn vehicles_closer_than_rho_are_a_hazard_and_planned_only_if_certified() {
     let fleet = [
         Measured {
