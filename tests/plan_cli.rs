@@ -207,6 +207,59 @@ fn two_vehicles_in_one_cell_are_planned_with_a_settle_phase() {
     assert!(stdout.contains("P1 holds"), "{stdout}");
 }
 
+/// The JSON says who settles, why, from where to where and for how long,
+/// and names the pairs closer than rho: vehicles 1 and 2 crowd (1, 1);
+/// 3 and 4 landed 1 m apart across the border of (-2, 0) and (-1, 0).
+#[test]
+fn the_plan_json_has_the_settle_phase_and_the_hazards() {
+    let dir = TempDir::new("settle-json");
+    let p = dir.join("start.toml");
+    std::fs::write(
+        &p,
+        "[[vehicle]]\nsysid = 1\ncell = [1, 1]\n[[vehicle]]\nsysid = 2\nenu_m = [9.0, 12.0]\n\
+         [[vehicle]]\nsysid = 3\nenu_m = [-15.5, 0.0]\n[[vehicle]]\nsysid = 4\nenu_m = [-14.5, 0.0]\n",
+    )
+    .unwrap();
+    let out = dir.join("plan.json");
+    let (code, stdout, stderr) = mavdock(&[
+        "plan",
+        "--scenario",
+        p.to_str().unwrap(),
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(stdout.contains("HAZARD: vehicles 3 and 4"), "{stdout}");
+    let j = read_json(&out);
+    let st = j.start.as_ref().expect("start fields");
+    assert!(st.settle_steps > 0);
+    assert_eq!(st.settle_s, f64::from(st.settle_steps) * j.step_s);
+    let horizon = j.vehicles.iter().map(|v| v.dock_step).max().unwrap();
+    assert_eq!(st.total_steps, st.settle_steps + horizon);
+    assert_eq!(st.hazards.len(), 1, "{:?}", st.hazards);
+    assert_eq!(st.hazards[0].sysids, [3, 4]);
+    assert!((st.hazards[0].distance_m - 1.0).abs() < 1e-6);
+    let v = |s: u32| st.vehicles.iter().find(|v| v.sysid == s).unwrap();
+    // Vehicle 2 leaves the crowded cell for a free neighbour: its docking
+    // plan starts from that cell's centre, where its settle phase ends.
+    let two = v(2);
+    assert!(two.settles);
+    assert_eq!(two.reason.as_deref(), Some("crowded"));
+    assert!(two.why.as_ref().unwrap().contains("moves to the free cell"));
+    assert_eq!(two.measured_cell, Cell::new(1, 1));
+    assert_ne!(two.start_cell, Cell::new(1, 1));
+    assert_eq!(two.start_cells, two.start_cell.centre());
+    assert_eq!(two.measured_cells, [0.9, 1.2]);
+    assert_eq!(two.settle_steps, st.settle_steps);
+    let planned = j.vehicles.iter().find(|p| p.sysid == 2).unwrap();
+    assert_eq!(planned.start_cell, two.start_cell);
+    // 3 and 4 settle apart, to their own centres, for being too close.
+    for s in [3, 4] {
+        assert_eq!(v(s).reason.as_deref(), Some("close"), "{:?}", v(s));
+        assert_eq!(v(s).start_cells, v(s).measured_cell.centre());
+    }
+}
+
 #[test]
 fn docked_vehicle_is_reported_and_left_out() {
     let dir = TempDir::new("docked");

@@ -179,6 +179,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         level1,
         jobs,
         start_utc_ms,
+        start: start_json,
         ..
     } = match plan_and_upload(cfg, hub, &clocks, &sysids, &frame, opts).await? {
         Planned::Stopped(outcome) => {
@@ -236,7 +237,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         stream.stop().await;
     }
     let code = flight.exit_code();
-    let report = RunReport::new(
+    let mut report = RunReport::new(
         cfg,
         &plan,
         &p2,
@@ -244,6 +245,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         Some(&flight),
         None,
     );
+    report.plan.start = Some(start_json);
     let outcome = RunOutcome {
         code,
         report,
@@ -278,6 +280,8 @@ pub struct Uploaded {
     pub jobs: Vec<(u8, Mission)>,
     /// The shared start T the missions wait for (UTC, ms), in mission mode.
     pub start_utc_ms: Option<u64>,
+    /// The start state as planned (settle phase, hazards), for the report.
+    pub start: crate::report::level1::StartJson,
 }
 
 /// From one snapshot of `sysids` to every mission acknowledged: Level 2 and
@@ -309,6 +313,7 @@ pub async fn plan_and_upload(
         &crate::report::level1::start_params(cfg, cfg.plan.policy),
     )?;
     let plan = start.plan.clone();
+    let start_json = crate::report::level1::start_json(cfg, &start);
     let p2 = discrete::p2(&plan);
     if let Some(l) = &opts.live {
         l.plan(cfg, &plan, start.level1.as_ref().map(|x| &x.1));
@@ -318,9 +323,11 @@ pub async fn plan_and_upload(
         eprint!("{}", crate::cli::plan::render(&plan, &p2));
     }
     let stop = |code: u8, level1: Option<(Vec<Problem>, FleetPlan)>, why: String| {
+        let mut report = RunReport::new(cfg, &plan, &p2, level1.as_ref(), None, Some(why));
+        report.plan.start = Some(start_json.clone());
         Planned::Stopped(Box::new(RunOutcome {
             code,
-            report: RunReport::new(cfg, &plan, &p2, level1.as_ref(), None, Some(why)),
+            report,
             plan: plan.clone(),
             level1,
             flight: None,
@@ -437,6 +444,7 @@ pub async fn plan_and_upload(
         level1,
         jobs,
         start_utc_ms,
+        start: start_json,
     })))
 }
 

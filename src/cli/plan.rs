@@ -106,6 +106,7 @@ pub fn plan_fleet(
         if let Some((_, fleet)) = level1 {
             crate::report::level1::add_to_json(&mut json, cfg, plan, fleet);
         }
+        json.start = Some(crate::report::level1::start_json(cfg, &sp));
         let text = serde_json::to_string(&json)?;
         std::fs::write(out, text + "\n")
             .with_context(|| format!("cannot write {}", out.display()))?;

@@ -8,6 +8,7 @@ use crate::config::{Config, Position};
 use crate::geo::LocalFrame;
 use crate::hierarchy::capability::{self, CapabilityError, Demand, Excess};
 use crate::hierarchy::discrete::DiscretePlan;
+use crate::hierarchy::grid::Cell;
 use crate::hierarchy::separation::PairMin;
 use crate::hierarchy::spline::{FleetError, FleetPlan, Params, Piece, Problem, solve_fleet};
 use crate::hierarchy::start::{Measured, StartParams, StartPlan};
@@ -65,7 +66,7 @@ pub fn render_starts(cfg: &Config, sp: &StartPlan) -> String {
     if sp.settle_steps > 0 {
         let _ = writeln!(
             s,
-            "settle phase: {} step(s) ({:.1} s) before plan time 0, each vehicle inside its own cell;              the plan takes {} steps ({:.1} s) in all",
+            "settle phase: {} step(s) ({:.1} s) before plan time 0, each vehicle inside its own cell; the plan takes {} steps ({:.1} s) in all",
             sp.settle_steps,
             f64::from(sp.settle_steps) * cfg.grid.step_s,
             sp.total_steps(),
@@ -177,6 +178,108 @@ pub struct Level1VehicleJson {
     pub max_accel_mps2: f64,
     /// The whole path as cubic Hermite pieces, cells and steps.
     pub pieces: Vec<Piece>,
+}
+
+/// The start state as planned ([`crate::hierarchy::start`]): the plan
+/// JSON's and the run report's `plan.start`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StartJson {
+    /// The settle phase's length S in steps, before plan time 0 (0: nobody
+    /// settles), and in seconds.
+    pub settle_steps: u32,
+    pub settle_s: f64,
+    /// The plan's length in steps, settle phase included.
+    pub total_steps: u32,
+    /// Every vehicle, by sysid.
+    pub vehicles: Vec<StartVehicleJson>,
+    /// Pairs closer than ρ at the snapshot.
+    pub hazards: Vec<HazardJson>,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StartVehicleJson {
+    pub sysid: u32,
+    /// As measured at the snapshot: position (cells), velocity (cells per
+    /// step), cell.
+    pub measured_cells: [f64; 2],
+    pub measured_vel_cells_per_step: [f64; 2],
+    pub measured_cell: Cell,
+    /// Where it comes to rest braking.
+    pub rest_cells: [f64; 2],
+    /// The cell Level 2 plans it from, and the point its docking plan
+    /// starts from at plan time 0 (the settle phase's end point).
+    pub start_cell: Cell,
+    pub start_cells: [f64; 2],
+    /// Whether it moves to its start point in the settle phase (otherwise
+    /// it brakes to rest and waits there while others settle).
+    pub settles: bool,
+    /// Why (`crowded`, `past_both_axes`, `leaving`, `close`, `level2`,
+    /// `level1`, `capability`), and in words.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub why: Option<String>,
+    /// Its settle duration in steps (the fleet's S when it settles, else 0).
+    pub settle_steps: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HazardJson {
+    pub sysids: [u32; 2],
+    pub distance_cells: f64,
+    pub distance_m: f64,
+}
+
+/// [`StartJson`] of a start plan.
+pub fn start_json(cfg: &Config, sp: &StartPlan) -> StartJson {
+    use crate::hierarchy::start::SettleReason as R;
+    let vehicles = sp
+        .starts
+        .iter()
+        .map(|s| StartVehicleJson {
+            sysid: s.measured.sysid,
+            measured_cells: s.measured.pos_cells,
+            measured_vel_cells_per_step: s.measured.vel_cells_per_step,
+            measured_cell: s.measured_cell,
+            rest_cells: s.rest_cells,
+            start_cell: s.cell,
+            start_cells: s.start_cells,
+            settles: s.settle.is_some(),
+            reason: s.settle.as_ref().map(|r| {
+                match r {
+                    R::Crowded { .. } => "crowded",
+                    R::PastBothAxes { .. } => "past_both_axes",
+                    R::Leaving { .. } => "leaving",
+                    R::Close { .. } => "close",
+                    R::Level2 { .. } => "level2",
+                    R::Level1 { .. } => "level1",
+                    R::Capability { .. } => "capability",
+                }
+                .to_string()
+            }),
+            why: s.settle.as_ref().map(|r| r.to_string()),
+            settle_steps: if s.settle.is_some() {
+                sp.settle_steps
+            } else {
+                0
+            },
+        })
+        .collect();
+    StartJson {
+        settle_steps: sp.settle_steps,
+        settle_s: f64::from(sp.settle_steps) * cfg.grid.step_s,
+        total_steps: sp.total_steps(),
+        vehicles,
+        hazards: sp
+            .hazards
+            .iter()
+            .map(|h| HazardJson {
+                sysids: h.sysids,
+                distance_cells: h.distance_cells,
+                distance_m: h.distance_cells * cfg.grid.cell_m,
+            })
+            .collect(),
+    }
 }
 
 /// Fleet-level Level 1 fields.

@@ -32,6 +32,10 @@ pub struct PlanJson {
     /// Level 1: the certified closest approach of the fleet's splines.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub separation: Option<crate::report::level1::SeparationJson>,
+    /// From where the vehicles really were: who settles, why, the settle
+    /// phase's length, the hazards ([`crate::report::level1::start_json`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<crate::report::level1::StartJson>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -133,6 +137,7 @@ impl PlanJson {
             step_s,
             cell_m,
             separation: None,
+            start: None,
         }
     }
 }
