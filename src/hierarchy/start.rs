@@ -290,6 +290,18 @@ pub enum StartError {
         #[source]
         source: FleetError,
     },
+    #[error(
+        "vehicles {} and {} are {distance_cells:.3} cells apart, closer than rho + 2 eps \
+         ({required_cells}), and closing at {closing_cells_per_step:.3} cells/step: no plan can keep \
+         them from coming closer than they are; stop them and plan again",
+        sysids[0], sysids[1]
+    )]
+    Closing {
+        sysids: [u32; 2],
+        distance_cells: f64,
+        required_cells: f64,
+        closing_cells_per_step: f64,
+    },
     #[error("the settle phase cannot be certified within {max_steps} steps: {why}")]
     Settle { max_steps: u32, why: String },
 }
@@ -300,7 +312,9 @@ impl Coded for StartError {
             StartError::Plan(e) => e.exit_code(),
             StartError::NotFinite { .. } | StartError::OutOfRange { .. } => exit::BAD_INPUT,
             StartError::Level1 { source, .. } => source.exit_code(),
-            StartError::Crowded { .. } | StartError::Settle { .. } => exit::UNSAFE,
+            StartError::Crowded { .. } | StartError::Settle { .. } | StartError::Closing { .. } => {
+                exit::UNSAFE
+            }
         }
     }
 }
@@ -415,6 +429,7 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
     let a_brake = BRAKE_FRACTION * p.limits.max_accel_mps2 * p.step_s * p.step_s / p.cell_m;
     let mut starts = rest_points(fleet, a_brake);
     let hazards = hazards(&starts, p.rho_cells);
+    refuse_closing(&starts, required)?;
     resolve_crowding(&mut starts)?;
     mark_close(&mut starts, required + CLOSE_MARGIN_CELLS);
     for s in starts.iter_mut().filter(|s| s.settle.is_none()) {
@@ -786,6 +801,40 @@ fn level_feasible_with(starts: &[Start], extra: Cell) -> bool {
         .map(|(sysid, cell)| Vehicle { sysid, cell })
         .collect();
     discrete::plan_with(&fleet, &PlanOptions::default()).is_ok_and(|p| p.unplanned.is_empty())
+}
+
+/// A pair closer than ρ + 2ε at the snapshot and closing on each other
+/// (their distance decreasing) cannot be planned: every plan starts from
+/// the measured state, so its distance falls below the snapshot's at once,
+/// and the settle predicate asks min(ρ + 2ε, d₀) (P1, ρ + 2ε). Refused
+/// up front, with the pair, rather than after every settle length failed.
+fn refuse_closing(starts: &[Start], required: f64) -> Result<(), StartError> {
+    let mut found = None;
+    for_near_pairs(starts, |a, b| {
+        if found.is_some() || a.measured_cell == TERMINAL || b.measured_cell == TERMINAL {
+            return;
+        }
+        let (pa, pb) = (a.measured.pos_cells, b.measured.pos_cells);
+        let (va, vb) = (a.measured.vel_cells_per_step, b.measured.vel_cells_per_step);
+        let r = [pa[0] - pb[0], pa[1] - pb[1]];
+        let d = r[0].hypot(r[1]);
+        let rate = if d > 0.0 {
+            (r[0] * (va[0] - vb[0]) + r[1] * (va[1] - vb[1])) / d
+        } else {
+            0.0
+        };
+        if d < required && rate < -TOL {
+            let mut sysids = [a.measured.sysid, b.measured.sysid];
+            sysids.sort_unstable();
+            found = Some(StartError::Closing {
+                sysids,
+                distance_cells: d,
+                required_cells: required,
+                closing_cells_per_step: -rate,
+            });
+        }
+    });
+    found.map_or(Ok(()), Err)
 }
 
 /// Vehicles closer than `below` at their rest points or at the snapshot

@@ -115,9 +115,34 @@ fn every_scattered_default_fleet_plans() {
                         assert_certified(&sp, &what);
                         settled += usize::from(sp.settle_steps > 0);
                     }
+                    Err(StartError::Closing {
+                        sysids,
+                        distance_cells,
+                        ..
+                    }) if speed > 0.0 => {
+                        // Checked from the fleet itself: the pair is below
+                        // rho + 2 eps and its distance is falling, so no
+                        // plan from this state keeps it (see refuse_closing).
+                        let m = |s: u32| fleet.iter().find(|m| m.sysid == s).unwrap();
+                        let (a, b) = (m(sysids[0]), m(sysids[1]));
+                        let r = [
+                            a.pos_cells[0] - b.pos_cells[0],
+                            a.pos_cells[1] - b.pos_cells[1],
+                        ];
+                        let dv = [
+                            a.vel_cells_per_step[0] - b.vel_cells_per_step[0],
+                            a.vel_cells_per_step[1] - b.vel_cells_per_step[1],
+                        ];
+                        let d = r[0].hypot(r[1]);
+                        assert!((d - distance_cells).abs() < 1e-12 && d < 0.4, "{what}");
+                        assert!(r[0] * dv[0] + r[1] * dv[1] < 0.0, "{what}: not closing");
+                        refused.push(format!("{what}: {sysids:?} {d:.3} cells, closing"));
+                    }
+                    // A pair just beyond rho + 2 eps, closing too fast to
+                    // brake (at half the limit) before it is within it.
                     Err(e @ StartError::Settle { .. }) if speed > 0.0 => {
                         assert!(e.to_string().contains("come within"), "{what}: {e}");
-                        refused.push(what);
+                        refused.push(format!("{what}: {e}"));
                     }
                     Err(e) => panic!("{what}: {e}"),
                 }
