@@ -115,9 +115,34 @@ fn every_scattered_default_fleet_plans() {
                         assert_certified(&sp, &what);
                         settled += usize::from(sp.settle_steps > 0);
                     }
+                    Err(StartError::Closing {
+                        sysids,
+                        distance_cells,
+                        ..
+                    }) if speed > 0.0 => {
+                        // Checked from the fleet itself: the pair is below
+                        // rho + 2 eps and its distance is falling, so no
+                        // plan from this state keeps it (see refuse_closing).
+                        let m = |s: u32| fleet.iter().find(|m| m.sysid == s).unwrap();
+                        let (a, b) = (m(sysids[0]), m(sysids[1]));
+                        let r = [
+                            a.pos_cells[0] - b.pos_cells[0],
+                            a.pos_cells[1] - b.pos_cells[1],
+                        ];
+                        let dv = [
+                            a.vel_cells_per_step[0] - b.vel_cells_per_step[0],
+                            a.vel_cells_per_step[1] - b.vel_cells_per_step[1],
+                        ];
+                        let d = r[0].hypot(r[1]);
+                        assert!((d - distance_cells).abs() < 1e-12 && d < 0.4, "{what}");
+                        assert!(r[0] * dv[0] + r[1] * dv[1] < 0.0, "{what}: not closing");
+                        refused.push(format!("{what}: {sysids:?} {d:.3} cells, closing"));
+                    }
+                    // A pair just beyond rho + 2 eps, closing too fast to
+                    // brake (at half the limit) before it is within it.
                     Err(e @ StartError::Settle { .. }) if speed > 0.0 => {
                         assert!(e.to_string().contains("come within"), "{what}: {e}");
-                        refused.push(what);
+                        refused.push(format!("{what}: {e}"));
                     }
                     Err(e) => panic!("{what}: {e}"),
                 }
@@ -220,6 +245,34 @@ fn two_vehicles_in_one_cell_are_separated_into_a_free_neighbour() {
     assert_ne!(moved.cell, Cell::new(3, 1));
     assert_eq!(sp.start(1).unwrap().cell, Cell::new(3, 1));
     assert_certified(&sp, "crowded");
+}
+
+#[test]
+fn a_crowded_vehicle_moves_to_the_free_neighbour_that_keeps_its_level_feasible() {
+    // Vehicle 16 landed 1.6 m from vehicle 4's centre in (2, 1), a hazard.
+    // Its nearest free neighbour (2, 2) would be a fifth vehicle at level 4
+    // (blocked: 3 in NE); (2, 0) is one more at level 2, which is feasible.
+    let mut fleet: Vec<Measured> = DEFAULT_CELLS
+        .iter()
+        .map(|&(sysid, x, y)| {
+            Measured::at_centre(Vehicle {
+                sysid,
+                cell: Cell::new(x, y),
+            })
+        })
+        .collect();
+    fleet[15].pos_cells = [2.15, 1.05];
+    let sp = plan_from_states(&fleet, &params(Policy::Refuse)).unwrap();
+    assert_eq!(sp.hazards.len(), 1, "{:?}", sp.hazards);
+    assert_eq!(sp.hazards[0].sysids, [4, 16]);
+    let moved = sp.start(16).unwrap();
+    assert_eq!(moved.cell, Cell::new(2, 0), "{moved:?}");
+    assert!(matches!(
+        &moved.settle,
+        Some(SettleReason::Crowded { with, moved_to: Some(c) }) if with == &vec![4] && *c == Cell::new(2, 0)
+    ));
+    assert_eq!(sp.start(4).unwrap().cell, Cell::new(2, 1));
+    assert_certified(&sp, "crowded default fleet");
 }
 
 #[test]
