@@ -71,6 +71,15 @@ fn params() -> Params {
         tau: 100.0,
         epsilon: 0.1,
         end: EndCondition::Dock,
+        ramp_steps: 0.0,
+    }
+}
+
+/// `params()` with acceleration ramps of a quarter step (`[spline] ramp_s`).
+fn ramped() -> Params {
+    Params {
+        ramp_steps: 0.25,
+        ..params()
     }
 }
 
@@ -92,6 +101,18 @@ fn one_vehicle(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("exact_conic", n), &problem, |b, p| {
             b.iter(|| solve_conic(0, p, &params(), &Constraints::default()).unwrap())
         });
+        // The ramped program: the fast path where its ramps certify, else
+        // clarabel (which of the two it was is printed).
+        let with_ramps = solve(0, &problem, &ramped()).unwrap();
+        eprintln!(
+            "{n} waypoints with ramps: {:?}, objective {:.9} ({:+.2} % over the plain one)",
+            with_ramps.method,
+            with_ramps.objective,
+            100.0 * (with_ramps.objective / fast.objective - 1.0)
+        );
+        g.bench_with_input(BenchmarkId::new("exact_ramped", n), &problem, |b, p| {
+            b.iter(|| solve(0, p, &ramped()).unwrap())
+        });
         g.bench_with_input(
             BenchmarkId::new("unconstrained_banded", n),
             &problem,
@@ -104,8 +125,9 @@ fn one_vehicle(c: &mut Criterion) {
 fn fleet_end_to_end(c: &mut Criterion) {
     let mut g = c.benchmark_group("fleet_end_to_end");
     g.sample_size(10);
-    for (n, radius) in [(100usize, 20), (1000, 60)] {
+    for (n, radius, ramps) in [(100usize, 20, false), (100, 20, true), (1000, 60, false)] {
         let vehicles: Vec<Vehicle> = fleets::random_fleet(7, n, radius);
+        let params = || if ramps { ramped() } else { params() };
         let run = |vs: &[Vehicle]| {
             let plan = discrete::plan(vs, Policy::Hold).unwrap();
             let problems: Vec<Problem> = plan
@@ -114,6 +136,11 @@ fn fleet_end_to_end(c: &mut Criterion) {
                 .map(|p| Problem::at_rest(p.cells().map(|c| c.centre()).collect()))
                 .collect();
             solve_fleet(&problems, &params(), 0.2).unwrap()
+        };
+        let name = if ramps {
+            format!("{n}_ramped")
+        } else {
+            n.to_string()
         };
         let once = run(&vehicles);
         let certified = once
@@ -127,11 +154,11 @@ fn fleet_end_to_end(c: &mut Criterion) {
             .map(|s| s.knot_states().len() - 1)
             .sum();
         eprintln!(
-            "fleet {n} (radius {radius}, hold): {steps} steps in all, {certified} of {n} certified fast, \
+            "fleet {name} (radius {radius}, hold): {steps} steps in all, {certified} of {n} certified fast, \
              {} separation rounds, {} cuts, min separation {:?}",
             once.separation_rounds, once.cuts, once.p1.min_separation
         );
-        g.bench_with_input(BenchmarkId::from_parameter(n), &vehicles, |b, vs| {
+        g.bench_with_input(BenchmarkId::from_parameter(name), &vehicles, |b, vs| {
             b.iter(|| run(vs))
         });
     }

@@ -38,6 +38,7 @@ fn main() {
         tau: 100.0,
         epsilon: 0.1,
         end: EndCondition::Dock,
+        ramp_steps: 0.0,
     };
     let vehicles = fleets::random_fleet(7, n, radius as u32);
     for rep in 0..3 {

@@ -172,6 +172,22 @@ pub struct SplineSection {
     /// 1..=64, default 8).
     #[serde(default = "default_samples_per_step")]
     pub samples_per_step: u32,
+    /// Seconds over which a path from rest builds its acceleration and a
+    /// docking path sheds it (zero acceleration at both ends, continuous
+    /// in between; capped at a quarter step). 0: none, the path starts and
+    /// docks with an acceleration step, which a jerk-limited autopilot
+    /// (ArduCopter PSC_JERK_NE, 5 m/s³) takes most of a second to follow.
+    #[serde(default)]
+    pub ramp_s: f64,
+}
+
+impl SplineSection {
+    /// The ramp in steps, as Level 1 takes it: `ramp_s` capped at a
+    /// quarter step, so that the two ramps of a one-step path leave room
+    /// between them.
+    pub fn ramp_steps(&self, step_s: f64) -> f64 {
+        (self.ramp_s / step_s).min(0.25)
+    }
 }
 
 fn default_tau() -> f64 {
@@ -190,6 +206,7 @@ impl Default for SplineSection {
             tau: default_tau(),
             end: EndCondition::default(),
             samples_per_step: default_samples_per_step(),
+            ramp_s: 0.0,
         }
     }
 }
@@ -507,6 +524,12 @@ impl SplineSection {
                 format!("must be in 1..={max}, got {}", self.samples_per_step),
             ));
         }
+        if !(self.ramp_s.is_finite() && self.ramp_s >= 0.0) {
+            return Err(invalid(
+                "spline.ramp_s",
+                format!("must be >= 0 seconds, got {}", self.ramp_s),
+            ));
+        }
         Ok(())
     }
 }
@@ -785,7 +808,8 @@ cell = [2, -1]
             SplineSection {
                 tau: 100.0,
                 end: EndCondition::Dock,
-                samples_per_step: 8
+                samples_per_step: 8,
+                ramp_s: 0.0,
             }
         );
         assert_eq!(

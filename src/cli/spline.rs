@@ -34,6 +34,10 @@ pub struct SplineArgs {
     /// End condition: at the terminal at rest, or free.
     #[arg(long, value_enum, default_value_t = EndCondition::Dock)]
     pub end: EndCondition,
+    /// Acceleration ramp, steps (in [0, 0.5)): start and dock with zero
+    /// acceleration, reached over this long (0: none).
+    #[arg(long, default_value_t = 0.0)]
+    pub ramp_steps: f64,
     /// Write objective and knot states as JSON.
     #[arg(long, value_name = "OUT")]
     pub json: Option<PathBuf>,
@@ -92,6 +96,7 @@ pub fn run(args: SplineArgs) -> anyhow::Result<u8> {
         tau: args.tau,
         epsilon: args.epsilon,
         end: args.end,
+        ramp_steps: args.ramp_steps,
     };
     let sol = spline::solve(0, &problem, &params)?;
     if sol.v0_clipped[0] {

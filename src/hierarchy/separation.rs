@@ -894,6 +894,7 @@ mod tests {
             tau: 100.0,
             epsilon: 0.1,
             end: EndCondition::Dock,
+            ramp_steps: 0.0,
         };
         let plan = discrete::plan(&fleets::random_fleet(3, 40, 6), Policy::Hold).unwrap();
         let owned: Vec<Spline> = plan

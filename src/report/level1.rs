@@ -19,6 +19,7 @@ pub fn params(cfg: &Config) -> Params {
         tau: cfg.spline.tau,
         epsilon: cfg.safety.epsilon_cells,
         end: cfg.spline.end,
+        ramp_steps: cfg.spline.ramp_steps(cfg.grid.step_s),
     }
 }
 

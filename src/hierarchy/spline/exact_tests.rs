@@ -221,6 +221,7 @@ impl OneAxis {
             tau: self.tau,
             epsilon: 0.5 - self.radius,
             end: self.end,
+            ramp_steps: 0.0,
         };
         f(0, &problem, &params, &Constraints::default()).expect("solvable")
     }
@@ -417,6 +418,7 @@ fn single_interval_matches_the_closed_form() {
             tau: 1.0,
             epsilon: 0.0,
             end: EndCondition::Dock,
+            ramp_steps: 0.0,
         };
         let sol = solve(0, &problem, &params).unwrap();
         let want = monotone_transfer_energy(0.7, 1.0, va, 0.0);

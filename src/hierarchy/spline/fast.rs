@@ -37,6 +37,14 @@
 //! the Hermite cubic, or decelerate–rest–accelerate with the closed-form
 //! times ([`super::rest_durations`]), both axes split at the union of their
 //! breakpoints.
+//!
+//! Acceleration ramps (`super::Params::ramp_steps`): interval 0 of an axis
+//! starting at rest and interval p − 1 into the docked end are then not E*
+//! but [`ramp_energy`], the energy of one cubic ramp from zero acceleration
+//! joined C² to one cubic, a quadratic in the interval's free end state,
+//! relaxed (monotonicity not imposed); the certificate also requires both
+//! cubics strictly monotone, where the relaxed optimum is the optimum. A
+//! one-step path with both ramps on its one interval goes to clarabel.
 
 use super::unconstrained::Banded;
 use super::{EndCondition, Piece, Problem, Spline, rest_durations};
@@ -101,6 +109,99 @@ fn transfer(delta: f64, ua: f64, ub: f64) -> Option<(f64, [f64; 3], [[f64; 3]; 3
     }
 }
 
+/// The least ∫ẍ² on a unit interval of an axis that ramps: from velocity
+/// u0 with zero acceleration, one cubic x = u0·τ + cτ³ on [0, r], then one
+/// cubic on [r, 1] to displacement Δ and end velocity v, the two joined
+/// with continuous acceleration, which fixes c = (3Δ − (3r + 2h)u0 − hv)/(3r),
+/// h = 1 − r (see [`ramp_shape`]). A convex quadratic in (Δ, v), here for
+/// all (Δ, v): monotonicity is checked on the result ([`ramp_is_monotone`]),
+/// so that where it holds strictly the relaxed optimum is the optimum. The
+/// interval into a docked end (to rest with zero acceleration) is the same
+/// path from rest reversed in time: the same energy in (Δ, v_a), u0 = 0.
+fn ramp_energy(delta: f64, v: f64, u0: f64, r: f64) -> (f64, [f64; 2], [[f64; 2]; 2]) {
+    let h = 1.0 - r;
+    // E = Σ w ℓ², ℓ = gᵀ(Δ, v) + b affine: the ramp's 12r³c², and the
+    // second cubic's Hermite energy 12m²/h³ + e²/h from its start state
+    // (u0·r + cr³, u0 + 3cr²).
+    let (gc, bc) = (
+        [1.0 / r, -h / (3.0 * r)],
+        -u0 * (3.0 * r + 2.0 * h) / (3.0 * r),
+    );
+    let k1 = r * r * r + 1.5 * h * r * r;
+    let gm = [1.0 - k1 * gc[0], -0.5 * h - k1 * gc[1]];
+    let bm = -k1 * bc - u0 * (r + 0.5 * h);
+    let ge = [-3.0 * r * r * gc[0], 1.0 - 3.0 * r * r * gc[1]];
+    let be = -u0 - 3.0 * r * r * bc;
+    let terms = [
+        (12.0 * r * r * r, gc, bc),
+        (12.0 / (h * h * h), gm, bm),
+        (1.0 / h, ge, be),
+    ];
+    let mut e = 0.0;
+    let mut g = [0.0; 2];
+    let mut hess = [[0.0; 2]; 2];
+    for (w, gl, b) in terms {
+        let l = gl[0] * delta + gl[1] * v + b;
+        e += w * l * l;
+        for i in 0..2 {
+            g[i] += 2.0 * w * l * gl[i];
+            for j in 0..2 {
+                hess[i][j] += 2.0 * w * gl[i] * gl[j];
+            }
+        }
+    }
+    (e, g, hess)
+}
+
+/// The ramp of [`ramp_energy`]: c, and the second cubic's start state
+/// (displacement, velocity) at τ = r.
+fn ramp_shape(delta: f64, v: f64, u0: f64, r: f64) -> (f64, f64, f64) {
+    let h = 1.0 - r;
+    let c = (3.0 * delta - (3.0 * r + 2.0 * h) * u0 - h * v) / (3.0 * r);
+    (c, u0 * r + c * r * r * r, u0 + 3.0 * c * r * r)
+}
+
+/// Both cubics of a ramp strictly monotone (the ramp from rest may start
+/// at zero velocity, the free end may be at rest), or the interval at rest.
+fn ramp_is_monotone(delta: f64, v: f64, u0: f64, r: f64) -> bool {
+    let scale = delta.abs() + v.abs() + u0.abs();
+    if scale == 0.0 {
+        return true;
+    }
+    let tol = 1e-9 * scale;
+    let (c, dr, vr) = ramp_shape(delta, v, u0, r);
+    let h = 1.0 - r;
+    let beta = 3.0 * (delta - dr) / h - vr - v;
+    // ẋ = u0 + 3cτ² on the ramp: least at τ = 0 (c ≥ 0) or at r.
+    let ramp_ok = if u0 == 0.0 {
+        c > tol
+    } else {
+        u0 > 0.0 && vr > tol
+    };
+    // The free end may be at rest (its bound u ≥ 0 active, which the
+    // active set handles): with β > 0 the cubic is then positive up to it,
+    // and the monotone set is locally that bound alone.
+    ramp_ok && v >= 0.0 && beta + (vr * v).sqrt() > tol
+}
+
+/// Position (relative to the interval's start) and velocity of a ramp
+/// from u0 at s ∈ [0, 1].
+fn ramp_state(s: f64, delta: f64, v: f64, u0: f64, r: f64) -> (f64, f64) {
+    let (c, dr, vr) = ramp_shape(delta, v, u0, r);
+    if s <= r {
+        return (u0 * s + c * s * s * s, u0 + 3.0 * c * s * s);
+    }
+    let h = 1.0 - r;
+    let d = delta - dr;
+    let c2 = (3.0 * d / h - 2.0 * vr - v) / h;
+    let c3 = (-2.0 * d / h + vr + v) / (h * h);
+    let x = s - r;
+    (
+        dr + x * (vr + x * (c2 + x * c3)),
+        vr + x * (2.0 * c2 + 3.0 * x * c3),
+    )
+}
+
 /// Where [`transfer`] is defined (a monotone transfer exists).
 #[inline]
 fn in_domain(delta: f64, ua: f64, ub: f64) -> bool {
@@ -127,6 +228,30 @@ struct Axis<'a> {
     /// Velocities just released at the edge of a rest, with the rested
     /// intervals that released: see [`Axis::leave_corners`].
     corners: Vec<(usize, Vec<usize>)>,
+    /// The ramps (steps; 0: none) of interval 0 from rest and of interval
+    /// p − 1 into the docked end ([`ramp_energy`]); never both on one
+    /// interval.
+    ramps: Ramps,
+}
+
+/// One axis's acceleration ramps, in steps (0: none).
+#[derive(Clone, Copy, Default)]
+struct Ramps {
+    start: f64,
+    dock: f64,
+}
+
+impl Ramps {
+    /// The ramp of interval k of p: (r, whether it is the docking one).
+    fn of(&self, k: usize, p: usize) -> Option<(f64, bool)> {
+        if k == 0 && self.start > 0.0 {
+            Some((self.start, false))
+        } else if k + 1 == p && self.dock > 0.0 {
+            Some((self.dock, true))
+        } else {
+            None
+        }
+    }
 }
 
 /// An active bound: one to let go of, or one a step landed on.
@@ -147,6 +272,38 @@ struct Map {
 impl Axis<'_> {
     fn p(&self) -> usize {
         self.eta.len() - 1
+    }
+
+    /// The least energy of interval k in (Δ, u_k, u_{k+1}): E*, or on a
+    /// ramped interval [`ramp_energy`] (its fixed end velocity, u_0 or the
+    /// docked 0, left out of the derivatives).
+    fn energy(
+        &self,
+        k: usize,
+        delta: f64,
+        ua: f64,
+        ub: f64,
+    ) -> Option<(f64, [f64; 3], [[f64; 3]; 3])> {
+        let Some((r, dock)) = self.ramps.of(k, self.p()) else {
+            return transfer(delta, ua, ub);
+        };
+        if !in_domain(delta, ua, ub) {
+            return None;
+        }
+        // The free velocity's slot: u_{k+1} from the start (u_0 fixed),
+        // u_k into the dock (from rest, reversed).
+        let (v, u0, slot) = if dock { (ua, 0.0, 1) } else { (ub, ua, 2) };
+        let (e, g2, h2) = ramp_energy(delta, v, u0, r);
+        let idx = [0, slot];
+        let mut g = [0.0; 3];
+        let mut h = [[0.0; 3]; 3];
+        for i in 0..2 {
+            g[idx[i]] = g2[i];
+            for j in 0..2 {
+                h[idx[i]][idx[j]] = h2[i][j];
+            }
+        }
+        Some((e, g, h))
     }
 
     /// y_k fixed: the start, the docked end, or held at a bound.
@@ -195,7 +352,7 @@ impl Axis<'_> {
     fn value(&self, y: &[f64], u: &[f64]) -> Option<f64> {
         let mut f = 0.0;
         for k in 0..self.p() {
-            f += transfer(y[k + 1] - y[k], u[k], u[k + 1])?.0;
+            f += self.energy(k, y[k + 1] - y[k], u[k], u[k + 1])?.0;
         }
         for k in 0..=self.p() {
             f += self.tau * (y[k] - self.eta[k]).powi(2);
@@ -213,7 +370,8 @@ impl Axis<'_> {
         let mut h = Banded::new(map.n);
         let mut f = 0.0;
         for k in 0..p {
-            let (e, g3, h3) = transfer(self.y[k + 1] - self.y[k], self.u[k], self.u[k + 1])?;
+            let (e, g3, h3) =
+                self.energy(k, self.y[k + 1] - self.y[k], self.u[k], self.u[k + 1])?;
             f += e;
             // Variables (y_k, u_k, y_{k+1}, u_{k+1}); Δ = y_{k+1} − y_k, so
             // variable r is `sign[r]` times E*'s argument `arg[r]`.
@@ -824,6 +982,7 @@ fn solve_axis(
     tau: f64,
     dock: bool,
     half_width: Option<&[f64]>,
+    ramps: Ramps,
 ) -> Option<(Vec<f64>, Vec<f64>)> {
     let p = eta.len() - 1;
     let mut lo = vec![f64::NEG_INFINITY; p + 1];
@@ -887,6 +1046,7 @@ fn solve_axis(
         hi,
         at_bound: vec![0; p + 1],
         corners: Vec::new(),
+        ramps,
     };
     axis.join_rests();
     axis.value(&axis.y, &axis.u)?;
@@ -919,7 +1079,20 @@ fn solve_axis(
         bulk = progressed;
         last_f = f;
         if axis.certify_or_release(true, bulk)? {
-            return Some((axis.y, axis.u));
+            // The ramps' energy is relaxed (monotonicity unchecked): the
+            // relaxed optimum is the optimum where they are strictly
+            // monotone; elsewhere clarabel decides.
+            let ramps_hold = (0..p).all(|k| {
+                axis.ramps.of(k, p).is_none_or(|(r, dock)| {
+                    let d = axis.y[k + 1] - axis.y[k];
+                    if dock {
+                        ramp_is_monotone(d, axis.u[k], 0.0, r)
+                    } else {
+                        ramp_is_monotone(d, axis.u[k + 1], axis.u[k], r)
+                    }
+                })
+            });
+            return ramps_hold.then_some((axis.y, axis.u));
         }
         if use_corner {
             axis.leave_corners();
@@ -940,11 +1113,21 @@ pub(super) fn solve(
     dir: [f64; 2],
     v0: [f64; 2],
     radius: f64,
+    ramp_steps: f64,
 ) -> Option<Spline> {
     let w = &problem.waypoints;
     let p = w.len() - 1;
     let dock = end == EndCondition::Dock;
     let mut states: [(Vec<f64>, Vec<f64>); 2] = Default::default();
+    // The same ramps as the conic program's (`solve.rs`): from the start
+    // on every axis that moves, into the docked end.
+    let ramps: [Ramps; 2] = std::array::from_fn(|a| Ramps {
+        start: if dir[a] != 0.0 { ramp_steps } else { 0.0 },
+        dock: if dock { ramp_steps } else { 0.0 },
+    });
+    if p == 1 && ramps.iter().any(|r| r.start > 0.0 && r.dock > 0.0) {
+        return None; // both ramps on one interval: clarabel
+    }
     for a in 0..2 {
         let d = dir[a];
         if d == 0.0 {
@@ -965,6 +1148,7 @@ pub(super) fn solve(
             tau,
             dock,
             half.as_deref(),
+            ramps[a],
         )?;
         if !dock && y[p] > 0.0 {
             return None; // not reached: the bound is kept
@@ -986,9 +1170,12 @@ pub(super) fn solve(
     for k in 0..p {
         let mut times = vec![k as f64, k as f64 + 1.0];
         for a in 0..2 {
-            if dir[a] != 0.0
-                && let Some((ta, tb)) = rest_window(k, &states[a].0, &states[a].1)
-            {
+            if dir[a] == 0.0 {
+                continue;
+            }
+            if let Some((r, into_dock)) = ramps[a].of(k, p) {
+                times.push(k as f64 + if into_dock { 1.0 - r } else { r });
+            } else if let Some((ta, tb)) = rest_window(k, &states[a].0, &states[a].1) {
                 times.push(ta);
                 times.push(tb);
             }
@@ -1010,6 +1197,18 @@ pub(super) fn solve(
                         (states[a].0[k + 1], states[a].1[k + 1])
                     } else if t == k as f64 {
                         (states[a].0[k], states[a].1[k])
+                    } else if let Some((r, into_dock)) = ramps[a].of(k, p) {
+                        let (y, u) = (&states[a].0, &states[a].1);
+                        let delta = y[k + 1] - y[k];
+                        let s = t - k as f64;
+                        if into_dock {
+                            // The ramp from rest reversed in time.
+                            let (x, v) = ramp_state(1.0 - s, delta, u[k], 0.0, r);
+                            (y[k + 1] - x, v)
+                        } else {
+                            let (x, v) = ramp_state(s, delta, u[k + 1], u[k], r);
+                            (y[k] + x, v)
+                        }
                     } else {
                         axis_state(k, t, &states[a].0, &states[a].1)
                     };
@@ -1128,6 +1327,7 @@ mod tests {
                     tau,
                     epsilon: 0.1,
                     end: EndCondition::Dock,
+                    ramp_steps: 0.0,
                 };
                 let label = format!("staircase {i} tau {tau}");
                 certified += usize::from(both_ways(&label, &problem, &params, 1e-6).2);
@@ -1178,6 +1378,7 @@ mod tests {
                 tau: [5.0, 50.0, 500.0, 5000.0][case % 4],
                 epsilon: rng.random_range(0.0..0.2),
                 end: EndCondition::Dock,
+                ramp_steps: 0.0,
             };
             let label = format!(
                 "random 2-D case {case} tau {} ({} steps)",
@@ -1210,6 +1411,7 @@ mod tests {
                 tau: 100.0,
                 epsilon: 0.1,
                 end: EndCondition::Dock,
+                ramp_steps: 0.0,
             };
             let label = format!("offset {dy}");
             let (_, _, certified) = both_ways(&label, &problem, &params, 1e-6);
@@ -1297,6 +1499,7 @@ mod tests {
             tau: 100.0,
             epsilon: 0.1,
             end: EndCondition::Dock,
+            ramp_steps: 0.0,
         };
         for (i, (p0, v0, w)) in cases.into_iter().enumerate() {
             let problem = Problem {
@@ -1351,5 +1554,230 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The ramp's closed form is the energy of the two cubics it names
+    /// (evaluated exactly as Hermite pieces), they start with zero
+    /// acceleration and join with continuous acceleration; its gradient
+    /// and Hessian match differences.
+    #[test]
+    fn ramp_energy_is_the_energy_of_its_two_cubics() {
+        for (delta, v, u0, r) in [
+            (0.8, 1.1, 0.0, 0.1),
+            (0.3, 0.2, 0.0, 0.25),
+            (1.0, 0.0, 0.0, 0.4),
+            (0.5, 1.4, 0.0, 0.05),
+            (0.9, 0.6, 1.2, 0.2),
+            (0.4, 0.3, 0.5, 0.1),
+        ] {
+            let at = |s: f64| ramp_state(s, delta, v, u0, r);
+            let piece = |t0: f64, t1: f64| {
+                let ((x0, v0), (x1, v1)) = (at(t0), at(t1));
+                Piece {
+                    t0,
+                    t1,
+                    p0: [x0, 0.0],
+                    v0: [v0, 0.0],
+                    p1: [x1, 0.0],
+                    v1: [v1, 0.0],
+                }
+            };
+            let spline = Spline {
+                pieces: vec![piece(0.0, r), piece(r, 1.0)],
+            };
+            let (e, g, h) = ramp_energy(delta, v, u0, r);
+            assert!(
+                (spline.energy() - e).abs() < 1e-9 * e,
+                "{} vs {e}",
+                spline.energy()
+            );
+            let end = spline.state(1.0);
+            assert!((end.p[0] - delta).abs() < 1e-12 && (end.v[0] - v).abs() < 1e-12);
+            assert!((spline.state(0.0).v[0] - u0).abs() < 1e-12);
+            assert!(
+                spline.state(0.0).a[0].abs() < 1e-12,
+                "starts with zero acceleration"
+            );
+            let a_left = spline.pieces[0].coeffs(0);
+            let a_right = spline.pieces[1].coeffs(0);
+            let (al, ar) = (2.0 * a_left[2] + 6.0 * r * a_left[3], 2.0 * a_right[2]);
+            assert!(
+                (al - ar).abs() < 1e-9 * (1.0 + al.abs()),
+                "C² at r: {al} vs {ar}"
+            );
+            let x = [delta, v];
+            for i in 0..2 {
+                let eps = 1e-6;
+                let (mut xp, mut xm) = (x, x);
+                xp[i] += eps;
+                xm[i] -= eps;
+                let (fp, gp, _) = ramp_energy(xp[0], xp[1], u0, r);
+                let (fm, gm, _) = ramp_energy(xm[0], xm[1], u0, r);
+                let num = (fp - fm) / (2.0 * eps);
+                assert!(
+                    (num - g[i]).abs() < 1e-5 * (1.0 + g[i].abs()),
+                    "{num} {}",
+                    g[i]
+                );
+                for j in 0..2 {
+                    let num = (gp[j] - gm[j]) / (2.0 * eps);
+                    assert!((num - h[j][i]).abs() < 1e-4 * (1.0 + num.abs()));
+                }
+            }
+        }
+    }
+
+    /// The acceleration at a time, from the piece that starts there (or,
+    /// at the end, the one that ends there).
+    fn accel_after(s: &Spline, t: f64) -> [f64; 2] {
+        let pc = s
+            .pieces
+            .iter()
+            .find(|pc| (pc.t0 - t).abs() < 1e-12)
+            .unwrap();
+        [0, 1].map(|a| 2.0 * pc.coeffs(a)[2])
+    }
+
+    fn accel_before(s: &Spline, t: f64) -> [f64; 2] {
+        let pc = s
+            .pieces
+            .iter()
+            .find(|pc| (pc.t1 - t).abs() < 1e-12)
+            .unwrap();
+        let h = pc.t1 - pc.t0;
+        [0, 1].map(|a| {
+            let c = pc.coeffs(a);
+            2.0 * c[2] + 6.0 * h * c[3]
+        })
+    }
+
+    /// With ramps, a path from rest starts and docks with zero
+    /// acceleration and keeps it continuous through the ramps' knots, on
+    /// both solvers; where the fast path certifies (its ramps strictly
+    /// monotone) clarabel alone reaches its optimum, both pass P1, and the
+    /// ramps cost energy over the plain optimum (the program without them
+    /// is a relaxation of it). Without the ramps every one of these paths
+    /// starts with an acceleration step.
+    #[test]
+    fn ramps_start_and_dock_with_zero_acceleration_on_both_solvers() {
+        let paths: Vec<Vec<[f64; 2]>> = vec![
+            (0..=4).rev().map(|x| [x as f64, 0.0]).collect(),
+            vec![[2.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]],
+            vec![
+                [-3.0, -2.0],
+                [-2.0, -2.0],
+                [-2.0, -1.0],
+                [-1.0, -1.0],
+                [-1.0, 0.0],
+                [0.0, 0.0],
+            ],
+            vec![
+                [2.0, 3.0],
+                [2.0, 2.0],
+                [2.0, 2.0],
+                [1.0, 2.0],
+                [0.0, 2.0],
+                [0.0, 1.0],
+                [0.0, 0.0],
+            ],
+            vec![
+                [-1.0, 4.0],
+                [-1.0, 3.0],
+                [-1.0, 2.0],
+                [-1.0, 1.0],
+                [0.0, 1.0],
+                [0.0, 0.0],
+            ],
+            vec![[1.0, 0.0], [0.0, 0.0]],
+            vec![[2.0, 0.0], [1.0, 0.0], [0.0, 0.0]],
+        ];
+        let (mut certified, mut cases) = (0, 0);
+        for w in &paths {
+            let problem = Problem::at_rest(w.clone());
+            let plain = Params {
+                tau: 100.0,
+                epsilon: 0.1,
+                end: EndCondition::Dock,
+                ramp_steps: 0.0,
+            };
+            let before = solve_with(0, &problem, &plain, &Constraints::default()).unwrap();
+            let step = accel_after(&before.spline, 0.0);
+            assert!(
+                step[0].hypot(step[1]) > 0.1,
+                "{w:?}: the plain path starts with a step"
+            );
+            for r in [0.1, 0.25] {
+                let params = Params {
+                    ramp_steps: r,
+                    ..plain
+                };
+                let label = format!("{w:?} r {r}");
+                let (fast, _, ok) = both_ways(&label, &problem, &params, 1e-6);
+                cases += 1;
+                certified += usize::from(ok);
+                assert!(
+                    fast >= before.objective * (1.0 - 1e-9),
+                    "{label}: below the relaxation"
+                );
+                let sol = solve_with(0, &problem, &params, &Constraints::default()).unwrap();
+                let conic = solve_conic(0, &problem, &params, &Constraints::default()).unwrap();
+                for (how, s) in [("default", &sol.spline), ("clarabel", &conic.spline)] {
+                    let end = s.end_time();
+                    let (a0, a1) = (accel_after(s, 0.0), accel_before(s, end));
+                    assert!(a0[0].hypot(a0[1]) < 1e-6, "{label} {how}: a(0) = {a0:?}");
+                    assert!(a1[0].hypot(a1[1]) < 1e-6, "{label} {how}: a(end) = {a1:?}");
+                    for t in [r, end - r] {
+                        let (l, rr) = (accel_before(s, t), accel_after(s, t));
+                        let jump = (l[0] - rr[0]).hypot(l[1] - rr[1]);
+                        assert!(
+                            jump < 1e-6,
+                            "{label} {how}: acceleration jumps {jump} at {t}"
+                        );
+                    }
+                }
+            }
+        }
+        // The straight paths and the staircase that holds on one axis at
+        // its ends certify; the other staircases (a knot disc or a hold
+        // next to a ramp) and the one-step path (both ramps on its one
+        // interval) go to clarabel: measured 6 of 14.
+        eprintln!("{certified} of {cases} certified");
+        assert!(certified >= 6, "{certified} of {cases} certified");
+    }
+
+    /// A reference: one step from rest to the dock with ramps of a third of
+    /// a step is the unique C² spline on knots 0, 1/3, 2/3, 1 with zero
+    /// velocity and acceleration at both ends: x = 1 − 9t³/2 on the first
+    /// third, symmetric, ∫ẍ² = 27 (the plain cubic: 12).
+    #[test]
+    fn a_one_step_dock_with_third_step_ramps_is_the_c2_reference() {
+        let problem = Problem::at_rest(vec![[1.0, 0.0], [0.0, 0.0]]);
+        let params = Params {
+            tau: 100.0,
+            epsilon: 0.0,
+            end: EndCondition::Dock,
+            ramp_steps: 1.0 / 3.0,
+        };
+        let sol = solve_with(0, &problem, &params, &Constraints::default()).unwrap();
+        assert_eq!(
+            sol.method,
+            Method::Conic,
+            "both ramps on one interval: clarabel"
+        );
+        assert!((sol.objective - 27.0).abs() < 1e-5, "{}", sol.objective);
+        for (t, x) in [
+            (1.0 / 3.0, 1.0 - 4.5 / 27.0),
+            (0.5, 0.5),
+            (0.2, 1.0 - 4.5 * 0.008),
+        ] {
+            let got = sol.spline.position(t)[0];
+            assert!((got - x).abs() < 1e-6, "x({t}) = {got}, want {x}");
+        }
+        let plain = Params {
+            ramp_steps: 0.0,
+            ..params
+        };
+        let cubic = solve_with(0, &problem, &plain, &Constraints::default()).unwrap();
+        assert!((cubic.objective - 12.0).abs() < 1e-9, "{}", cubic.objective);
     }
 }

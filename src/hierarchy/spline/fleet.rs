@@ -190,6 +190,7 @@ mod tests {
             tau: 100.0,
             epsilon: 0.1,
             end: EndCondition::Dock,
+            ramp_steps: 0.0,
         };
         let rho = 0.3;
         let plan = solve_fleet(&corner_fleet(), &params, rho).expect("plans");
@@ -206,6 +207,7 @@ mod tests {
             tau: 10.0,
             epsilon: 0.1,
             end: EndCondition::Dock,
+            ramp_steps: 0.0,
         };
         let fleet = corner_fleet();
         let free: Vec<_> = fleet
@@ -239,6 +241,7 @@ mod tests {
             tau: 100.0,
             epsilon: 0.1,
             end: EndCondition::Dock,
+            ramp_steps: 0.0,
         };
         match solve_fleet(&[p], &params, 0.2) {
             Err(FleetError::Spline(SplineError::Infeasible { vehicle: 0, .. })) => {}

@@ -24,6 +24,20 @@
 //! cuts, a knot disc active with both axes moving, an active set it cannot
 //! settle) clarabel solves the conic program and refines (`solve.rs`, which
 //! says what that refinement guarantees).
+//!
+//! Acceleration ramps ([`Params::ramp_steps`] r > 0). The optimum above is
+//! C² inside (ẍ is continuous even where a rest begins or ends), but a path
+//! from rest starts with a finite acceleration and docks with one: a step
+//! from and to hovering, which a jerk-limited autopilot (ArduCopter,
+//! PSC_JERK_NE = 5 m/s³) takes most of a second to build, lagging the plan
+//! meanwhile. With ramps, on every axis that moves the first r steps are
+//! one cubic from zero acceleration, joined to the rest of the
+//! path with continuous acceleration, and likewise the last r steps into
+//! the dock end at zero acceleration: linear rows in the conic program, and
+//! on the fast path a closed-form quadratic energy of the ramped interval
+//! (certified only where its two cubics are strictly monotone, else
+//! clarabel decides). The program is otherwise the same; without ramps it
+//! is unchanged.
 
 mod fast;
 mod fleet;
@@ -303,6 +317,15 @@ pub struct Params {
     /// Tracking bound ε in cells: the knot disc has radius 1/2 − ε.
     pub epsilon: f64,
     pub end: EndCondition,
+    /// Length in steps (0 ≤ r < 1/2) of the acceleration ramps: with r > 0
+    /// every axis starts with zero acceleration (a hovering or cruising
+    /// vehicle has none), and a docked path docks with zero acceleration,
+    /// each over one cubic piece of length r joined to the rest of the
+    /// path with continuous acceleration. A jerk-limited autopilot
+    /// (ArduCopter's PSC_JERK_NE, 5 m/s³) cannot follow an acceleration
+    /// step, which is what a path from rest starts with otherwise. 0: no
+    /// ramps (the plain program).
+    pub ramp_steps: f64,
 }
 
 impl Default for Params {
@@ -311,6 +334,7 @@ impl Default for Params {
             tau: 100.0,
             epsilon: 0.0,
             end: EndCondition::Dock,
+            ramp_steps: 0.0,
         }
     }
 }
@@ -361,6 +385,10 @@ pub struct Solution {
     pub objective_one_cubic: f64,
     /// Which method produced it.
     pub method: Method,
+    /// Whether it has the acceleration ramps ([`Params::ramp_steps`]):
+    /// false when none were asked for, or when no path met them and this
+    /// is the optimum without them.
+    pub ramped: bool,
 }
 
 /// How a [`Solution`] was found; both are the optimum of the continuous

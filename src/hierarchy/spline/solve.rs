@@ -140,7 +140,32 @@ pub fn solve_conic(
     solve_inner(vehicle, problem, params, extra, false)
 }
 
+/// The program with the ramps asked for, else (no path meets them: a
+/// fast start that must stop at once, separation cuts) without ramps,
+/// which the solution then says (`Solution::ramped`).
 fn solve_inner(
+    vehicle: usize,
+    problem: &Problem,
+    params: &Params,
+    extra: &Constraints,
+    allow_fast: bool,
+) -> Result<Solution, SplineError> {
+    let r = solve_program(vehicle, problem, params, extra, allow_fast);
+    match r {
+        Err(SplineError::Infeasible { .. } | SplineError::Solver { .. })
+            if params.ramp_steps > 0.0 =>
+        {
+            let plain = Params {
+                ramp_steps: 0.0,
+                ..*params
+            };
+            solve_program(vehicle, problem, &plain, extra, allow_fast)
+        }
+        r => r,
+    }
+}
+
+fn solve_program(
     vehicle: usize,
     problem: &Problem,
     params: &Params,
@@ -185,6 +210,7 @@ fn solve_inner(
             setup.dir,
             setup.v0,
             setup.radius,
+            params.ramp_steps,
         );
         if let Some(spline) = fast {
             let mut sol = setup.solution(spline);
@@ -205,7 +231,18 @@ fn solve_inner(
             continue;
         }
         let room = d * (problem.waypoints[1][a] - problem.p0[a]) + setup.radius;
-        extra_knots.push((1.5 * room / va).clamp(1e-3, 0.5));
+        let knot = (1.5 * room / va).clamp(1e-3, 0.5);
+        // Inside a ramp the ramp's own cubic decides (as on the fast path).
+        if !(setup.ramp_start[a] && knot <= params.ramp_steps) {
+            extra_knots.push(knot);
+        }
+    }
+    // The acceleration ramps end at knots of their own.
+    if setup.ramp_start.iter().any(|&r| r) {
+        extra_knots.push(setup.params.ramp_steps);
+    }
+    if setup.ramp_dock {
+        extra_knots.push(p as f64 - setup.params.ramp_steps);
     }
     extra_knots.sort_by(f64::total_cmp);
     extra_knots.dedup_by(|b, a| (*b - *a).abs() < MIN_KNOT_GAP);
@@ -427,6 +464,12 @@ struct Setup<'a> {
     v0: [f64; 2],
     clipped: [bool; 2],
     radius: f64,
+    /// Per axis: it may move, so it starts with zero acceleration over the
+    /// ramp (`Params::ramp_steps` > 0): a hovering or cruising vehicle has
+    /// none.
+    ramp_start: [bool; 2],
+    /// The path docks with zero acceleration over the ramp.
+    ramp_dock: bool,
 }
 
 impl<'a> Setup<'a> {
@@ -452,6 +495,15 @@ impl<'a> Setup<'a> {
             return Err(bad(
                 vehicle,
                 format!("spline.tau must be > 0 and finite, got {}", params.tau),
+            ));
+        }
+        if !(params.ramp_steps >= 0.0 && params.ramp_steps < 0.5) {
+            return Err(bad(
+                vehicle,
+                format!(
+                    "the acceleration ramp must be in [0, 0.5) steps, got {}",
+                    params.ramp_steps
+                ),
             ));
         }
         if !(params.epsilon >= 0.0 && params.epsilon < 0.5) {
@@ -508,6 +560,7 @@ impl<'a> Setup<'a> {
                 });
             }
         }
+        let ramp = params.ramp_steps > 0.0;
         Ok(Setup {
             vehicle,
             problem,
@@ -517,7 +570,15 @@ impl<'a> Setup<'a> {
             v0,
             clipped,
             radius,
+            ramp_start: [0, 1].map(|a| ramp && dir[a] != 0.0),
+            ramp_dock: ramp && params.end == EndCondition::Dock,
         })
+    }
+
+    /// Whether interval k of axis `a` is ramped: interval 0 (every moving
+    /// axis), or the last one into the dock.
+    fn ramped(&self, k: usize, a: usize) -> bool {
+        (k == 0 && self.ramp_start[a]) || (k + 1 == self.p && self.ramp_dock && self.dir[a] != 0.0)
     }
 
     /// `extra` and, per rest window, a knot halfway between the interval's
@@ -555,6 +616,12 @@ impl<'a> Setup<'a> {
                 for (a, slot) in out.iter_mut().enumerate() {
                     let d = self.dir[a];
                     if d == 0.0 {
+                        continue;
+                    }
+                    // A ramped interval is two cubics on this axis (see
+                    // `solve_on`, and the fast path's ramps), which cannot
+                    // rest inside it: no window.
+                    if self.ramped(k, a) {
                         continue;
                     }
                     let delta = (d * (sb.p[a] - sa.p[a])).max(0.0);
@@ -836,6 +903,104 @@ impl<'a> Setup<'a> {
                 (vec![(xi(j, 1), -1.0)], -wpt[1]),
             ]);
         }
+        // Acceleration ramps: zero acceleration at t = 0 on every axis that
+        // may move, and at the docked end; on that axis the ramped interval
+        // is two cubics, one on the ramp and one on the rest of the
+        // interval, joined with continuous acceleration (elsewhere the
+        // optimum is C² by itself). Knots inside either cubic (the other
+        // axis's, the refinement's) join with continuous acceleration and
+        // jerk, which makes the pieces one cubic: the same class as the
+        // fast path's ramps, and without it extra knots would let the
+        // acceleration jump just past the ramp. On a piece of length h the
+        // acceleration at its start is (6(x_b − x_a)/h − 4v_a − 2v_b)/h, at
+        // its end (−6(x_b − x_a)/h + 2v_a + 4v_b)/h, its jerk
+        // 6(2(x_a − x_b)/h + v_a + v_b)/h²: linear rows. A piece at rest
+        // (pinned) has none, so its rows are left out (they would repeat
+        // the pins).
+        let accel_start = |j: usize, a: usize, sign: f64| {
+            let h = knots[j + 1] - knots[j];
+            vec![
+                (xi(j + 1, a), sign * 6.0 / (h * h)),
+                (xi(j, a), -sign * 6.0 / (h * h)),
+                (vi(j, a), -sign * 4.0 / h),
+                (vi(j + 1, a), -sign * 2.0 / h),
+            ]
+        };
+        let accel_end = |j: usize, a: usize, sign: f64| {
+            let h = knots[j + 1] - knots[j];
+            vec![
+                (xi(j + 1, a), -sign * 6.0 / (h * h)),
+                (xi(j, a), sign * 6.0 / (h * h)),
+                (vi(j, a), sign * 2.0 / h),
+                (vi(j + 1, a), sign * 4.0 / h),
+            ]
+        };
+        let jerk = |j: usize, a: usize, sign: f64| {
+            let h = knots[j + 1] - knots[j];
+            vec![
+                (xi(j, a), sign * 12.0 / (h * h * h)),
+                (xi(j + 1, a), -sign * 12.0 / (h * h * h)),
+                (vi(j, a), sign * 6.0 / (h * h)),
+                (vi(j + 1, a), sign * 6.0 / (h * h)),
+            ]
+        };
+        // One row from two pieces' terms, the shared knot's summed.
+        let merged = |mut row: Vec<(usize, f64)>, other: Vec<(usize, f64)>| {
+            for (i, v) in other {
+                match row.iter_mut().find(|e| e.0 == i) {
+                    Some(e) => e.1 += v,
+                    None => row.push((i, v)),
+                }
+            }
+            row
+        };
+        let r = self.params.ramp_steps;
+        let near = |t: f64, u: f64| (t - u).abs() < MIN_KNOT_GAP / 2.0;
+        for a in 0..2 {
+            if self.dir[a] == 0.0 {
+                continue;
+            }
+            // Knots inside the ramped intervals: C² at all, C³ at all but
+            // the ramps' own ends.
+            let mut joins: Vec<usize> = Vec::new();
+            if self.ramp_start[a] {
+                if !rest_piece[0][a] {
+                    b.zero(&accel_start(0, a, 1.0), 0.0);
+                }
+                joins.extend((1..m).filter(|&j| knots[j] < 1.0 - MIN_KNOT_GAP / 2.0));
+            }
+            if self.ramp_dock {
+                if !rest_piece[m - 1][a] {
+                    b.zero(&accel_end(m - 1, a, 1.0), 0.0);
+                }
+                let last = p as f64 - 1.0 + MIN_KNOT_GAP / 2.0;
+                joins.extend((1..m).filter(|&j| knots[j] > last));
+            }
+            joins.sort_unstable();
+            joins.dedup();
+            let ramp_end = |t: f64| {
+                (self.ramp_start[a] && near(t, r)) || (self.ramp_dock && near(t, p as f64 - r))
+            };
+            let one_cubic: Vec<usize> = joins
+                .iter()
+                .copied()
+                .filter(|&j| !ramp_end(knots[j]))
+                .collect();
+            for &j in &one_cubic {
+                if !(rest_piece[j - 1][a] || rest_piece[j][a]) {
+                    b.zero(&merged(jerk(j - 1, a, 1.0), jerk(j, a, -1.0)), 0.0);
+                }
+            }
+            for j in joins {
+                let row = match (rest_piece[j - 1][a], rest_piece[j][a]) {
+                    (true, true) => continue,
+                    (true, false) => accel_start(j, a, 1.0),
+                    (false, true) => accel_end(j - 1, a, 1.0),
+                    (false, false) => merged(accel_end(j - 1, a, 1.0), accel_start(j, a, -1.0)),
+                };
+                b.zero(&row, 0.0);
+            }
+        }
         // Separation cuts: nᵀp(t) ≥ bound, p(t) in the Hermite basis.
         for c in cuts {
             let j = knots.partition_point(|&x| x <= c.t).clamp(1, m) - 1;
@@ -927,6 +1092,7 @@ impl<'a> Setup<'a> {
             refinement_status: None,
             objective_one_cubic: energy + penalty,
             method: Method::Conic,
+            ramped: self.params.ramp_steps > 0.0,
         }
     }
 }

@@ -192,6 +192,7 @@ mod tests {
                 tau: 100.0,
                 epsilon: 0.1,
                 end,
+                ramp_steps: 0.0,
             };
             let free = solve_unconstrained(&problem, &params).unwrap();
             let exact = solve(0, &problem, &params).unwrap();

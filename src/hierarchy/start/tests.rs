@@ -31,6 +31,7 @@ fn params(policy: Policy) -> StartParams {
             tau: 100.0,
             epsilon: 0.1,
             end: EndCondition::Dock,
+            ramp_steps: 0.0,
         },
         rho_cells: 0.2,
         limits: Limits::default(),
