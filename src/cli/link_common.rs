@@ -21,7 +21,8 @@ pub struct LinkArgs {
     /// Our system id.
     #[arg(long, default_value_t = 255)]
     pub own_sysid: u8,
-    /// Seconds to wait for the vehicle's first HEARTBEAT.
+    /// Seconds to wait for the vehicle's first HEARTBEAT (telemetry: for
+    /// any vehicle's); none by then is a link failure, exit 5.
     #[arg(long, default_value_t = 10.0)]
     pub wait_s: f64,
 }

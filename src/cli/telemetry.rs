@@ -1,7 +1,8 @@
 //! `mavdock telemetry --url URL [--duration SECONDS] [--tlog OUT]`: show the
 //! fleet (sysid, mode, armed, position, age) once a second, requesting the
 //! configured message rates from each new vehicle; `--tlog` records every
-//! frame received and sent.
+//! frame received and sent. No vehicle heard within `--wait-s` is a link
+//! failure (exit 5), as for the other link commands.
 
 use std::collections::HashSet;
 use std::path::PathBuf;
@@ -11,6 +12,7 @@ use clap::Args;
 
 use super::link_common::{LinkArgs, with_hub};
 use crate::exit;
+use crate::link::HubError;
 use crate::link::fleet::VehicleView;
 
 #[derive(Debug, Args)]
@@ -68,8 +70,10 @@ pub fn format_fleet(view: &[VehicleView]) -> String {
 }
 
 pub fn run(args: TelemetryArgs) -> anyhow::Result<u8> {
-    // --wait-s bounds the wait for the first vehicle; checked like the others.
-    args.link.wait()?;
+    // --wait-s bounds the wait for the first vehicle, as in upload and
+    // download: none heard by then ends the session with exit 5.
+    let wait = args.link.wait()?;
+    let endpoints = args.link.urls.join(", ");
     let duration = args
         .duration
         .map(|d| crate::timing::checked_secs("--duration", d, false))
@@ -79,15 +83,28 @@ pub fn run(args: TelemetryArgs) -> anyhow::Result<u8> {
             hub.record_tlog(path)?;
         }
         let _forward = crate::link::forward::start(&hub, &args.forward).await?;
-        let end = duration.map(|d| crate::timing::after(tokio::time::Instant::now(), d));
+        let started = tokio::time::Instant::now();
+        let end = duration.map(|d| crate::timing::after(started, d));
+        let give_up = crate::timing::after(started, wait);
         let mut asked = HashSet::new();
         let mut tick = tokio::time::interval(Duration::from_secs(1));
         loop {
+            let waiting = asked.is_empty() && hub.fleet_view().is_empty();
             tokio::select! {
                 _ = tick.tick() => {}
+                _ = tokio::time::sleep_until(give_up), if waiting => {}
                 _ = tokio::signal::ctrl_c() => break,
             }
             let view = hub.fleet_view();
+            if asked.is_empty() && view.is_empty() && tokio::time::Instant::now() >= give_up {
+                hub.stop_tlog()?;
+                return Err(HubError::NoVehicle {
+                    waited_s: wait.as_secs_f64(),
+                    endpoints,
+                    signing: hub.signing_note(),
+                }
+                .into());
+            }
             for v in &view {
                 if asked.insert(v.state.system_id) {
                     let h = hub.clone();

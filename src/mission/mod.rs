@@ -78,8 +78,9 @@ pub enum MissionFileError {
     },
     #[error("{what}: {detail}")]
     Format { what: String, detail: String },
-    #[error("mission item {index}: {detail}")]
-    Item { index: usize, detail: String },
+    /// `number` as [`item_label`] numbers items.
+    #[error("{}: {detail}", item_label(*.number))]
+    Item { number: usize, detail: String },
     #[error(
         "unknown mission file format for {path}: expected a .plan (JSON) or 'QGC WPL 110' file"
     )]
@@ -92,6 +93,14 @@ impl Coded for MissionFileError {
         let _ = self;
         exit::BAD_INPUT
     }
+}
+
+/// How every message numbers mission items: from 1, home not counted — the
+/// numbers QGroundControl shows, the `seq` column of a WPL file and
+/// ArduPilot's sequence numbers (whose item 0 is home). Item `number` is
+/// `Mission::items[number - 1]`.
+pub fn item_label(number: usize) -> String {
+    format!("mission item {number} (counted from 1, home not counted)")
 }
 
 /// The two supported file formats.
@@ -166,8 +175,10 @@ impl Mission {
             });
         }
         for (index, item) in self.items.iter().enumerate() {
-            item.validate()
-                .map_err(|detail| MissionFileError::Item { index, detail })?;
+            item.validate().map_err(|detail| MissionFileError::Item {
+                number: index + 1,
+                detail,
+            })?;
         }
         Ok(())
     }
@@ -328,7 +339,11 @@ mod tests {
         assert!(m.validate().is_ok());
         m.items[2].x = 91.0;
         let err = m.validate().unwrap_err().to_string();
-        assert!(err.starts_with("mission item 2:"), "{err}");
+        // The third item: number 3 in every message.
+        assert!(
+            err.starts_with("mission item 3 (counted from 1, home not counted):"),
+            "{err}"
+        );
         m.items[2].x = f64::NAN;
         assert!(m.validate().is_err());
     }

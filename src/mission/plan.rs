@@ -52,7 +52,10 @@ pub fn parse(text: &str) -> Result<Mission, MissionFileError> {
         .ok_or_else(|| fmt_err("mission.items", "missing or not an array"))?;
     let mut items = Vec::with_capacity(items_json.len());
     for (index, it) in items_json.iter().enumerate() {
-        let bad = |detail: String| MissionFileError::Item { index, detail };
+        let bad = |detail: String| MissionFileError::Item {
+            number: index + 1,
+            detail,
+        };
         let kind = it.get("type").and_then(Value::as_str).unwrap_or("");
         if kind != "SimpleItem" {
             return Err(bad(format!(
@@ -199,17 +202,19 @@ mod tests {
     }
 
     #[test]
-    fn refuses_complex_items_and_bad_params_with_the_item_index() {
+    fn refuses_complex_items_and_bad_params_with_the_item_number() {
         let survey = QGC.replacen(r#""type": "SimpleItem"},"#, r#""type": "ComplexItem"},"#, 1);
         let e = parse(&survey).unwrap_err().to_string();
         assert!(
-            e.contains("mission item 0") && e.contains("ComplexItem"),
+            e.contains("mission item 1 (counted from 1, home not counted)")
+                && e.contains("ComplexItem"),
             "{e}"
         );
         let short = QGC.replacen("[1, 6, -1, 0, 0, 0, 0]", "[1, 6]", 1);
         let e = parse(&short).unwrap_err().to_string();
         assert!(
-            e.contains("mission item 1") && e.contains("7 numbers"),
+            e.contains("mission item 2 (counted from 1, home not counted)")
+                && e.contains("7 numbers"),
             "{e}"
         );
         assert!(parse("{").is_err());

@@ -28,8 +28,13 @@ pub fn parse(text: &str) -> Result<Mission, MissionFileError> {
     let mut home = None;
     let mut items = Vec::new();
     for (row, (lineno, line)) in lines.enumerate() {
+        // Row 0 is home; row N is mission item N (`item_label`).
         let bad = |detail: String| MissionFileError::Format {
-            what: format!("WPL line {}", lineno + 1),
+            what: if row == 0 {
+                format!("WPL line {} (the home row)", lineno + 1)
+            } else {
+                format!("WPL line {}, {}", lineno + 1, super::item_label(row))
+            },
             detail,
         };
         let f: Vec<&str> = line.split_whitespace().collect();
@@ -151,13 +156,21 @@ mod tests {
     }
 
     #[test]
-    fn errors_name_the_line() {
+    fn errors_name_the_line_and_the_item_number() {
         let e = parse("QGC WPL 110\n0\t1\t0\t16\n").unwrap_err().to_string();
-        assert!(e.contains("line 2") && e.contains("12 fields"), "{e}");
+        assert!(
+            e.contains("line 2 (the home row)") && e.contains("12 fields"),
+            "{e}"
+        );
         let e = parse(&MP.replace("\t22\t", "\tx\t"))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("line 3") && e.contains("command"), "{e}");
+        // Row 1 after home is mission item 1, as Mission::validate numbers it.
+        assert!(
+            e.contains("line 3, mission item 1 (counted from 1, home not counted)")
+                && e.contains("command"),
+            "{e}"
+        );
         assert!(parse("QGC WPL 100\n").is_err());
         let swapped = MP.replacen("2\t0\t3\t16", "5\t0\t3\t16", 1);
         assert!(
