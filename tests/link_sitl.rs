@@ -36,6 +36,7 @@ fn lossy_transfer() -> MissionTransferSettings {
         item_timeout_s: 0.02,
         retries: 60,
         upload_attempts: 3,
+        adaptive_timeouts: true,
     }
 }
 
@@ -155,21 +156,24 @@ async fn vehicle_silent_mid_upload_gives_a_clear_timeout() {
         item_timeout_s: 0.08,
         retries: 3,
         upload_attempts: 1,
+        adaptive_timeouts: true,
     };
-    let (hub, fleet, mission) = start(1, 0.0, 7, transfer).await;
-    let (tx, mut rx) = watch::channel(Progress::default());
-    let silence = async {
-        while rx.changed().await.is_ok() {
-            if rx.borrow().done >= 30 {
-                fleet.set_silent(1, true).expect("silence");
-                break;
-            }
-        }
+    // Silent from its request for item 30 on: a relay drops everything
+    // the vehicle sends from then (the upload itself is too quick for a
+    // progress watcher to silence the SITL in time).
+    let mut silent = false;
+    #[allow(deprecated)] // ArduPilot requests items with the legacy MISSION_REQUEST.
+    let from_item_30 = move |m: &mavdock::link::Msg| {
+        silent |= matches!(m, mavdock::link::Msg::MISSION_REQUEST(r) if r.seq >= 30)
+            || matches!(m, mavdock::link::Msg::MISSION_REQUEST_INT(r) if r.seq >= 30);
+        silent
     };
-    let (result, ()) = tokio::join!(
-        hub.upload(1, &mission, UploadOptions::default(), Some(&tx)),
-        silence
-    );
+    let (fleet, hub, mission, _) = one_vehicle_behind_a_relay(from_item_30, transfer).await;
+    let (tx, rx) = watch::channel(Progress::default());
+    let result = hub
+        .upload(1, &mission, UploadOptions::default(), Some(&tx))
+        .await;
+    assert_eq!(rx.borrow().done, 30, "items 0..=29 handed over");
     let err = result.expect_err("a silent vehicle cannot complete an upload");
     match &err {
         MissionError::Timeout {
@@ -346,11 +350,11 @@ async fn one_vehicle_behind_a_relay(
 
 /// The final MISSION_ACK of an upload is lost, the vehicle holds the whole
 /// mission: the upload is confirmed by downloading it, not failed and not
-/// repeated. The uploader does not re-send the last item while it waits for
-/// the ACK (MAVSDK waits too): ArduPilot, no longer receiving, would answer
-/// it with MAV_MISSION_ERROR — and if such an answer comes anyway (a request
-/// crossing our reply), it is not taken for a refusal of a mission every
-/// item of which went out.
+/// repeated. With no ACK after the last item the uploader re-sends that
+/// item after its (measured) timeout — a vehicle that missed it would
+/// store it — and ArduPilot, no longer receiving, answers it with
+/// MAV_MISSION_ERROR: not a refusal of a mission every item of which went
+/// out, but the cue to download at once rather than wait out the retries.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_lost_final_ack_is_confirmed_by_download() {
     // The vehicle's first MISSION_ACK: the final ACK of the first upload.
@@ -367,6 +371,7 @@ async fn a_lost_final_ack_is_confirmed_by_download() {
             item_timeout_s: 0.05,
             retries: 3,
             upload_attempts: 1,
+            adaptive_timeouts: true,
         },
     )
     .await;
@@ -388,12 +393,14 @@ async fn a_lost_final_ack_is_confirmed_by_download() {
             let report = report.expect("confirmed by download");
             assert!(report.confirmed_by_download, "{report:?}");
             assert_eq!((report.items, report.attempts), (ITEMS + 1, 1));
-            // No stray item provoked a MAV_MISSION_ERROR (result 1).
+            // The re-sent last item was answered MAV_MISSION_ERROR (1).
             assert!(
-                !passed.lock().unwrap().contains(&1),
+                passed.lock().unwrap().contains(&1),
                 "{:?}",
                 passed.lock().unwrap()
             );
+            let rb = report.readback.expect("the confirming download");
+            assert!(rb.attempts >= 1, "{rb:?}");
         } else {
             // The second one gets its ACK.
             assert!(!report.expect("acknowledged").confirmed_by_download);
@@ -449,6 +456,7 @@ async fn a_vehicle_side_abort_whose_cancel_is_lost_is_retried() {
             item_timeout_s: 0.05,
             retries: 40,
             upload_attempts: 2,
+            adaptive_timeouts: true,
         },
     )
     .await;

@@ -1,6 +1,7 @@
 //! `mavdock download --url URL --sysid N OUT`: read a vehicle's mission back
 //! into a `.plan` (JSON) or `QGC WPL 110` file, chosen by OUT's extension or
-//! `--format`.
+//! `--format`; then a summary line with the transfer time and re-requests,
+//! or with `--json` one JSON object.
 
 use std::path::PathBuf;
 
@@ -26,6 +27,9 @@ pub struct DownloadArgs {
     /// Output format (default: from OUT's extension, .plan → plan, else wpl).
     #[arg(long, value_enum)]
     pub format: Option<FormatArg>,
+    /// Print the result as one JSON object instead of the summary line.
+    #[arg(long)]
+    pub json: bool,
     /// Output file.
     pub out: PathBuf,
 }
@@ -39,15 +43,38 @@ pub fn run(args: DownloadArgs) -> anyhow::Result<u8> {
     let wait = args.link.wait()?;
     super::check_writable(&args.out, "the output file")?;
     with_hub(&args.link, |hub| async move {
-        let mission = hub.download(args.sysid, wait, None).await?;
+        let (mission, stats) = hub.download_reported(args.sysid, wait, None).await?;
         std::fs::write(&args.out, mission.to_text(format))
             .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", args.out.display()))?;
-        println!(
-            "downloaded {} items from vehicle {} to {}",
-            mission.items.len(),
-            args.sysid,
-            args.out.display()
-        );
+        if args.json {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "system_id": args.sysid,
+                    "items": mission.items.len(),
+                    "file": args.out.display().to_string(),
+                    "transfer_s": stats.elapsed.as_secs_f64(),
+                    "resends": stats.resends,
+                    "attempts": stats.attempts,
+                    "round_trip_s": stats.srtt.map(|d| d.as_secs_f64()),
+                })
+            );
+        } else {
+            println!(
+                "downloaded {} items from vehicle {} to {} in {:.3} s ({} re-requests, {} attempt{}{})",
+                mission.items.len(),
+                args.sysid,
+                args.out.display(),
+                stats.elapsed.as_secs_f64(),
+                stats.resends,
+                stats.attempts,
+                if stats.attempts == 1 { "" } else { "s" },
+                stats
+                    .srtt
+                    .map(|d| format!(", round trip {:.1} ms", d.as_secs_f64() * 1e3))
+                    .unwrap_or_default()
+            );
+        }
         Ok(exit::OK)
     })
 }

@@ -20,7 +20,9 @@ use mavlink::dialects::ardupilotmega::{
 
 use super::frame::Msg;
 use super::settings::MissionTransferSettings;
-use super::transfer::{Ids, MissionError, MissionNack, Progress, ack, from_legacy_wire, from_wire};
+use super::transfer::{
+    Ids, MissionError, MissionNack, Progress, RttEstimator, ack, from_legacy_wire, from_wire,
+};
 use crate::mission::MissionItem;
 
 /// The fewest re-requests of one item before a download gives up.
@@ -43,7 +45,16 @@ pub struct Download {
     items: Vec<MissionItem>,
     count: usize,
     deadline: Option<Duration>,
+    /// Timeouts since the last answer (for the back-off and the report).
     retries: u32,
+    /// Re-requests over the whole download.
+    resends: u32,
+    /// When the vehicle last answered (or the download started).
+    last_progress: Duration,
+    rtt: RttEstimator,
+    /// When the request whose answer gives a round-trip sample went out
+    /// (only one sent once: Karn's rule).
+    awaiting_since: Option<Duration>,
     outcome: Option<Result<Vec<MissionItem>, MissionError>>,
 }
 
@@ -58,13 +69,17 @@ impl Download {
             own,
             target,
             mission_type,
-            settings,
             phase: DownloadPhase::List,
             items: Vec::new(),
             count: 0,
             deadline: None,
             retries: 0,
+            resends: 0,
+            last_progress: Duration::ZERO,
+            rtt: RttEstimator::new(settings.adaptive_timeouts),
+            awaiting_since: None,
             outcome: None,
+            settings,
         }
     }
 
@@ -87,8 +102,48 @@ impl Download {
 
     /// Sends MISSION_REQUEST_LIST.
     pub fn start(&mut self, now: Duration) -> Vec<Msg> {
-        self.deadline = Some(now + self.settings.ack_timeout());
+        self.last_progress = now;
+        self.arm(now, false);
         vec![self.list_request()]
+    }
+
+    /// The fixed timeout of the current phase (the most a measured one
+    /// may be) and the re-requests it allows without an answer.
+    fn phase_timeout(&self) -> (Duration, u32) {
+        match self.phase {
+            DownloadPhase::List => (self.settings.ack_timeout(), self.settings.retries),
+            // Items get more re-requests than an upload's: at 30 % loss
+            // each way an item exchange fails half the time, and 6 tries
+            // lost one download in three.
+            _ => (
+                self.settings.item_timeout(),
+                self.settings.retries.max(MIN_ITEM_RETRIES),
+            ),
+        }
+    }
+
+    /// No answer for this long ends the download: the fixed budget of the
+    /// settings, whatever the re-request timeouts.
+    fn give_up_after(&self) -> Duration {
+        let (timeout, retries) = self.phase_timeout();
+        timeout.saturating_mul(retries.saturating_add(1))
+    }
+
+    /// Sets the timer for the request just sent.
+    fn arm(&mut self, now: Duration, resend: bool) {
+        let (fixed, _) = self.phase_timeout();
+        let timeout = self.rtt.timeout(fixed, self.retries);
+        self.awaiting_since = (!resend).then_some(now);
+        self.deadline = Some((now + timeout).min(self.last_progress + self.give_up_after()));
+    }
+
+    /// An answer came: take the round trip, reset the retry budget.
+    fn answered(&mut self, now: Duration) {
+        if let Some(at) = self.awaiting_since.take() {
+            self.rtt.sample(now.saturating_sub(at));
+        }
+        self.retries = 0;
+        self.last_progress = now;
     }
 
     fn finish(&mut self, outcome: Result<Vec<MissionItem>, MissionError>) {
@@ -98,7 +153,7 @@ impl Download {
     }
 
     fn next_or_done(&mut self, now: Duration) -> Vec<Msg> {
-        self.retries = 0;
+        self.answered(now);
         if self.items.len() == self.count {
             let items = std::mem::take(&mut self.items);
             self.finish(Ok(items));
@@ -108,7 +163,7 @@ impl Download {
                 self.mission_type,
             )];
         }
-        self.deadline = Some(now + self.settings.item_timeout());
+        self.arm(now, false);
         vec![self.item_request()]
     }
 
@@ -169,20 +224,15 @@ impl Download {
         }
     }
 
-    /// Advances time: re-requests on timeout, fails after too many.
+    /// Advances time: re-requests on timeout, fails after too long without
+    /// an answer.
     pub fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
         match self.deadline {
             Some(d) if now >= d => {}
             _ => return Vec::new(),
         }
-        // Items get more re-requests than an upload's: at 30 % loss each
-        // way an item exchange fails half the time, and 6 tries lost one
-        // download in three.
-        let limit = match self.phase {
-            DownloadPhase::List => self.settings.retries,
-            _ => self.settings.retries.max(MIN_ITEM_RETRIES),
-        };
-        if self.retries >= limit {
+        let silent = now.saturating_sub(self.last_progress);
+        if silent >= self.give_up_after() {
             let (phase, timeout_s) = match self.phase {
                 DownloadPhase::List => (
                     "the download's mission list request",
@@ -196,21 +246,29 @@ impl Download {
                 retries: self.retries,
                 timeout_s,
                 may_hold_partial: false,
+                silent_s: silent.as_secs_f64(),
             }));
             return Vec::new();
         }
         self.retries += 1;
-        match self.phase {
-            DownloadPhase::List => {
-                self.deadline = Some(now + self.settings.ack_timeout());
-                vec![self.list_request()]
-            }
-            DownloadPhase::Items => {
-                self.deadline = Some(now + self.settings.item_timeout());
-                vec![self.item_request()]
-            }
-            DownloadPhase::Finished => Vec::new(),
-        }
+        self.resends += 1;
+        let msg = match self.phase {
+            DownloadPhase::List => self.list_request(),
+            DownloadPhase::Items => self.item_request(),
+            DownloadPhase::Finished => return Vec::new(),
+        };
+        self.arm(now, true);
+        vec![msg]
+    }
+
+    /// Re-requests sent so far (list and items).
+    pub fn resends(&self) -> u32 {
+        self.resends
+    }
+
+    /// The measured round trip, request to answer.
+    pub fn srtt(&self) -> Option<Duration> {
+        self.rtt.srtt()
     }
 
     /// Abandons the download and tells the vehicle so.
@@ -256,7 +314,7 @@ impl Download {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::link::test_support::{GCS, MT, Step, VEH, play};
+    use crate::link::test_support::{GCS, MT, Step, VEH, header, ms, play};
     use crate::link::transfer::to_wire;
     use mavlink::dialects::ardupilotmega::*;
 
@@ -284,6 +342,7 @@ mod tests {
             item_timeout_s: 0.25,
             retries: 3,
             upload_attempts: 1,
+            adaptive_timeouts: false,
         };
         let mut d = Download::new(GCS, VEH, MT, settings);
         let sent = play(&mut d, script);
@@ -418,6 +477,97 @@ mod tests {
         let items = d.take_outcome().unwrap().unwrap();
         for (i, it) in items.iter().enumerate() {
             assert!(it.same_on_vehicle(&wp(i as u16)));
+        }
+    }
+
+    fn adaptive() -> MissionTransferSettings {
+        MissionTransferSettings {
+            ack_timeout_s: 1.5,
+            item_timeout_s: 0.25,
+            retries: 3,
+            upload_attempts: 1,
+            adaptive_timeouts: true,
+        }
+    }
+
+    /// With measured timeouts an item is re-requested after the smoothed
+    /// round trip plus four deviations, not the fixed 0.25 s; each
+    /// unanswered re-request adds that much again, up to the fixed timeout.
+    #[test]
+    fn measured_timeouts_re_request_after_a_few_round_trips() {
+        let mut d = Download::new(GCS, VEH, MT, adaptive());
+        d.start(ms(0));
+        d.on_message(&header(VEH), &count(3), ms(10));
+        d.on_message(&header(VEH), &item(0), ms(20));
+        // Samples 10 ms, 10 ms: srtt 10 ms, deviation 3.75 ms -> 25 ms.
+        assert_eq!(d.deadline(), Some(ms(45)));
+        assert!(d.on_tick(ms(44)).is_empty());
+        assert_eq!(d.on_tick(ms(45)).len(), 1);
+        assert_eq!(d.deadline(), Some(ms(95)));
+        assert_eq!(d.on_tick(ms(95)).len(), 1);
+        assert_eq!(d.deadline(), Some(ms(170)));
+        // The answer to a re-sent request gives no sample (Karn).
+        d.on_message(&header(VEH), &item(1), ms(200));
+        assert_eq!(d.srtt(), Some(ms(10)));
+        assert_eq!(d.resends(), 2);
+        // Back to the measured timeout once answered.
+        assert_eq!(d.deadline(), Some(ms(225)));
+    }
+
+    /// A vehicle over a link losing `loss` of the messages each way
+    /// (seeded), in 10 ms steps: the outcome and the simulated ms it took.
+    fn simulate(n: u16, loss: f64, seed: u64, s: MissionTransferSettings) -> (Download, u64) {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut d = Download::new(GCS, VEH, MT, s);
+        let mut to_vehicle = d.start(ms(0));
+        for t in (10..600_000u64).step_by(10) {
+            let mut to_gcs = Vec::new();
+            for m in to_vehicle.drain(..) {
+                if rng.random_bool(loss) {
+                    continue;
+                }
+                match m {
+                    Msg::MISSION_REQUEST_LIST(_) => to_gcs.push(count(n)),
+                    Msg::MISSION_REQUEST_INT(r) if r.seq < n => to_gcs.push(item(r.seq)),
+                    _ => {}
+                }
+            }
+            for m in to_gcs {
+                if !rng.random_bool(loss) {
+                    to_vehicle.extend(d.on_message(&header(VEH), &m, ms(t)));
+                }
+            }
+            to_vehicle.extend(d.on_tick(ms(t)));
+            if d.outcome().is_some() {
+                return (d, t);
+            }
+        }
+        (d, 600_000)
+    }
+
+    /// 100 items at 30 % loss each way: every seed completes with the
+    /// items in order, and the measured timeouts need a fraction of the
+    /// fixed ones' simulated time.
+    #[test]
+    fn lossy_download_completes_and_measured_timeouts_are_prompt() {
+        let fixed = MissionTransferSettings {
+            adaptive_timeouts: false,
+            ..adaptive()
+        };
+        for seed in 0..8 {
+            let (mut a, a_ms) = simulate(100, 0.3, seed, adaptive());
+            let (_, f_ms) = simulate(100, 0.3, seed, fixed.clone());
+            let items = a
+                .take_outcome()
+                .expect("finished")
+                .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+            assert_eq!(items.len(), 100);
+            for (i, it) in items.iter().enumerate() {
+                assert!(it.same_on_vehicle(&wp(i as u16)), "seed {seed} item {i}");
+            }
+            assert!(a.resends() > 0);
+            assert!(a_ms * 3 < f_ms, "seed {seed}: {a_ms} ms vs {f_ms} ms");
         }
     }
 }

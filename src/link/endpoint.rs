@@ -168,6 +168,22 @@ pub struct Chunk {
     pub bytes: Vec<u8>,
 }
 
+/// Where an endpoint's readers put what they receive. Each reader task
+/// owns a clone (one per TCP client), so a sink may keep per-reader state
+/// such as a frame splitter and handle the bytes on the reader's own task
+/// (the hub does: no hand-off to another task per frame).
+pub trait ChunkSink: Clone + Send + 'static {
+    /// Takes one chunk; false stops the reader (the receiver is gone).
+    fn deliver(&mut self, chunk: Chunk) -> impl std::future::Future<Output = bool> + Send;
+}
+
+/// A channel to one receiving task (the forwarder's and the replay's).
+impl ChunkSink for mpsc::Sender<Chunk> {
+    async fn deliver(&mut self, chunk: Chunk) -> bool {
+        self.send(chunk).await.is_ok()
+    }
+}
+
 type StreamWriter = Box<dyn tokio::io::AsyncWrite + Send + Unpin>;
 
 /// The sending side of an open endpoint.
@@ -238,9 +254,10 @@ async fn resolve(text: &str, host: &str, port: u16) -> Result<SocketAddr, Endpoi
         })
 }
 
-fn spawn_stream_reader<R>(index: usize, id: u32, mut r: R, tx: mpsc::Sender<Chunk>)
+fn spawn_stream_reader<R, S>(index: usize, id: u32, mut r: R, mut tx: S)
 where
     R: tokio::io::AsyncRead + Send + Unpin + 'static,
+    S: ChunkSink,
 {
     tokio::spawn(async move {
         let mut buf = vec![0u8; 4096];
@@ -254,7 +271,7 @@ where
                         datagram: false,
                         bytes: buf[..n].to_vec(),
                     };
-                    if tx.send(chunk).await.is_err() {
+                    if !tx.deliver(chunk).await {
                         break;
                     }
                 }
@@ -263,12 +280,12 @@ where
     });
 }
 
-/// Opens an endpoint and starts its reader task, which forwards received
+/// Opens an endpoint and starts its reader task, which hands received
 /// bytes to `tx` tagged with `index`.
-pub async fn open(
+pub async fn open<S: ChunkSink>(
     spec: EndpointSpec,
     index: usize,
-    tx: mpsc::Sender<Chunk>,
+    tx: S,
 ) -> Result<Opened, EndpointError> {
     let text = spec.to_string();
     let open_err = |source| EndpointError::Open {
@@ -300,6 +317,7 @@ pub async fn open(
             let socket = Arc::new(socket);
             let local_addr = socket.local_addr().ok();
             let rx_socket = socket.clone();
+            let mut tx = tx;
             tokio::spawn(async move {
                 let mut buf = vec![0u8; 65_536];
                 loop {
@@ -311,7 +329,7 @@ pub async fn open(
                                 datagram: true,
                                 bytes: buf[..n].to_vec(),
                             };
-                            if tx.send(chunk).await.is_err() {
+                            if !tx.deliver(chunk).await {
                                 break;
                             }
                         }

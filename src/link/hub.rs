@@ -29,7 +29,9 @@ use super::frame::{Encoder, FrameSplitter, Msg, Pulled};
 use super::settings::{LinkSettings, SettingsError};
 use super::signing::{Signer, Verifier};
 use super::tlog::{TlogError, TlogWriter, now_us};
-use super::transfer::{Ids, MissionError, MissionNack, Progress, split_home, verify, with_home};
+use super::transfer::{
+    Ids, MissionError, MissionNack, Progress, TransferStats, split_home, verify, with_home,
+};
 use super::upload::{Upload, UploadReport};
 use crate::exit::{self, Coded};
 use crate::mission::Mission;
@@ -49,6 +51,13 @@ pub enum HubError {
     NoEndpoints,
     #[error("no HEARTBEAT from vehicle {system_id} within {waited_s} s")]
     VehicleNotSeen { system_id: u8, waited_s: f64 },
+    /// `signing` says what signing dropped (empty when nothing was).
+    #[error("no vehicle heard within {waited_s} s (--wait-s) on {endpoints}{signing}")]
+    NoVehicle {
+        waited_s: f64,
+        endpoints: String,
+        signing: String,
+    },
     #[error(transparent)]
     Tlog(#[from] TlogError),
 }
@@ -59,7 +68,7 @@ impl Coded for HubError {
             Self::Settings(e) => e.exit_code(),
             Self::Endpoint(e) => e.exit_code(),
             Self::NoEndpoints => exit::BAD_INPUT,
-            Self::VehicleNotSeen { .. } => exit::LINK,
+            Self::VehicleNotSeen { .. } | Self::NoVehicle { .. } => exit::LINK,
             Self::Tlog(e) => e.exit_code(),
         }
     }
@@ -95,8 +104,13 @@ pub struct HubStats {
     pub undecodable: AtomicU64,
 }
 
-/// System id → (subscription id, sender) of its protocol drivers.
-type VehicleSubs = HashMap<u8, Vec<(u64, mpsc::UnboundedSender<Inbound>)>>;
+/// A protocol machine's receive side: called on the receive path with each
+/// frame of its vehicle, it returns the replies, which go out at once on
+/// the path the frame came in on (no hand-off to another task per item).
+type Handler = Arc<dyn Fn(&Inbound) -> Vec<Msg> + Send + Sync>;
+
+/// System id → (subscription id, handler) of its protocol drivers.
+type VehicleSubs = HashMap<u8, Vec<(u64, Handler)>>;
 
 struct Inner {
     own: Ids,
@@ -127,12 +141,12 @@ struct Inner {
     raw_subs: Mutex<Vec<mpsc::Sender<RawFrame>>>,
 }
 
-/// Frames of one vehicle, for one protocol driver; unregisters on drop.
+/// One protocol driver's registration for its vehicle's frames;
+/// unregisters on drop.
 struct VehicleSubscription {
     inner: Arc<Inner>,
     system_id: u8,
     id: u64,
-    rx: mpsc::UnboundedReceiver<Inbound>,
 }
 
 impl Drop for VehicleSubscription {
@@ -247,13 +261,19 @@ impl Hub {
             return Err(HubError::NoEndpoints);
         }
         let key = settings.signing_key_bytes()?;
-        let (tx, rx) = mpsc::channel::<Chunk>(1024);
+        // The readers start before the hub exists; they wait for it.
+        let (ready, hub_rx) = watch::channel(None);
+        let sink = HubSink {
+            hub: hub_rx,
+            inner: None,
+            splitter: FrameSplitter::new(),
+        };
         let mut endpoints = Vec::new();
         for (i, text) in settings.endpoints.iter().enumerate() {
             let spec = EndpointSpec::parse(text)?;
-            endpoints.push(endpoint::open(spec, i, tx.clone()).await?);
+            endpoints.push(endpoint::open(spec, i, sink.clone()).await?);
         }
-        drop(tx);
+        drop(sink);
         let own = Ids::new(settings.system_id, settings.component_id);
         let (events, _) = broadcast::channel(8192);
         let inner = Arc::new(Inner {
@@ -279,7 +299,7 @@ impl Hub {
             settings,
         });
         let hub = Self { inner };
-        tokio::spawn(receive_loop(Arc::downgrade(&hub.inner), rx));
+        ready.send_replace(Some(Arc::downgrade(&hub.inner)));
         tokio::spawn(heartbeat_loop(Arc::downgrade(&hub.inner)));
         Ok(hub)
     }
@@ -348,8 +368,7 @@ impl Hub {
         self.inner.send_bytes(None, bytes).await;
     }
 
-    fn subscribe_vehicle(&self, system_id: u8) -> VehicleSubscription {
-        let (tx, rx) = mpsc::unbounded_channel();
+    fn subscribe_vehicle(&self, system_id: u8, handler: Handler) -> VehicleSubscription {
         let id = self.inner.next_sub.fetch_add(1, Ordering::Relaxed);
         self.inner
             .by_vehicle
@@ -357,12 +376,11 @@ impl Hub {
             .expect("subs lock")
             .entry(system_id)
             .or_default()
-            .push((id, tx));
+            .push((id, handler));
         VehicleSubscription {
             inner: self.inner.clone(),
             system_id,
             id,
-            rx,
         }
     }
 
@@ -449,17 +467,47 @@ impl Hub {
         }
     }
 
-    /// Runs one state machine to completion against `system_id`.
-    async fn drive<M: Machine>(
+    /// Runs one state machine to completion against `system_id` and hands
+    /// it back.
+    ///
+    /// The machine's messages are fed on the receive path itself (see
+    /// [`Handler`]): a MISSION_REQUEST is answered by the task that
+    /// received it, with no per-item wake-up of this task (on a
+    /// multi-threaded runtime that hand-off crossed threads, and cost more
+    /// than the protocol). Progress is published from there too. This task
+    /// only runs the timers and wakes once the machine is finished.
+    async fn drive<M: Machine + Send + 'static>(
         &self,
         system_id: u8,
-        machine: &mut M,
+        mut machine: M,
         start: impl FnOnce(&mut M, Duration) -> Vec<Msg>,
         progress: Option<&watch::Sender<Progress>>,
-    ) -> Result<(), MissionError> {
-        // Subscribe before the first send so no reply can slip past.
-        let mut sub = self.subscribe_vehicle(system_id);
-        let first = start(machine, self.now());
+    ) -> Result<M, MissionError> {
+        let first = start(&mut machine, self.now());
+        let shared = Arc::new(Mutex::new(machine));
+        let done = Arc::new(tokio::sync::Notify::new());
+        let handler: Handler = {
+            let (shared, done) = (shared.clone(), done.clone());
+            let progress = progress.cloned();
+            Arc::new(move |ib: &Inbound| {
+                let mut m = shared.lock().expect("machine lock");
+                if m.finished() {
+                    return Vec::new();
+                }
+                let out = m.on_message(&ib.header, &ib.msg, ib.at);
+                if let Some(p) = &progress {
+                    // Wakes a watcher only when an item was handed over.
+                    let now = m.progress();
+                    p.send_if_modified(|old| std::mem::replace(old, now) != now);
+                }
+                if m.finished() {
+                    done.notify_one();
+                }
+                out
+            })
+        };
+        // Registered before the first send so no reply can slip past.
+        let sub = self.subscribe_vehicle(system_id, handler);
         for m in &first {
             if !self.send_to(system_id, m).await {
                 return Err(MissionError::UnknownVehicle {
@@ -468,26 +516,41 @@ impl Hub {
                 });
             }
         }
-        while !machine.finished() {
-            let out = match machine.deadline() {
-                Some(d) => {
-                    let wake = tokio::time::Instant::from_std(self.inner.start + d);
-                    match tokio::time::timeout_at(wake, sub.rx.recv()).await {
-                        Err(_) => machine.on_tick(self.now()),
-                        Ok(Some(ib)) => machine.on_message(&ib.header, &ib.msg, ib.at),
-                        Ok(None) => return Err(MissionError::LinkClosed { system_id }),
-                    }
+        loop {
+            let deadline = {
+                let m = shared.lock().expect("machine lock");
+                if m.finished() {
+                    break;
                 }
-                None => break,
+                m.deadline()
             };
+            let Some(deadline) = deadline else { break };
+            let wake = self.inner.start + deadline;
+            tokio::select! {
+                _ = done.notified() => {}
+                _ = tokio::time::sleep_until(tokio::time::Instant::from_std(wake)) => {}
+            }
+            // The machine ignores a tick before its deadline (which each
+            // answered request pushes back).
+            let out = shared.lock().expect("machine lock").on_tick(self.now());
             for m in &out {
                 self.send_to(system_id, m).await;
             }
             if let Some(p) = progress {
-                p.send_replace(machine.progress());
+                p.send_replace(shared.lock().expect("machine lock").progress());
             }
         }
-        Ok(())
+        if let Some(p) = progress {
+            p.send_replace(shared.lock().expect("machine lock").progress());
+        }
+        // Unregistering drops the handler, the only other owner.
+        drop(sub);
+        let machine = Arc::try_unwrap(shared)
+            .ok()
+            .expect("the handler is gone once unregistered")
+            .into_inner()
+            .expect("machine lock");
+        Ok(machine)
     }
 
     /// Uploads a mission (items without home; for ArduPilot the home item is
@@ -516,17 +579,31 @@ impl Hub {
         let skip = usize::from(super::transfer::home_is_item_zero(autopilot)).min(stored.len());
         let attempts = self.inner.settings.mission.upload_attempts.max(1);
         let mut attempt = 0;
+        // Re-sends of every attempt (a report counts them all).
+        let mut resends = 0;
+        let started = Instant::now();
         loop {
             attempt += 1;
-            let mut up = Upload::new(
+            let up = Upload::new(
                 self.inner.own,
                 target,
                 &stored,
                 options.mission_type,
                 self.inner.settings.mission.clone(),
-            )?;
-            self.drive(system_id, &mut up, |m, now| m.start(now), progress)
+            )
+            .map_err(|e| match e {
+                // `to_wire` numbers by sequence; messages count from 1
+                // after home (`item_label`).
+                MissionError::BadItem { number, detail } => MissionError::BadItem {
+                    number: (number + 1).saturating_sub(skip),
+                    detail,
+                },
+                e => e,
+            })?;
+            let mut up = self
+                .drive(system_id, up, |m, now| m.start(now), progress)
                 .await?;
+            resends += up.resends();
             let outcome = up
                 .take_outcome()
                 .unwrap_or(Err(MissionError::LinkClosed { system_id }));
@@ -541,11 +618,12 @@ impl Hub {
                     // answers a later item with MAV_MISSION_ERROR). The
                     // vehicle's own copy decides, with or without
                     // `verify`: a download is the only way to know.
+                    let t = Instant::now();
                     let got = self
                         .download_raw(system_id, target, options.mission_type, None)
                         .await;
                     match got {
-                        Ok(got)
+                        Ok((got, mut stats))
                             if verify(
                                 system_id,
                                 &stored[skip..],
@@ -553,13 +631,17 @@ impl Hub {
                             )
                             .is_ok() =>
                         {
+                            stats.elapsed = t.elapsed();
                             UploadReport {
                                 system_id,
                                 items: stored.len(),
-                                item_sends: 0,
+                                item_sends: up.item_sends(),
                                 resends: 0,
                                 confirmed_by_download: true,
                                 attempts: attempt,
+                                srtt: up.srtt(),
+                                transfer: Duration::ZERO,
+                                readback: Some(stats),
                             }
                         }
                         _ if !last => continue,
@@ -588,10 +670,15 @@ impl Hub {
                 Err(e) => return Err(e),
             };
             report.attempts = attempt;
+            report.resends = resends;
+            // The transfer itself: from the first COUNT to the outcome,
+            // a confirming download included, a verifying one not.
+            report.transfer = started.elapsed();
             if options.verify && !report.confirmed_by_download {
                 // The mission is stored: a read-back lost on the link is
                 // retried, and never said to have left the old mission.
-                let got = self
+                let t = Instant::now();
+                let (got, mut stats) = self
                     .download_raw(system_id, target, options.mission_type, None)
                     .await
                     .map_err(|e| match e {
@@ -605,6 +692,8 @@ impl Hub {
                         e => e,
                     })?;
                 verify(system_id, &stored[skip..], got.get(skip..).unwrap_or(&[]))?;
+                stats.elapsed = t.elapsed();
+                report.readback = Some(stats);
             }
             return Ok(report);
         }
@@ -637,37 +726,42 @@ impl Hub {
         FleetUpload { progress, tasks }
     }
 
+    /// Downloads the raw item list (home included), with what it took
+    /// (`elapsed` left for the caller to set).
     async fn download_raw(
         &self,
         system_id: u8,
         target: Ids,
         mission_type: MavMissionType,
         progress: Option<&watch::Sender<Progress>>,
-    ) -> Result<Vec<crate::mission::MissionItem>, MissionError> {
+    ) -> Result<(Vec<crate::mission::MissionItem>, TransferStats), MissionError> {
         // A download changes nothing on the vehicle: one that timed out in
         // its items (more re-requests per item than an upload already,
         // see `download`) starts again while the link still carries
         // telemetry. A vehicle that never answers the list is reported.
         let settings = self.inner.settings.mission.clone();
         let attempts = self.inner.settings.mission.upload_attempts.max(1);
-        let mut attempt = 0;
+        let mut stats = TransferStats::default();
         loop {
-            attempt += 1;
-            let mut d = Download::new(self.inner.own, target, mission_type, settings.clone());
-            self.drive(system_id, &mut d, |m, now| m.start(now), progress)
+            stats.attempts += 1;
+            let d = Download::new(self.inner.own, target, mission_type, settings.clone());
+            let mut d = self
+                .drive(system_id, d, |m, now| m.start(now), progress)
                 .await?;
+            stats.resends += d.resends();
+            stats.srtt = d.srtt().or(stats.srtt);
             match d
                 .take_outcome()
                 .unwrap_or(Err(MissionError::LinkClosed { system_id }))
             {
                 Err(MissionError::Timeout { phase, .. })
                     if phase.contains("item")
-                        && attempt < attempts
+                        && stats.attempts < attempts
                         && self.heard_recently(system_id) =>
                 {
                     continue;
                 }
-                r => return r,
+                r => return r.map(|items| (items, stats)),
             }
         }
     }
@@ -679,6 +773,20 @@ impl Hub {
         wait_vehicle: Duration,
         progress: Option<&watch::Sender<Progress>>,
     ) -> Result<Mission, MissionError> {
+        Ok(self
+            .download_reported(system_id, wait_vehicle, progress)
+            .await?
+            .0)
+    }
+
+    /// [`Self::download`], with the time it took (from the list request,
+    /// the wait for the vehicle not included) and its re-requests.
+    pub async fn download_reported(
+        &self,
+        system_id: u8,
+        wait_vehicle: Duration,
+        progress: Option<&watch::Sender<Progress>>,
+    ) -> Result<(Mission, TransferStats), MissionError> {
         let vehicle = self
             .wait_for_vehicle(system_id, wait_vehicle)
             .await
@@ -691,7 +799,8 @@ impl Hub {
             .map(|h| h.autopilot)
             .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
         let target = Ids::new(system_id, vehicle.component_id);
-        let items = self
+        let t = Instant::now();
+        let (items, mut stats) = self
             .download_raw(
                 system_id,
                 target,
@@ -699,8 +808,9 @@ impl Hub {
                 progress,
             )
             .await?;
+        stats.elapsed = t.elapsed();
         let (home, items) = split_home(items, autopilot);
-        Ok(Mission { home, items })
+        Ok((Mission { home, items }, stats))
     }
 
     /// Sends a command and waits for its acknowledgement.
@@ -711,19 +821,16 @@ impl Hub {
     ) -> Result<CommandOk, CommandError> {
         let command = spec.command();
         let component = self.vehicle(system_id).map(|v| v.component_id).unwrap_or(1);
-        let mut c = CommandExchange::new(
+        let c = CommandExchange::new(
             self.inner.own,
             Ids::new(system_id, component),
             spec,
             self.inner.settings.command.clone(),
         );
-        match self
-            .drive(system_id, &mut c, |m, now| m.start(now), None)
-            .await
-        {
-            Ok(()) => {}
+        let mut c = match self.drive(system_id, c, |m, now| m.start(now), None).await {
+            Ok(c) => c,
             Err(_) => return Err(CommandError::NotConnected { system_id, command }),
-        }
+        };
         c.take_outcome()
             .unwrap_or(Err(CommandError::Cancelled { system_id, command }))
     }
@@ -749,13 +856,14 @@ impl Hub {
     ) -> Result<Vec<(String, Option<f32>)>, MissionError> {
         let component = self.vehicle(system_id).map_or(1, |v| v.component_id);
         let cmd = &self.inner.settings.command;
-        let mut r = super::param::ParamRead::new(
+        let r = super::param::ParamRead::new(
             Ids::new(system_id, component),
             names,
             crate::timing::secs(cmd.ack_timeout_s.max(0.5)),
             cmd.retries,
         );
-        self.drive(system_id, &mut r, |m, now| m.start(now), None)
+        let r = self
+            .drive(system_id, r, |m, now| m.start(now), None)
             .await?;
         Ok(r.values())
     }
@@ -895,17 +1003,49 @@ async fn heartbeat_loop(inner: std::sync::Weak<Inner>) {
     }
 }
 
-async fn receive_loop(inner: std::sync::Weak<Inner>, mut rx: mpsc::Receiver<Chunk>) {
-    // One splitter per stream peer; datagrams share one and drop leftovers.
-    let mut streams: HashMap<(usize, Peer), FrameSplitter> = HashMap::new();
-    let mut dgram = FrameSplitter::new();
-    while let Some(chunk) = rx.recv().await {
-        let Some(inner) = inner.upgrade() else { return };
-        let splitter = if chunk.datagram {
-            &mut dgram
-        } else {
-            streams.entry((chunk.endpoint, chunk.peer)).or_default()
+/// One endpoint reader's way into the hub: each reader task (a UDP
+/// socket, a TCP client, a serial line) splits and handles its own bytes,
+/// so a frame is decoded, routed and answered by the protocol machines on
+/// the task that read it.
+struct HubSink {
+    hub: watch::Receiver<Option<std::sync::Weak<Inner>>>,
+    inner: Option<std::sync::Weak<Inner>>,
+    splitter: FrameSplitter,
+}
+
+impl Clone for HubSink {
+    /// A fresh splitter: the bytes of one reader never mix with another's.
+    fn clone(&self) -> Self {
+        Self {
+            hub: self.hub.clone(),
+            inner: self.inner.clone(),
+            splitter: FrameSplitter::new(),
+        }
+    }
+}
+
+impl endpoint::ChunkSink for HubSink {
+    async fn deliver(&mut self, chunk: Chunk) -> bool {
+        if self.inner.is_none() {
+            match self.hub.wait_for(Option::is_some).await {
+                Ok(w) => self.inner = w.clone(),
+                Err(_) => return false,
+            }
+        }
+        let Some(inner) = self.inner.as_ref().and_then(std::sync::Weak::upgrade) else {
+            return false;
         };
+        inner.receive(chunk, &mut self.splitter).await;
+        true
+    }
+}
+
+impl Inner {
+    /// Handles one chunk read by an endpoint: frames are checked, recorded,
+    /// routed, fed to the fleet state and to the vehicle's protocol
+    /// machines, whose replies go straight back.
+    async fn receive(&self, chunk: Chunk, splitter: &mut FrameSplitter) {
+        let inner = self;
         let before = splitter.skipped_bytes;
         splitter.push(&chunk.bytes);
         let at = inner.start.elapsed();
@@ -971,12 +1111,20 @@ async fn receive_loop(inner: std::sync::Weak<Inner>, mut rx: mpsc::Receiver<Chun
                 msg,
                 at,
             };
-            if let Ok(sys) = u8::try_from(header.system_id)
-                && let Some(list) = inner.by_vehicle.lock().expect("subs lock").get(&sys)
-            {
-                for (_, tx) in list {
-                    let _ = tx.send(ib.clone());
-                }
+            // The vehicle's protocol machines answer here, on the receive
+            // path, and their replies go back the way the frame came.
+            let replies: Vec<Msg> = match u8::try_from(header.system_id) {
+                Ok(sys) => inner
+                    .by_vehicle
+                    .lock()
+                    .expect("subs lock")
+                    .get(&sys)
+                    .map(|list| list.iter().flat_map(|(_, h)| h(&ib)).collect())
+                    .unwrap_or_default(),
+                Err(_) => Vec::new(),
+            };
+            for m in &replies {
+                inner.send(Some((chunk.endpoint, chunk.peer)), m).await;
             }
             if inner.events.receiver_count() > 0 {
                 let _ = inner.events.send(ib);

@@ -33,4 +33,4 @@ pub use frame::Msg;
 pub use hub::{FleetUpload, Hub, HubError, Inbound, RawFrame, UploadOptions};
 pub use keeper::Streams;
 pub use settings::LinkSettings;
-pub use transfer::{Ids, MissionError, Progress};
+pub use transfer::{Ids, MissionError, Progress, TransferStats};

@@ -44,6 +44,12 @@ pub struct MissionTransferSettings {
     /// timeout, e.g. ArduPilot's 8 s) or a lost final ACK cannot be
     /// confirmed by downloading the mission. 1 = no second attempt.
     pub upload_attempts: u32,
+    /// Re-send after a timeout measured from the link's round trip
+    /// (smoothed round trip + 4 deviations, at least 20 ms, times 1 + the
+    /// unanswered re-sends, at most the fixed timeouts above) instead of
+    /// the fixed timeouts. Giving up still waits the fixed budget: no
+    /// answer for (retries + 1) fixed timeouts.
+    pub adaptive_timeouts: bool,
 }
 
 impl Default for MissionTransferSettings {
@@ -53,6 +59,7 @@ impl Default for MissionTransferSettings {
             item_timeout_s: 0.25,
             retries: 5,
             upload_attempts: 3,
+            adaptive_timeouts: true,
         }
     }
 }

@@ -9,6 +9,8 @@
 // still sent by ArduPilot, so they are handled on purpose.
 #![allow(deprecated)]
 
+use std::time::Duration;
+
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
     MISSION_ITEM_DATA, MISSION_ITEM_INT_DATA, MavAutopilot, MavCmd, MavFrame, MavMissionResult,
@@ -53,6 +55,18 @@ impl Ids {
 pub struct Progress {
     pub done: usize,
     pub total: usize,
+}
+
+/// What a finished transfer took.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct TransferStats {
+    pub elapsed: Duration,
+    /// Requests sent again on our timeout, over every attempt.
+    pub resends: u32,
+    /// Whole-transfer attempts (a download restarts after an item timeout).
+    pub attempts: u32,
+    /// The measured round trip, request to answer.
+    pub srtt: Option<Duration>,
 }
 
 /// A vehicle's refusal, one variant per MAV_MISSION_RESULT other than
@@ -116,8 +130,10 @@ pub enum MissionError {
         nack: MissionNack,
         may_hold_partial: bool,
     },
+    /// `retries` re-sends went unanswered over `silent_s` seconds, the
+    /// give-up window (the settings' retries + 1 times `timeout_s`).
     #[error(
-        "vehicle {system_id} stopped answering during {phase} ({retries} timeouts of {timeout_s} s){}",
+        "vehicle {system_id} stopped answering during {phase} (nothing for {silent_s:.2} s, {retries} re-sends){}",
         timeout_note(phase, *.may_hold_partial)
     )]
     Timeout {
@@ -126,6 +142,7 @@ pub enum MissionError {
         retries: u32,
         timeout_s: f64,
         may_hold_partial: bool,
+        silent_s: f64,
     },
     /// Every item went out, then the vehicle answered `nack` instead of
     /// ACCEPTED: it may hold the whole mission (its ACCEPTED lost, a later
@@ -140,8 +157,11 @@ pub enum MissionError {
         system_id: u8,
         may_hold_partial: bool,
     },
-    #[error("mission item {index} has {detail}")]
-    BadItem { index: usize, detail: String },
+    /// `number` as [`crate::mission::item_label`] numbers items (from 1,
+    /// home not counted); [`to_wire`] gives the sequence number and the
+    /// hub renumbers.
+    #[error("{} has {detail}", crate::mission::item_label(*.number))]
+    BadItem { number: usize, detail: String },
     #[error("vehicle {system_id} holds a different mission than uploaded: {detail}")]
     VerifyMismatch { system_id: u8, detail: String },
     /// `signing` says what signing dropped (empty when nothing was).
@@ -223,20 +243,84 @@ impl Coded for MissionError {
     }
 }
 
-/// Builds the MISSION_ITEM_INT for item `seq`.
+/// The shortest re-send timeout: below a few milliseconds a loaded machine's
+/// scheduling delay is mistaken for loss and every item goes out twice.
+pub const MIN_TIMEOUT: Duration = Duration::from_millis(20);
+
+/// Round-trip estimate of one transfer, for re-send timeouts that follow
+/// the link instead of fixed seconds (RFC 6298's smoothed round trip plus
+/// four deviations, times 1 + the consecutive timeouts). A sample is taken
+/// only from a message sent once (Karn: the answer to a re-sent message
+/// cannot tell which copy it answers). Until the first sample, and always
+/// when `adaptive` is off, the timeout is the configured one.
+#[derive(Debug, Clone)]
+pub struct RttEstimator {
+    adaptive: bool,
+    srtt: Option<Duration>,
+    rttvar: Duration,
+}
+
+impl RttEstimator {
+    pub fn new(adaptive: bool) -> Self {
+        Self {
+            adaptive,
+            srtt: None,
+            rttvar: Duration::ZERO,
+        }
+    }
+
+    pub fn sample(&mut self, rtt: Duration) {
+        self.srtt = Some(match self.srtt {
+            None => {
+                self.rttvar = rtt / 2;
+                rtt
+            }
+            Some(srtt) => {
+                let dev = srtt.abs_diff(rtt);
+                self.rttvar = (self.rttvar * 3 + dev) / 4;
+                (srtt * 7 + rtt) / 8
+            }
+        });
+    }
+
+    /// The smoothed round trip, once measured.
+    pub fn srtt(&self) -> Option<Duration> {
+        self.srtt
+    }
+
+    /// The timeout after `consecutive` timeouts without an answer, at
+    /// most `configured` (the fixed timeout of the settings).
+    pub fn timeout(&self, configured: Duration, consecutive: u32) -> Duration {
+        match self.srtt {
+            Some(srtt) if self.adaptive => {
+                let base = (srtt + self.rttvar * 4).max(MIN_TIMEOUT);
+                // Linear, not RFC 6298's doubling: loss here is random,
+                // not congestion, and at 30 % each way a message exchange
+                // fails half the time; doubling on each failure would wait
+                // longer per exchange, on average, the more it re-sends.
+                base.saturating_mul(consecutive.saturating_add(1))
+                    .min(configured)
+            }
+            _ => configured,
+        }
+    }
+}
+
+/// Builds the MISSION_ITEM_INT for item `seq`; an error's `number` is
+/// `seq`, the sequence number (see [`MissionError::BadItem`]).
 pub fn to_wire(
     item: &MissionItem,
     seq: u16,
     target: Ids,
     mission_type: MavMissionType,
 ) -> Result<MISSION_ITEM_INT_DATA, MissionError> {
-    let index = usize::from(seq);
+    let number = usize::from(seq);
     let command = MavCmd::from_u16(item.command).ok_or_else(|| MissionError::BadItem {
-        index,
+        number,
         detail: format!("command {} unknown to the MAVLink dialect", item.command),
     })?;
     let frame = MavFrame::from_u8(item.frame).ok_or_else(|| MissionError::BadItem {
-        index,
+        number,
         detail: format!("frame {} unknown to the MAVLink dialect", item.frame),
     })?;
     Ok(MISSION_ITEM_INT_DATA {
@@ -344,7 +428,8 @@ pub fn split_home(
     )
 }
 
-/// Compares an uploaded list with what was read back, item by item.
+/// Compares an uploaded list with what was read back, item by item (both
+/// without home: item numbers in errors count from 1 after home).
 pub fn verify(
     system_id: u8,
     sent: &[MissionItem],
@@ -360,7 +445,10 @@ pub fn verify(
         if !a.same_on_vehicle(b) {
             return Err(MissionError::VerifyMismatch {
                 system_id,
-                detail: format!("item {i} sent as {a:?}, read back as {b:?}"),
+                detail: format!(
+                    "{} sent as {a:?}, read back as {b:?}",
+                    crate::mission::item_label(i + 1)
+                ),
             });
         }
     }
@@ -404,6 +492,7 @@ mod tests {
             retries: 10,
             timeout_s: 0.25,
             may_hold_partial: false,
+            silent_s: 2.75,
         }
         .to_string();
         assert!(!t.contains("previous mission"), "{t}");
@@ -461,7 +550,7 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             e.to_string(),
-            "mission item 7 has command 65000 unknown to the MAVLink dialect"
+            "mission item 7 (counted from 1, home not counted) has command 65000 unknown to the MAVLink dialect"
         );
     }
 
@@ -485,7 +574,10 @@ mod tests {
         assert!(verify(1, &a, &b).is_ok());
         b[1].command = 21;
         let e = verify(1, &a, &b).unwrap_err().to_string();
-        assert!(e.contains("item 1"), "{e}");
+        assert!(
+            e.contains("mission item 2 (counted from 1, home not counted) sent as"),
+            "{e}"
+        );
         assert!(
             verify(1, &a, &b[..2])
                 .unwrap_err()

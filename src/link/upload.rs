@@ -3,20 +3,29 @@
 //! Inputs: a received message, or a timer tick, each with the current time
 //! (a `Duration` on any monotonic clock). Outputs: messages to send, progress,
 //! and finally a result. The vehicle drives the transfer (it requests each
-//! item); we re-send MISSION_COUNT while no request comes, answer every
-//! request (duplicates and legacy MISSION_REQUEST included) with
-//! MISSION_ITEM_INT, ignore stale, foreign and other-mission-type messages,
-//! and give up after a bounded number of timeouts without progress.
+//! item); we answer every request (duplicates and legacy MISSION_REQUEST
+//! included) with MISSION_ITEM_INT, ignore stale, foreign and
+//! other-mission-type messages, and give up after a bounded time without
+//! progress.
 //!
-//! After the last item we only wait for the final ACK, re-sending nothing
-//! (as MAVSDK's upload does): a vehicle that missed the item requests it
-//! again (ArduPilot every second), and one that stored the mission is no
-//! longer receiving, so ArduPilot answers a re-sent item with
-//! MAV_MISSION_ERROR. Such an ERROR once every item has gone out — or no
-//! ACK at all — leaves it open whether the vehicle holds the mission (its
-//! ACCEPTED may have been lost): the outcome says so
-//! ([`MissionError::Unconfirmed`], or a timeout with [`Upload::all_items_sent`])
-//! and the hub downloads the mission to decide.
+//! Re-sends come from our side, after a timeout measured from the link's
+//! round trip ([`RttEstimator`]), not after the vehicle's own re-request
+//! (ArduPilot: 1 s), which on a lossy link would cost a second per lost
+//! message:
+//! - no request since our last message: that message is sent again
+//!   (COUNT, or the last item: it may have been lost);
+//! - the vehicle answers our re-sent item k with INVALID_SEQUENCE: it holds
+//!   item k and its request for k + 1 was lost, so item k + 1 is sent
+//!   unasked (ArduPilot stores an item whose seq is the one it waits for,
+//!   requested or not);
+//! - after the last item, the last item again: a vehicle that missed it
+//!   stores it and ACKs; one that stored the mission (its ACCEPTED lost)
+//!   is no longer receiving and answers MAV_MISSION_ERROR. That ERROR once
+//!   every item has gone out — or no ACK at all — leaves it open whether
+//!   the vehicle holds the mission: the outcome says so
+//!   ([`MissionError::Unconfirmed`], or a timeout with
+//!   [`Upload::all_items_sent`]) and the hub downloads the mission to
+//!   decide.
 //!
 //! Depends on [`super::transfer`] and `mavlink` only.
 
@@ -33,7 +42,9 @@ use mavlink::dialects::ardupilotmega::{
 
 use super::frame::Msg;
 use super::settings::MissionTransferSettings;
-use super::transfer::{Ids, MissionError, MissionNack, Progress, ack, to_wire};
+use super::transfer::{
+    Ids, MissionError, MissionNack, Progress, RttEstimator, TransferStats, ack, to_wire,
+};
 use crate::mission::MissionItem;
 
 /// Where an upload stands.
@@ -55,13 +66,22 @@ pub struct UploadReport {
     pub items: usize,
     /// Item messages sent, re-sends included.
     pub item_sends: usize,
-    /// Timeouts that caused a re-send.
+    /// Messages sent again on our timeout (COUNT or an item), plus items
+    /// sent unasked after an INVALID_SEQUENCE, over every attempt.
     pub resends: u32,
     /// The final ACK never came but a download showed the vehicle holds
     /// exactly this mission (set by the hub, never by the state machine).
     pub confirmed_by_download: bool,
     /// Whole-upload attempts used (set by the hub; 1 here).
     pub attempts: u32,
+    /// The measured round trip, item to next request (none when every
+    /// answer followed a re-send).
+    pub srtt: Option<Duration>,
+    /// From the first COUNT to the outcome, over every attempt (set by
+    /// the hub; zero here).
+    pub transfer: Duration,
+    /// The verifying (or confirming) download, if one ran (set by the hub).
+    pub readback: Option<TransferStats>,
 }
 
 /// One mission upload to one vehicle.
@@ -74,9 +94,23 @@ pub struct Upload {
     phase: UploadPhase,
     requested: Vec<bool>,
     requested_count: usize,
+    /// Items sent at least once (asked for, or unasked after an
+    /// INVALID_SEQUENCE).
+    sent: Vec<bool>,
+    sent_count: usize,
     last_sent: Option<Msg>,
+    /// Whether `last_sent` went out on our timeout (so an INVALID_SEQUENCE
+    /// answers a duplicate).
+    last_was_resend: bool,
     deadline: Option<Duration>,
+    /// Timeouts since the vehicle last requested something.
     retries: u32,
+    /// When the vehicle last requested something (or the upload started).
+    last_progress: Duration,
+    rtt: RttEstimator,
+    /// When the message whose answer gives a round-trip sample went out
+    /// (only a message sent once: Karn's rule).
+    awaiting_since: Option<Duration>,
     item_sends: usize,
     resends: u32,
     /// An INVALID_SEQUENCE refusal seen since the last request: ArduPilot
@@ -98,8 +132,8 @@ impl Upload {
     ) -> Result<Self, MissionError> {
         if items.len() >= usize::from(u16::MAX) {
             return Err(MissionError::BadItem {
-                index: items.len(),
-                detail: "an index beyond MISSION_COUNT's 65534-item limit".into(),
+                number: items.len(),
+                detail: "a sequence number beyond MISSION_COUNT's 65534-item limit".into(),
             });
         }
         let wire = items
@@ -112,13 +146,19 @@ impl Upload {
             target,
             mission_type,
             requested: vec![false; wire.len()],
+            sent: vec![false; wire.len()],
             items: wire,
+            rtt: RttEstimator::new(settings.adaptive_timeouts),
             settings,
             phase: UploadPhase::Count,
             requested_count: 0,
+            sent_count: 0,
             last_sent: None,
+            last_was_resend: false,
             deadline: None,
             retries: 0,
+            last_progress: Duration::ZERO,
+            awaiting_since: None,
             item_sends: 0,
             resends: 0,
             pending_nack: None,
@@ -136,12 +176,36 @@ impl Upload {
             opaque_id: 0,
         });
         self.phase = UploadPhase::Count;
-        self.send(count, now)
+        self.last_progress = now;
+        self.send(count, now, false)
     }
 
-    fn send(&mut self, msg: Msg, now: Duration) -> Vec<Msg> {
+    /// No request for this long ends the upload: the fixed budget of the
+    /// settings, whatever the re-send timeouts.
+    fn give_up_after(&self) -> Duration {
+        self.settings
+            .ack_timeout()
+            .saturating_mul(self.settings.retries.saturating_add(1))
+    }
+
+    fn send(&mut self, msg: Msg, now: Duration, resend: bool) -> Vec<Msg> {
+        if let Msg::MISSION_ITEM_INT(i) = &msg {
+            self.item_sends += 1;
+            let idx = usize::from(i.seq);
+            if !self.sent[idx] {
+                self.sent[idx] = true;
+                self.sent_count += 1;
+            }
+        }
+        if resend {
+            self.resends += 1;
+        }
         self.last_sent = Some(msg.clone());
-        self.deadline = Some(now + self.settings.ack_timeout());
+        self.last_was_resend = resend;
+        self.awaiting_since = (!resend).then_some(now);
+        let timeout = self.rtt.timeout(self.settings.ack_timeout(), self.retries);
+        // Never sleep past the moment to give up.
+        self.deadline = Some((now + timeout).min(self.last_progress + self.give_up_after()));
         vec![msg]
     }
 
@@ -162,18 +226,20 @@ impl Upload {
         if self.phase == UploadPhase::Finished || !self.target.sent(header) {
             return Vec::new();
         }
-        let (seq, legacy) = match msg {
+        let seq = match msg {
+            // A legacy request is answered with MISSION_ITEM_INT all the
+            // same: ArduPilot accepts it (seen in the reference recording).
             Msg::MISSION_REQUEST_INT(r)
                 if self.own.addressed_by(r.target_system, r.target_component)
                     && r.mission_type == self.mission_type =>
             {
-                (r.seq, false)
+                r.seq
             }
             Msg::MISSION_REQUEST(r)
                 if self.own.addressed_by(r.target_system, r.target_component)
                     && r.mission_type == self.mission_type =>
             {
-                (r.seq, true)
+                r.seq
             }
             Msg::MISSION_ACK(a)
                 if self.own.addressed_by(a.target_system, a.target_component)
@@ -183,60 +249,95 @@ impl Upload {
             }
             _ => return Vec::new(),
         };
-        // A legacy request is answered with MISSION_ITEM_INT all the same:
-        // ArduPilot accepts it (seen in the reference recording).
-        let _ = legacy;
         let Some(item) = self.items.get(usize::from(seq)).cloned() else {
             // A request beyond our count belongs to some other transfer.
             return Vec::new();
         };
+        if let Some(at) = self.awaiting_since.take() {
+            // Only a request for the next item answers what we just sent:
+            // a repeated one is the vehicle's own re-request (ArduPilot:
+            // after 1 s), which would pass its timer off as round trip.
+            let answers = match &self.last_sent {
+                Some(Msg::MISSION_ITEM_INT(i)) => u32::from(seq) == u32::from(i.seq) + 1,
+                Some(Msg::MISSION_COUNT(_)) => seq == 0,
+                _ => false,
+            };
+            if answers {
+                self.rtt.sample(now.saturating_sub(at));
+            }
+        }
         let idx = usize::from(seq);
         if !self.requested[idx] {
             self.requested[idx] = true;
             self.requested_count += 1;
         }
         self.retries = 0;
+        self.last_progress = now;
         self.pending_nack = None;
-        self.item_sends += 1;
         self.phase = if idx + 1 == self.items.len() {
             UploadPhase::Ack
         } else {
             UploadPhase::Items
         };
-        self.send(Msg::MISSION_ITEM_INT(item), now)
+        self.send(Msg::MISSION_ITEM_INT(item), now, false)
+    }
+
+    fn report(&self) -> UploadReport {
+        UploadReport {
+            system_id: self.target.system_id,
+            items: self.items.len(),
+            item_sends: self.item_sends,
+            resends: self.resends,
+            confirmed_by_download: false,
+            attempts: 1,
+            srtt: self.rtt.srtt(),
+            transfer: Duration::ZERO,
+            readback: None,
+        }
     }
 
     fn on_ack(&mut self, result: MavMissionResult, now: Duration) -> Vec<Msg> {
+        let all_sent = self.sent_count == self.items.len();
         match MissionNack::from_result(result) {
             None => {
                 // An ACCEPTED before every item went out is left over from an
                 // earlier transfer.
-                let complete = self.requested_count == self.items.len();
-                if complete {
-                    self.finish(Ok(UploadReport {
-                        system_id: self.target.system_id,
-                        items: self.items.len(),
-                        item_sends: self.item_sends,
-                        resends: self.resends,
-                        confirmed_by_download: false,
-                        attempts: 1,
-                    }));
+                if all_sent {
+                    let report = self.report();
+                    self.finish(Ok(report));
                 }
             }
-            Some(nack @ MissionNack::Error) if self.requested_count == self.items.len() => {
+            Some(nack @ MissionNack::Error) if all_sent => {
                 // Every item went out: ArduPilot's answer to an item that
-                // came after it stored the mission (a request of ours
+                // came after it stored the mission (a re-send of ours
                 // crossing its ACCEPTED, which was lost).
                 self.finish(Err(MissionError::Unconfirmed {
                     system_id: self.target.system_id,
                     nack,
                 }));
             }
+            Some(nack @ MissionNack::Error) if self.requested_count == 0 => {
+                // Before any request an ERROR may be left over from an
+                // earlier attempt (ArduPilot's answer to our re-sent item
+                // once it stopped receiving): final only if no request
+                // follows.
+                self.pending_nack = Some(nack);
+            }
             Some(MissionNack::InvalidSequence) if self.requested_count > 0 => {
-                // Not final while the vehicle keeps requesting; give it the
-                // usual time to do so.
+                // Not final while the vehicle keeps requesting.
                 self.pending_nack = Some(MissionNack::InvalidSequence);
-                self.deadline = Some(now + self.settings.ack_timeout());
+                if self.last_was_resend
+                    && let Some(Msg::MISSION_ITEM_INT(last)) = &self.last_sent
+                    && let Some(next) = self.items.get(usize::from(last.seq) + 1).cloned()
+                {
+                    // The duplicate of our re-sent item was refused: the
+                    // vehicle holds it and waits for the next one, whose
+                    // request was lost. Send that one unasked.
+                    if usize::from(next.seq) + 1 == self.items.len() {
+                        self.phase = UploadPhase::Ack;
+                    }
+                    return self.send(Msg::MISSION_ITEM_INT(next), now, true);
+                }
             }
             Some(nack) => {
                 let partial = self.partial();
@@ -250,7 +351,8 @@ impl Upload {
         Vec::new()
     }
 
-    /// Advances time: re-sends on timeout, fails after too many.
+    /// Advances time: re-sends on timeout, fails after too long without
+    /// a request.
     pub fn on_tick(&mut self, now: Duration) -> Vec<Msg> {
         let Some(deadline) = self.deadline else {
             return Vec::new();
@@ -258,7 +360,8 @@ impl Upload {
         if now < deadline || self.phase == UploadPhase::Finished {
             return Vec::new();
         }
-        if self.retries >= self.settings.retries {
+        let silent = now.saturating_sub(self.last_progress);
+        if silent >= self.give_up_after() {
             let partial = self.partial();
             if let Some(nack) = self.pending_nack.take() {
                 self.finish(Err(MissionError::Rejected {
@@ -279,23 +382,13 @@ impl Upload {
                 retries: self.retries,
                 timeout_s: self.settings.ack_timeout_s,
                 may_hold_partial: partial,
+                silent_s: silent.as_secs_f64(),
             }));
             return Vec::new();
         }
         self.retries += 1;
-        if self.phase == UploadPhase::Ack {
-            // Wait only: see the module header.
-            self.deadline = Some(now + self.settings.ack_timeout());
-            return Vec::new();
-        }
-        self.resends += 1;
         match self.last_sent.clone() {
-            Some(m) => {
-                if matches!(m, Msg::MISSION_ITEM_INT(_)) {
-                    self.item_sends += 1;
-                }
-                self.send(m, now)
-            }
+            Some(m) => self.send(m, now, true),
             None => Vec::new(),
         }
     }
@@ -317,10 +410,10 @@ impl Upload {
         )]
     }
 
-    /// Whether every item has been requested at least once (so a missing
-    /// final ACK may just have been lost).
+    /// Whether every item has been sent at least once (so a missing final
+    /// ACK may just have been lost).
     pub fn all_items_sent(&self) -> bool {
-        self.requested_count == self.items.len()
+        self.sent_count == self.items.len()
     }
 
     /// When [`Self::on_tick`] next needs calling.
@@ -328,14 +421,29 @@ impl Upload {
         self.deadline
     }
 
+    /// Messages sent again so far (see [`UploadReport::resends`]).
+    pub fn resends(&self) -> u32 {
+        self.resends
+    }
+
+    /// Item messages sent so far, re-sends included.
+    pub fn item_sends(&self) -> usize {
+        self.item_sends
+    }
+
+    /// The measured round trip, once measured.
+    pub fn srtt(&self) -> Option<Duration> {
+        self.rtt.srtt()
+    }
+
     pub fn phase(&self) -> UploadPhase {
         self.phase
     }
 
-    /// Distinct items requested so far (what a progress bar shows).
+    /// Distinct items handed over so far (what a progress bar shows).
     pub fn progress(&self) -> Progress {
         Progress {
-            done: self.requested_count,
+            done: self.sent_count,
             total: self.items.len(),
         }
     }
@@ -371,6 +479,9 @@ mod tests {
             item_timeout_s: 0.25,
             retries: 5,
             upload_attempts: 1,
+            // The table runs on QGroundControl's fixed timeouts; the
+            // measured ones are tested against simulated vehicles below.
+            adaptive_timeouts: false,
         }
     }
 
@@ -575,19 +686,41 @@ mod tests {
                 "Ok",
             ),
             (
-                "lost last item: nothing re-sent, the vehicle's re-request answered",
+                "lost last item: re-sent on our timeout, stored and ACKed",
                 1,
                 vec![
                     Rx(10, req_int(0)),
                     Tick(1510),
-                    Rx(1520, req_int(0)),
-                    Rx(1530, ack_msg(MAV_MISSION_ACCEPTED)),
+                    Rx(1520, ack_msg(MAV_MISSION_ACCEPTED)),
                 ],
                 vec!["COUNT1", "ITEM0", "ITEM0"],
                 "Ok",
             ),
             (
-                "lost final ACK: nothing re-sent, final-ACK timeout (the hub downloads)",
+                "lost last item: the vehicle's own re-request is answered too",
+                1,
+                vec![
+                    Rx(10, req_int(0)),
+                    Rx(1010, req_int(0)),
+                    Rx(1020, ack_msg(MAV_MISSION_ACCEPTED)),
+                ],
+                vec!["COUNT1", "ITEM0", "ITEM0"],
+                "Ok",
+            ),
+            (
+                "lost final ACK: the last item re-sent; ERROR for it is unconfirmed (the hub downloads)",
+                2,
+                vec![
+                    Rx(10, req_int(0)),
+                    Rx(20, req_int(1)),
+                    Tick(1520),
+                    Rx(1530, ack_msg(MAV_MISSION_ERROR)),
+                ],
+                vec!["COUNT2", "ITEM0", "ITEM1", "ITEM1"],
+                "Unconfirmed { system_id: 1, nack: Error",
+            ),
+            (
+                "no final ACK at all: the last item re-sent, then a final-ACK timeout",
                 2,
                 vec![
                     Rx(10, req_int(0)),
@@ -599,7 +732,9 @@ mod tests {
                     Tick(7520),
                     Tick(9020),
                 ],
-                vec!["COUNT2", "ITEM0", "ITEM1"],
+                vec![
+                    "COUNT2", "ITEM0", "ITEM1", "ITEM1", "ITEM1", "ITEM1", "ITEM1", "ITEM1",
+                ],
                 "Timeout { system_id: 1, phase: \"the final acknowledgement\", retries: 5, timeout_s: 1.5, may_hold_partial: true",
             ),
             (
@@ -683,16 +818,40 @@ mod tests {
                 "Cancelled { system_id: 1, may_hold_partial: true",
             ),
             (
-                "INVALID_SEQUENCE for a duplicate item is not final (ArduPilot)",
+                "INVALID_SEQUENCE for our re-sent item: the next item goes out unasked",
+                3,
+                vec![
+                    Rx(10, req_int(0)),
+                    Tick(1510),
+                    Rx(1520, ack_msg(MAV_MISSION_INVALID_SEQUENCE)),
+                    Rx(1530, req_int(2)),
+                    accepted(),
+                ],
+                vec!["COUNT3", "ITEM0", "ITEM0", "ITEM1", "ITEM2"],
+                "Ok",
+            ),
+            (
+                "unasked last item ACCEPTED: every item went out, success",
                 2,
                 vec![
                     Rx(10, req_int(0)),
                     Tick(1510),
                     Rx(1520, ack_msg(MAV_MISSION_INVALID_SEQUENCE)),
-                    Rx(1530, req_int(1)),
-                    accepted(),
+                    Rx(1530, ack_msg(MAV_MISSION_ACCEPTED)),
                 ],
                 vec!["COUNT2", "ITEM0", "ITEM0", "ITEM1"],
+                "Ok",
+            ),
+            (
+                "INVALID_SEQUENCE for a first send is not final, and sends nothing",
+                2,
+                vec![
+                    Rx(10, req_int(0)),
+                    Rx(15, ack_msg(MAV_MISSION_INVALID_SEQUENCE)),
+                    Rx(20, req_int(1)),
+                    accepted(),
+                ],
+                vec!["COUNT2", "ITEM0", "ITEM1"],
                 "Ok",
             ),
             (
@@ -712,6 +871,26 @@ mod tests {
                     "COUNT2", "ITEM0", "ITEM0", "ITEM0", "ITEM0", "ITEM0", "ITEM0",
                 ],
                 "Rejected { system_id: 1, nack: InvalidSequence, may_hold_partial: true",
+            ),
+            (
+                "ERROR before any request is stale while requests follow",
+                1,
+                vec![
+                    Rx(5, ack_msg(MAV_MISSION_ERROR)),
+                    Rx(10, req_int(0)),
+                    accepted(),
+                ],
+                vec!["COUNT1", "ITEM0"],
+                "Ok",
+            ),
+            (
+                "ERROR before any request, then silence: a refusal, old mission kept",
+                1,
+                std::iter::once(Rx(5, ack_msg(MAV_MISSION_ERROR)))
+                    .chain((1..=6).map(|k| Tick(1500 * k)))
+                    .collect(),
+                vec!["COUNT1"; 6],
+                "Rejected { system_id: 1, nack: Error, may_hold_partial: false",
             ),
             (
                 "NACK before any item: old mission kept",
@@ -800,10 +979,16 @@ mod tests {
         loss: f64,
         dup: f64,
         seed: u64,
-    ) -> (Result<UploadReport, MissionError>, bool) {
+        adaptive: bool,
+    ) -> (Result<UploadReport, MissionError>, bool, u64) {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let mut up = Upload::new(GCS, VEH, &items(n), MT, settings()).unwrap();
+        let s = MissionTransferSettings {
+            adaptive_timeouts: adaptive,
+            ..settings()
+        };
+        let mut up = Upload::new(GCS, VEH, &items(n), MT, s).unwrap();
+        let mut end_ms = 0;
         let mut to_vehicle = up.start(ms(0));
         let mut receiving: Option<usize> = None; // next expected seq
         let (mut last_req, mut last_progress) = (0u64, 0u64);
@@ -872,6 +1057,7 @@ mod tests {
                 to_vehicle.extend(up.on_message(&header(VEH), &m, ms(t)));
             }
             to_vehicle.extend(up.on_tick(ms(t)));
+            end_ms = t;
             if up.outcome().is_some() {
                 break;
             }
@@ -881,7 +1067,7 @@ mod tests {
         if matches!(outcome, Err(MissionError::Unconfirmed { .. })) {
             assert!(all_sent, "unconfirmed before every item went out");
         }
-        (outcome, stored == n && receiving.is_none())
+        (outcome, stored == n && receiving.is_none(), end_ms)
     }
 
     proptest::proptest! {
@@ -890,9 +1076,10 @@ mod tests {
         /// the vehicle really stored every item; failure is a typed error.
         #[test]
         fn any_lossy_duplicating_link_ends_truthfully(
-            n in 0usize..40, loss in 0.0f64..0.6, dup in 0.0f64..0.3, seed in 0u64..1_000_000
+            n in 0usize..40, loss in 0.0f64..0.6, dup in 0.0f64..0.3, seed in 0u64..1_000_000,
+            adaptive: bool
         ) {
-            let (outcome, complete) = simulate(n, loss, dup, seed);
+            let (outcome, complete, _) = simulate(n, loss, dup, seed, adaptive);
             match outcome {
                 Ok(r) => {
                     proptest::prop_assert!(complete, "success claimed but the vehicle holds {:?}", r);
@@ -976,5 +1163,33 @@ mod tests {
         assert_eq!(r.items, n);
         assert!(r.item_sends > n, "loss forced re-sends");
         assert!(got.iter().all(|g| *g));
+    }
+
+    /// At 30 % loss each way, re-sending on the measured round trip (10 ms
+    /// steps here) instead of waiting for the vehicle's 1 s re-request
+    /// finishes 100 items in a fraction of the simulated time: stored and
+    /// acknowledged, or stored with the ACK lost (unconfirmed).
+    #[test]
+    fn measured_timeouts_recover_from_loss_without_the_vehicles_second() {
+        for seed in 0..8 {
+            let (fixed, ok_fixed, fixed_ms) = simulate(100, 0.3, 0.0, seed, false);
+            let (adaptive, ok_adaptive, adaptive_ms) = simulate(100, 0.3, 0.0, seed, true);
+            match adaptive {
+                Ok(r) => assert!(r.resends > 0 && r.srtt.is_some(), "seed {seed}: {r:?}"),
+                // The final ACK lost: the hub then downloads to confirm.
+                Err(MissionError::Unconfirmed { .. }) => {}
+                Err(e) => panic!("seed {seed}: {e}"),
+            }
+            assert!(ok_adaptive, "seed {seed}: vehicle incomplete");
+            if fixed.is_ok() {
+                assert!(ok_fixed);
+            }
+            // The fixed timeouts wait ~1 s per lost message (about 100 of
+            // them); the measured ones some tens of milliseconds.
+            assert!(
+                adaptive_ms * 5 < fixed_ms,
+                "seed {seed}: adaptive {adaptive_ms} ms, fixed {fixed_ms} ms"
+            );
+        }
     }
 }
