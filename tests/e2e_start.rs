@@ -8,7 +8,7 @@
 
 mod e2e_common;
 
-use e2e_common::{fly, opts};
+use e2e_common::{fly, opts, t0_s_of};
 use mavdock::bridge::demo::{DemoOptions, DemoRun};
 use mavdock::bridge::monitor::Status;
 use mavdock::config::{Config, Position};
@@ -20,14 +20,7 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 
 /// The SITL's true position of `sysid` at plan time `t_steps`, cells.
 fn true_at(cfg: &Config, d: &DemoRun, sysid: u8, t_steps: f64) -> [f64; 2] {
-    let flight = d.outcome.flight.as_ref().expect("flown");
-    let t0_s = flight
-        .vehicles
-        .iter()
-        .find(|v| v.sysid == sysid)
-        .unwrap()
-        .t0_ms
-        / 1000.0;
+    let t0_s = t0_s_of(d, sysid);
     let t_s = t0_s + t_steps * cfg.grid.step_s;
     let r = d
         .truth

@@ -98,10 +98,23 @@ fn telemetry_runs_for_its_duration_and_records_a_tlog() {
 
 /// `mavdock upload --verify` then `mavdock download` against a SITL vehicle
 /// over `udpout` (the SITL answers every address that writes to it).
+/// `n` waypoints 1.1 m apart, due north of `origin`, at 15 m.
+fn northward_line(origin: mavdock_sitl::geo::Geo, n: u32) -> mavdock::mission::Mission {
+    use mavdock::mission::{Mission, MissionItem};
+    Mission {
+        home: None,
+        items: (0..n)
+            .map(|i| {
+                MissionItem::waypoint(origin.lat_deg + f64::from(i) * 1e-5, origin.lon_deg, 15.0)
+            })
+            .collect(),
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn upload_and_download_a_plan_file_against_the_sitl() {
     let dir = TempDir::new("sitl");
-    use mavdock::mission::{FileFormat, Mission, MissionItem};
+    use mavdock::mission::{FileFormat, Mission};
     let mut cfg = mavdock_sitl::FleetConfig::grid(1, 5.0).simplified();
     cfg.speedup = 20.0;
     cfg.telemetry_hz = 1.0;
@@ -109,14 +122,7 @@ async fn upload_and_download_a_plan_file_against_the_sitl() {
     let fleet = mavdock_sitl::Fleet::start(cfg).await.unwrap();
     let url = format!("udpout:{}", fleet.vehicles()[0].addr);
 
-    let mission = Mission {
-        home: None,
-        items: (0..12)
-            .map(|i| {
-                MissionItem::waypoint(origin.lat_deg + f64::from(i) * 1e-5, origin.lon_deg, 15.0)
-            })
-            .collect(),
-    };
+    let mission = northward_line(origin, 12);
     let plan = dir.join("cli.plan");
     std::fs::write(&plan, mission.to_text(FileFormat::Plan)).unwrap();
     let out_path = dir.join("cli-back.waypoints");
@@ -244,7 +250,7 @@ async fn telemetry_with_a_vehicle_runs_past_wait_s() {
 /// reports show the loss was met with re-sends.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn upload_verify_and_download_100_items_at_30_percent_loss() {
-    use mavdock::mission::{FileFormat, Mission, MissionItem};
+    use mavdock::mission::{FileFormat, Mission};
     let dir = TempDir::new("lossy");
     let mut cfg = mavdock_sitl::FleetConfig::grid(1, 5.0).simplified();
     cfg.speedup = 1.0;
@@ -258,14 +264,7 @@ async fn upload_verify_and_download_100_items_at_30_percent_loss() {
     let origin = cfg.origin;
     let fleet = mavdock_sitl::Fleet::start(cfg).await.unwrap();
     let url = format!("udpout:{}", fleet.vehicles()[0].addr);
-    let mission = Mission {
-        home: None,
-        items: (0..100)
-            .map(|i| {
-                MissionItem::waypoint(origin.lat_deg + f64::from(i) * 1e-5, origin.lon_deg, 15.0)
-            })
-            .collect(),
-    };
+    let mission = northward_line(origin, 100);
     let plan = dir.join("lossy.plan");
     std::fs::write(&plan, mission.to_text(FileFormat::Plan)).unwrap();
     let out_path = dir.join("lossy-back.plan");

@@ -77,8 +77,20 @@ pub fn assert_docked_on_plan(cfg: &Config, d: &DemoRun) -> f64 {
 /// Vehicle `sysid` was in its planned cell at every step (one cell closer
 /// per step except at its planned holds), in the terminal cell at its dock
 /// step, and landed and disarmed there at the end — by ground truth.
-pub fn assert_path_on_plan(cfg: &Config, d: &DemoRun, sysid: u8) {
+/// Plan time 0 of `sysid` on its own clock, s: the SITL's time_boot_ms is
+/// its simulation time, the clock of its truth.
+pub fn t0_s_of(d: &DemoRun, sysid: u8) -> f64 {
     let flight = d.outcome.flight.as_ref().expect("flown");
+    flight
+        .vehicles
+        .iter()
+        .find(|v| v.sysid == sysid)
+        .expect("the vehicle was flown")
+        .t0_ms
+        / 1000.0
+}
+
+pub fn assert_path_on_plan(cfg: &Config, d: &DemoRun, sysid: u8) {
     let path = d
         .outcome
         .plan
@@ -86,15 +98,7 @@ pub fn assert_path_on_plan(cfg: &Config, d: &DemoRun, sysid: u8) {
         .iter()
         .find(|p| p.sysid == u32::from(sysid))
         .expect("planned");
-    // Plan time 0 on the vehicle's clock; the SITL's time_boot_ms is
-    // its simulation time, the clock of its truth.
-    let t0_s = flight
-        .vehicles
-        .iter()
-        .find(|v| v.sysid == sysid)
-        .unwrap()
-        .t0_ms
-        / 1000.0;
+    let t0_s = t0_s_of(d, sysid);
     let planned = PlannedCells {
         sysid,
         cells: path.cells().collect(),
