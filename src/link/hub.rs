@@ -348,16 +348,20 @@ impl Hub {
         rx
     }
 
-    /// Sends a frame as it is (someone else's, signature intact) to one
-    /// vehicle's route; false if the vehicle has not been heard.
-    pub async fn send_raw_to(&self, system_id: u8, bytes: &[u8]) -> bool {
-        let route = self
-            .inner
+    /// The endpoint and address a vehicle was last heard on.
+    fn route_of(&self, system_id: u8) -> Option<(usize, Peer)> {
+        self.inner
             .routes
             .lock()
             .expect("routes lock")
             .get(&system_id)
-            .copied();
+            .copied()
+    }
+
+    /// Sends a frame as it is (someone else's, signature intact) to one
+    /// vehicle's route; false if the vehicle has not been heard.
+    pub async fn send_raw_to(&self, system_id: u8, bytes: &[u8]) -> bool {
+        let route = self.route_of(system_id);
         let Some(route) = route else { return false };
         self.inner.send_bytes(Some(route), bytes).await;
         true
@@ -416,13 +420,7 @@ impl Hub {
     /// Sends a message to one vehicle, on its own endpoint and address.
     /// False if the vehicle has not been heard yet.
     pub async fn send_to(&self, system_id: u8, msg: &Msg) -> bool {
-        let route = self
-            .inner
-            .routes
-            .lock()
-            .expect("routes lock")
-            .get(&system_id)
-            .copied();
+        let route = self.route_of(system_id);
         let Some((ep, peer)) = route else {
             return false;
         };
