@@ -9,7 +9,7 @@
 //! vehicles at four per step takes ≥ 250 steps, so long held paths are
 //! inherent, not an artefact of the generator.
 //!
-//! Where the 1,000 fleet's time goes (see README, Level 1, and
+//! Where the 1,000 fleet's time goes (see docs/performance.md, Fleets, and
 //! `examples/fleet_phases.rs`, idle machine): Level 2 about 30 ms, the
 //! per-vehicle solves about 115 ms and the shared separation (close pairs
 //! and P1) about 100-140 ms: separation is now as large as the solves.

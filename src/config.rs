@@ -90,7 +90,9 @@ pub struct Terminal {
     pub lat_deg: f64,
     /// Longitude, degrees (WGS84), in [-180, 360].
     pub lon_deg: f64,
-    /// Altitude, metres AMSL; vehicles fly at this altitude (held, not planned).
+    /// Altitude, metres AMSL: the local frame's origin (and the demo's
+    /// ground). Vehicles fly at `[mission] alt_m` above their home: altitude
+    /// is held, not planned.
     pub alt_m: f64,
 }
 

@@ -1,5 +1,6 @@
-//! The bridge: orchestration of the whole flight, and the only place in
-//! mavdock that spawns tasks.
+//! The bridge: orchestration of the whole flight, and where the flight's
+//! tasks are spawned (the link layer's own I/O tasks live in
+//! [`crate::link::hub`]).
 //!
 //! - [`mission`]: Level 0's map spline samples → MAVLink mission (pure).
 //! - [`run`]: wait for the fleet, snapshot, plan (Level 2 → Level 1 → P2/P1),
