@@ -354,6 +354,9 @@ impl Default for Level0Section {
     }
 }
 
+/// The largest `[level0] lead_s` accepted, seconds.
+pub const MAX_LEAD_S: f64 = 2.0;
+
 impl Level0Section {
     fn validate(&self) -> Result<(), ConfigError> {
         if !(self.rate_hz.is_finite() && (4.0..=100.0).contains(&self.rate_hz)) {
@@ -363,6 +366,15 @@ impl Level0Section {
                     "must be in [4, 100] setpoints per second, got {}",
                     self.rate_hz
                 ),
+            ));
+        }
+        // A lead stands for the position controller's lag (tenths of a
+        // second); NaN or seconds of lead fly a different plan than the
+        // one certified.
+        if !(self.lead_s.is_finite() && (0.0..=MAX_LEAD_S).contains(&self.lead_s)) {
+            return Err(invalid(
+                "level0.lead_s",
+                format!("must be in [0, {MAX_LEAD_S}] seconds, got {}", self.lead_s),
             ));
         }
         Ok(())
@@ -799,6 +811,16 @@ cell = [2, -1]
 
     fn err(extra: &str) -> String {
         with(extra).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn a_nan_or_huge_setpoint_lead_is_refused_by_name() {
+        // TOML has nan and inf literals; a NaN lead once held every vehicle.
+        for bad in ["nan", "inf", "-0.1", "2.5"] {
+            let e = err(&format!("[level0]\nlead_s = {bad}\n"));
+            assert!(e.contains("level0.lead_s"), "{bad}: {e}");
+        }
+        assert_eq!(with("[level0]\nlead_s = 0.2\n").unwrap().level0.lead_s, 0.2);
     }
 
     #[test]

@@ -107,3 +107,23 @@ pub fn run(cli: Cli) -> anyhow::Result<u8> {
         Command::View(a) => view::run(a),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// The help's list of built-in scenarios is written by hand: it must
+    /// name every scenario the config knows.
+    #[test]
+    fn plan_help_names_every_built_in_scenario() {
+        let mut cli = super::Cli::command();
+        let help = cli
+            .find_subcommand_mut("plan")
+            .expect("plan subcommand")
+            .render_long_help()
+            .to_string();
+        for (name, _) in crate::config::SCENARIOS {
+            assert!(help.contains(name), "plan --help does not name {name}");
+        }
+    }
+}

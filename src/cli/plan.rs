@@ -20,7 +20,8 @@ pub struct PlanArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Scenario laid over the config: a built-in name (fig1a-quadrant,
-    /// fig1b-level, fig1c-adjacent, dense, random-large) or a TOML file.
+    /// fig1b-level, fig1c-adjacent, dense, random-large, feasible-100) or a
+    /// TOML file.
     #[arg(long, value_name = "NAME|FILE")]
     pub scenario: Option<String>,
     /// Override `[plan] policy`.
