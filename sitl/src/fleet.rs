@@ -8,13 +8,13 @@
 //! speed-up. One receive task per socket forwards datagrams to it.
 
 use std::net::{Ipv4Addr, SocketAddr};
+use std::ops::Range;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::error::MessageReadError;
 use mavlink::{MavHeader, MavlinkReader, Message};
-use tokio::net::UdpSocket;
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 
@@ -23,6 +23,7 @@ use crate::faults::{FaultyLink, LinkFaults};
 use crate::geo::LocalFrame;
 use crate::mission::Peer;
 use crate::truth;
+use crate::udp_batch::VehicleSocket;
 use crate::vehicle::{Vehicle, VehicleParams, VehicleTruth};
 
 /// Errors of the running fleet.
@@ -100,7 +101,7 @@ type Datagram = (SocketAddr, Vec<u8>);
 
 struct SimVehicle {
     v: Vehicle,
-    socket: Arc<UdpSocket>,
+    socket: Arc<VehicleSocket>,
     gcs: Option<SocketAddr>,
     /// Addresses that sent to this vehicle, with the system id last seen from each.
     peers: Vec<(SocketAddr, Option<u8>)>,
@@ -112,8 +113,13 @@ struct SimVehicle {
     downlink: FaultyLink<(Option<u8>, Vec<u8>)>,
     /// `FleetConfig::pack_datagrams`.
     pack: bool,
-    /// Scratch: the downlink packets due now (kept for its allocation).
-    due: Vec<(Option<u8>, Vec<u8>)>,
+    /// Scratch (kept for their allocations): the frames due now, back to
+    /// back, and each one's target and range in `wire`.
+    wire: Vec<u8>,
+    spans: Vec<(Option<u8>, Range<usize>)>,
+    /// Scratch of `pack`: the packed datagrams and their ranges.
+    packed: Vec<u8>,
+    packed_spans: Vec<(SocketAddr, Range<usize>)>,
     silent: bool,
     silent_at_us: Option<u64>,
     seq: u8,
@@ -285,60 +291,80 @@ pub fn encode_unsupported_ack(
 /// 1500-byte Ethernet MTU less IPv6 and UDP headers (no fragments).
 pub const MAX_PACKED_DATAGRAM_BYTES: usize = 1_400;
 
-/// Packs `(peer, frame)` into datagrams of whole frames, per peer, in order,
-/// each at most `max_bytes` long unless a single frame is longer.
-pub fn pack(frames: &[(SocketAddr, &[u8])], max_bytes: usize) -> Vec<(SocketAddr, Vec<u8>)> {
-    let mut out: Vec<(SocketAddr, Vec<u8>)> = Vec::new();
-    // Index in `out` of each peer's open datagram (a vehicle has few peers).
-    let mut open: Vec<(SocketAddr, usize)> = Vec::new();
-    for (to, frame) in frames {
-        match open.iter_mut().find(|(a, _)| a == to) {
-            Some((_, i)) if out[*i].1.len() + frame.len() <= max_bytes => {
-                out[*i].1.extend_from_slice(frame);
-            }
-            Some((_, i)) => {
-                *i = out.len();
-                out.push((*to, frame.to_vec()));
-            }
-            None => {
-                open.push((*to, out.len()));
-                out.push((*to, frame.to_vec()));
-            }
+/// Packs `(peer, frame)` into datagrams of whole frames, per peer in
+/// order, each at most `max_bytes` long unless a single frame is longer:
+/// the datagrams' bytes go to `out` (cleared first), their peers and
+/// ranges in `out` to `dgrams`. One peer's datagrams come before the
+/// next peer's (order across peers is not observable).
+pub fn pack(
+    frames: &[(SocketAddr, &[u8])],
+    max_bytes: usize,
+    out: &mut Vec<u8>,
+    dgrams: &mut Vec<(SocketAddr, Range<usize>)>,
+) {
+    out.clear();
+    dgrams.clear();
+    for (k, (to, _)) in frames.iter().enumerate() {
+        // A vehicle has few peers: each is packed on its first appearance.
+        if frames[..k].iter().any(|(a, _)| a == to) {
+            continue;
         }
+        let mut start = out.len();
+        for (_, frame) in frames[k..].iter().filter(|(a, _)| a == to) {
+            if out.len() > start && out.len() - start + frame.len() > max_bytes {
+                dgrams.push((*to, start..out.len()));
+                start = out.len();
+            }
+            out.extend_from_slice(frame);
+        }
+        dgrams.push((*to, start..out.len()));
     }
-    out
 }
 
 impl SimVehicle {
     /// Encodes the outbox into the downlink and sends whatever is due.
     fn flush(&mut self, now_us: u64) {
         let sysid = self.v.sysid();
-        let msgs: Vec<MavMessage> = self.v.drain_outbox().collect();
-        if !self.silent {
-            for m in &msgs {
-                let mut buf = Vec::with_capacity(64);
-                encode_signed(sysid, &mut self.seq, m, &mut buf, self.signing.as_ref());
-                // Replies addressed to one ground station go only where that
-                // system id was heard from, as ArduPilot answers on the link
-                // a request came in on; everything else goes to every peer.
-                let target = crate::vehicle::target_of(m)
-                    .filter(|t| *t != 0 && self.peers.iter().any(|(_, s)| *s == Some(*t)));
-                self.downlink.send(now_us, (target, buf));
+        // A clean link with nothing held back delivers every frame now and
+        // in order: frames go straight into the send buffer (no allocation
+        // per frame, no queue). Otherwise through the faulty link.
+        let direct = self.downlink.faults.is_clean() && self.downlink.next_due_us().is_none();
+        let (wire, spans) = (&mut self.wire, &mut self.spans);
+        wire.clear();
+        spans.clear();
+        let silent = self.silent;
+        for m in self.v.drain_outbox() {
+            if silent {
+                continue;
+            }
+            let start = wire.len();
+            encode_signed(sysid, &mut self.seq, &m, wire, self.signing.as_ref());
+            // Replies addressed to one ground station go only where that
+            // system id was heard from, as ArduPilot answers on the link
+            // a request came in on; everything else goes to every peer.
+            let target = crate::vehicle::target_of(&m)
+                .filter(|t| *t != 0 && self.peers.iter().any(|(_, s)| *s == Some(*t)));
+            if direct {
+                spans.push((target, start..wire.len()));
+            } else {
+                self.downlink.send(now_us, (target, wire[start..].to_vec()));
+                wire.truncate(start);
             }
         }
-        // Everything due now leaves in one batch (one sendmmsg on Linux),
-        // one datagram per frame; UDP: a full buffer or an unreachable
-        // peer is a lost packet.
-        let mut due = std::mem::take(&mut self.due);
-        while let Some(p) = self.downlink.pop_due(now_us) {
-            due.push(p);
+        while let Some((target, pkt)) = self.downlink.pop_due(now_us) {
+            let start = wire.len();
+            wire.extend_from_slice(&pkt);
+            spans.push((target, start..wire.len()));
         }
-        if due.is_empty() {
-            self.due = due;
+        if spans.is_empty() {
             return;
         }
-        let mut batch: Vec<(SocketAddr, &[u8])> = Vec::with_capacity(due.len() * 2);
-        for (target, pkt) in &due {
+        // Everything due now leaves in one batch (one sendmmsg on Linux),
+        // one datagram per frame unless packing; UDP: a full buffer or an
+        // unreachable peer is a lost packet.
+        let mut batch: Vec<(SocketAddr, &[u8])> = Vec::with_capacity(spans.len() * 2);
+        for (target, r) in spans.iter() {
+            let pkt = &wire[r.clone()];
             if target.is_none()
                 && let Some(g) = self.gcs
                 && !self.peers.iter().any(|(a, _)| *a == g)
@@ -352,16 +378,21 @@ impl SimVehicle {
             }
         }
         if self.pack {
-            let packed = pack(&batch, MAX_PACKED_DATAGRAM_BYTES);
-            let refs: Vec<(SocketAddr, &[u8])> =
-                packed.iter().map(|(a, b)| (*a, b.as_slice())).collect();
-            crate::udp_batch::send_batch(&self.socket, &refs);
-        } else {
-            crate::udp_batch::send_batch(&self.socket, &batch);
+            pack(
+                &batch,
+                MAX_PACKED_DATAGRAM_BYTES,
+                &mut self.packed,
+                &mut self.packed_spans,
+            );
+            let packed = &self.packed;
+            batch.clear();
+            batch.extend(
+                self.packed_spans
+                    .iter()
+                    .map(|(a, r)| (*a, &packed[r.clone()])),
+            );
         }
-        drop(batch);
-        due.clear();
-        self.due = due;
+        self.socket.send_batch(&batch);
     }
 
     /// Delivers the inbound datagrams due by `now_us` to the vehicle.
@@ -529,13 +560,11 @@ impl Fleet {
                 cfg.base_port + i as u16
             };
             let addr = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
-            let s = UdpSocket::bind(addr)
-                .await
-                .map_err(|source| FleetError::Bind {
-                    sysid: vc.sysid,
-                    addr,
-                    source,
-                })?;
+            let s = VehicleSocket::bind(addr).map_err(|source| FleetError::Bind {
+                sysid: vc.sysid,
+                addr,
+                source,
+            })?;
             sockets.push(Arc::new(s));
         }
         let mut info = Vec::new();
@@ -580,7 +609,10 @@ impl Fleet {
                 signing: signing_data(cfg.signing_key),
                 uplink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 2)),
                 downlink: FaultyLink::new(cfg.faults, derive_seed(cfg.seed, vc.sysid, 3)),
-                due: Vec::new(),
+                wire: Vec::new(),
+                spans: Vec::new(),
+                packed: Vec::new(),
+                packed_spans: Vec::new(),
                 pack: cfg.pack_datagrams,
                 silent: false,
                 silent_at_us: vc.silent_at_s.map(|t| (t * 1e6) as u64),
@@ -727,7 +759,7 @@ impl Drop for Fleet {
 
 async fn recv_task(
     idx: usize,
-    socket: Arc<UdpSocket>,
+    socket: Arc<VehicleSocket>,
     tx: mpsc::UnboundedSender<(usize, Datagram)>,
     mut stop: watch::Receiver<bool>,
 ) {
@@ -878,20 +910,22 @@ mod tests {
             (a, &frames[3]), // 40 + 50 + 30 > 100: a new datagram for a
             (b, &frames[4]), // longer than the limit alone: sent whole
         ];
-        let p = pack(&list, 100);
-        let shape: Vec<(u16, Vec<u8>)> = p
+        let (mut buf, mut dgrams) = (Vec::new(), Vec::new());
+        pack(&list, 100, &mut buf, &mut dgrams);
+        let shape: Vec<(u16, Vec<u8>)> = dgrams
             .iter()
-            .map(|(to, d)| {
-                let mut ids: Vec<u8> = d.clone();
+            .map(|(to, r)| {
+                let mut ids: Vec<u8> = buf[r.clone()].to_vec();
                 ids.dedup();
                 (to.port(), ids)
             })
             .collect();
         assert_eq!(
             shape,
-            vec![(1, vec![1, 3]), (2, vec![2]), (1, vec![4]), (2, vec![5]),]
+            vec![(1, vec![1, 3]), (1, vec![4]), (2, vec![2]), (2, vec![5])]
         );
-        assert_eq!(p.iter().map(|(_, d)| d.len()).sum::<usize>(), 360);
+        assert_eq!(dgrams.iter().map(|(_, r)| r.len()).sum::<usize>(), 360);
+        assert_eq!(buf.len(), 360);
     }
 
     #[test]

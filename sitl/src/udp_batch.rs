@@ -1,29 +1,107 @@
-//! Batched UDP sends: the datagrams one vehicle sends at one instant go to
-//! the kernel in one `sendmmsg` call on Linux, still one datagram per
-//! MAVLink frame as ArduPilot sends them (the reference binary puts one
-//! message in each UDP datagram). Elsewhere one `send_to` per datagram.
+//! A vehicle's UDP socket and its batched sends: the datagrams one vehicle
+//! sends at one instant go to the kernel in one `sendmmsg` call on Linux,
+//! still one datagram per MAVLink frame as ArduPilot sends them (its SITL
+//! UDP driver writes on MAVLink frame boundaries; the reference binary,
+//! measured, puts exactly one frame in every datagram). Elsewhere one
+//! `send_to` per datagram.
 //!
 //! Why: with 255 vehicles streaming, the per-datagram `sendto` (kernel entry
 //! and, on one core, a switch to the woken receiver after every datagram)
 //! was most of the time; one call per batch pays both once.
+//!
+//! On Unix the socket is registered with tokio's reactor for reading only.
+//! A socket registered for writing too (as `tokio::net::UdpSocket` is) gets
+//! a writable edge each time the kernel frees a sent datagram, which wakes
+//! the reactor thread parked in `epoll_wait`: one thread switch per send
+//! call, which at 255 streaming vehicles cost more than the sends. Sends
+//! never wait for room (a full buffer loses the datagram, as UDP may), so
+//! nothing needs the writable edge.
 
 use std::net::SocketAddr;
 
-/// Sends each `(to, bytes)` as its own datagram from `socket`, in order,
-/// without waiting. A datagram the kernel refuses (a full buffer, an
-/// unreachable peer) is lost, as any UDP datagram may be, and the rest
-/// still go. Returns how many were sent.
-pub fn send_batch(socket: &tokio::net::UdpSocket, batch: &[(SocketAddr, &[u8])]) -> usize {
-    #[cfg(target_os = "linux")]
-    {
-        linux::send_batch(socket, batch)
+/// A bound non-blocking UDP socket: awaitable receive, batched send.
+#[derive(Debug)]
+pub struct VehicleSocket {
+    #[cfg(unix)]
+    inner: tokio::io::unix::AsyncFd<std::net::UdpSocket>,
+    #[cfg(not(unix))]
+    inner: tokio::net::UdpSocket,
+}
+
+impl VehicleSocket {
+    /// Binds `addr`; must be called inside a tokio runtime.
+    pub fn bind(addr: SocketAddr) -> std::io::Result<Self> {
+        let s = std::net::UdpSocket::bind(addr)?;
+        s.set_nonblocking(true)?;
+        #[cfg(unix)]
+        // SAFETY: the std socket owns its descriptor, open and unchanged
+        // until the AsyncFd (which owns the socket) is dropped.
+        let inner = unsafe {
+            tokio::io::unix::AsyncFd::register_with_interest(s, tokio::io::Interest::READABLE)
+        }?;
+        #[cfg(not(unix))]
+        let inner = tokio::net::UdpSocket::from_std(s)?;
+        Ok(VehicleSocket { inner })
     }
-    #[cfg(not(target_os = "linux"))]
-    {
-        batch
-            .iter()
-            .filter(|(to, bytes)| socket.try_send_to(bytes, *to).is_ok())
-            .count()
+
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        #[cfg(unix)]
+        {
+            self.std().local_addr()
+        }
+        #[cfg(not(unix))]
+        {
+            self.inner.local_addr()
+        }
+    }
+
+    #[cfg(unix)]
+    fn std(&self) -> &std::net::UdpSocket {
+        self.inner.get_ref()
+    }
+
+    /// Waits for the next datagram: (length, source).
+    pub async fn recv_from(&self, buf: &mut [u8]) -> std::io::Result<(usize, SocketAddr)> {
+        #[cfg(unix)]
+        {
+            loop {
+                let mut ready = self.inner.readable().await?;
+                match ready.try_io(|s| s.get_ref().recv_from(buf)) {
+                    Ok(r) => return r,
+                    // Drained: the readiness was cleared, wait for the next edge.
+                    Err(_would_block) => continue,
+                }
+            }
+        }
+        #[cfg(not(unix))]
+        {
+            self.inner.recv_from(buf).await
+        }
+    }
+
+    /// Sends each `(to, bytes)` as its own datagram, in order, without
+    /// waiting. A datagram the kernel refuses (a full buffer, an
+    /// unreachable peer) is lost, as any UDP datagram may be, and the rest
+    /// still go. Returns how many were sent.
+    pub fn send_batch(&self, batch: &[(SocketAddr, &[u8])]) -> usize {
+        #[cfg(target_os = "linux")]
+        {
+            linux::send_batch(self.std(), batch)
+        }
+        #[cfg(all(unix, not(target_os = "linux")))]
+        {
+            batch
+                .iter()
+                .filter(|(to, bytes)| self.std().send_to(bytes, *to).is_ok())
+                .count()
+        }
+        #[cfg(not(unix))]
+        {
+            batch
+                .iter()
+                .filter(|(to, bytes)| self.inner.try_send_to(bytes, *to).is_ok())
+                .count()
+        }
     }
 }
 
@@ -67,10 +145,7 @@ mod linux {
         }
     }
 
-    pub(super) fn send_batch(
-        socket: &tokio::net::UdpSocket,
-        batch: &[(SocketAddr, &[u8])],
-    ) -> usize {
+    pub(super) fn send_batch(socket: &std::net::UdpSocket, batch: &[(SocketAddr, &[u8])]) -> usize {
         let fd = socket.as_raw_fd();
         let mut sent = 0;
         for chunk in batch.chunks(CHUNK) {
@@ -124,7 +199,7 @@ mod tests {
     /// `sendmmsg` chunk.
     #[tokio::test]
     async fn a_batch_arrives_as_separate_datagrams_in_order() {
-        let tx = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let tx = VehicleSocket::bind("127.0.0.1:0".parse().unwrap()).unwrap();
         let a = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         let b = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         for s in [&a, &b] {
@@ -140,7 +215,7 @@ mod tests {
                 (to.local_addr().unwrap(), p.as_slice())
             })
             .collect();
-        assert_eq!(send_batch(&tx, &batch), 75);
+        assert_eq!(tx.send_batch(&batch), 75);
         let mut buf = [0u8; 256];
         for (k, p) in payloads.iter().enumerate() {
             let s = if k % 3 == 0 { &b } else { &a };
@@ -153,15 +228,15 @@ mod tests {
         let gone = dead.local_addr().unwrap();
         drop(dead);
         let to_a = a.local_addr().unwrap();
-        let n = send_batch(&tx, &[(gone, b"x"), (to_a, b"after")]);
+        let n = tx.send_batch(&[(gone, b"x"), (to_a, b"after")]);
         assert!(n >= 1);
         let (n, _) = a.recv_from(&mut buf).unwrap();
         assert_eq!(&buf[..n], b"after");
         if let Ok(v6) = std::net::UdpSocket::bind("[::1]:0") {
-            let tx6 = tokio::net::UdpSocket::bind("[::1]:0").await.unwrap();
+            let tx6 = VehicleSocket::bind("[::1]:0".parse().unwrap()).unwrap();
             v6.set_read_timeout(Some(std::time::Duration::from_secs(2)))
                 .unwrap();
-            assert_eq!(send_batch(&tx6, &[(v6.local_addr().unwrap(), b"six")]), 1);
+            assert_eq!(tx6.send_batch(&[(v6.local_addr().unwrap(), b"six")]), 1);
             let (n, _) = v6.recv_from(&mut buf).unwrap();
             assert_eq!(&buf[..n], b"six");
         }
