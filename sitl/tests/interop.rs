@@ -1,7 +1,8 @@
 //! Interop with independent peers from the workspace virtualenv: pymavlink
 //! flies a full mission cycle, MAVProxy connects and reads parameters
 //! (quickly, with no fence breach), MAVSDK (mavsdk-grpc's mavsdk_server)
-//! sees the vehicle armable, uploads, flies and lands a mission.
+//! sees the vehicle armable, uploads, flies and lands a mission, and
+//! downloads every parameter.
 //! Fails (never skips) when `.venv` is missing.
 
 use std::io::{BufRead, BufReader};
@@ -259,4 +260,52 @@ async fn mavsdk_sees_armable_and_landed_state_and_flies_a_mission() {
         history.iter().any(|t| t.mission_seq == 4 && !t.landed),
         "the LAND item was never flown"
     );
+}
+
+/// MAVSDK's parameter download (`param.get_all_params()`): mavsdk_server
+/// 4.0.5 has no MAVLink FTP parameter download (MAVProxy's path, tested
+/// above), so it lists them with PARAM_REQUEST_LIST. It gets every
+/// parameter the vehicle has, with the value the vehicle holds.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavsdk_downloads_every_parameter() {
+    let python = venv_bin("python");
+    let server = venv_path("lib/python3.11/site-packages/mavsdk_grpc/bin/mavsdk_server");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/interop_mavsdk.py");
+    let mut cfg = FleetConfig::grid(1, 10.0);
+    cfg.speedup = 10.0;
+    let fleet = Fleet::start(cfg).await.unwrap();
+    let port = fleet.vehicles()[0].addr.port();
+    let out = tokio::task::spawn_blocking(move || {
+        Command::new(python)
+            .arg(script)
+            .arg(server)
+            .arg(port.to_string())
+            .arg("40")
+            .arg("params")
+            .output()
+    })
+    .await
+    .unwrap()
+    .expect("run python");
+    fleet.shutdown().await.unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stdout.lines().any(|l| l == "OK"),
+        "MAVSDK script failed:\n{stdout}\n{stderr}"
+    );
+    // "EVENT  1.23 params N SIM_SPEEDUP=V in T s"
+    let line = stdout
+        .lines()
+        .find_map(|l| l.split_once(" params ").map(|(_, rest)| rest))
+        .unwrap_or_else(|| panic!("no params line in\n{stdout}"));
+    let mut words = line.split_whitespace();
+    let count: usize = words.next().and_then(|w| w.parse().ok()).expect("count");
+    let speedup: f64 = words
+        .next()
+        .and_then(|w| w.strip_prefix("SIM_SPEEDUP="))
+        .and_then(|v| v.parse().ok())
+        .expect("SIM_SPEEDUP");
+    assert_eq!(count, mavdock_sitl::params::TABLE.len(), "{stdout}");
+    assert_eq!(speedup, 10.0, "{stdout}");
 }

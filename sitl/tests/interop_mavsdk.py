@@ -1,6 +1,6 @@
 """Interop check of a vehicle against MAVSDK (mavsdk-grpc 4.0.5 and its mavsdk_server).
 
-Usage: interop_mavsdk.py MAVSDK_SERVER PORT
+Usage: interop_mavsdk.py MAVSDK_SERVER PORT [DEADLINE_S] [params]
 
 Starts mavsdk_server (gRPC on a port it picks itself, `-p 0`, read from its
 log) connected with `udpout://127.0.0.1:PORT`, then as a MAVSDK user would:
@@ -10,6 +10,11 @@ home, as ArduPilot numbers it), arms, takes off, starts the mission, sees
 `in_air` and IN_AIR, waits for the mission to finish with a LAND and for
 the vehicle to report ON_GROUND and disarm. Prints one `EVENT ...` line per
 step (the Rust test reads them) and `OK` on success; exit 1 with `FAIL: why`.
+
+With `params`: only the parameter download a MAVSDK user's
+`param.get_all_params()` does (mavsdk_server 4.0.5 fetches with
+PARAM_REQUEST_LIST; it has no MAVLink FTP parameter download), then prints
+`EVENT params N SIM_SPEEDUP=V` (the count and one value) and `OK`.
 """
 import asyncio
 import math
@@ -29,6 +34,7 @@ SERVER, PORT = sys.argv[1], sys.argv[2]
 URL = PORT if "://" in PORT else f"udpout://127.0.0.1:{PORT}"
 # Wall-clock bound on the whole script; the vehicle runs sped up.
 DEADLINE_S = float(sys.argv[3]) if len(sys.argv) > 3 else 60.0
+PARAMS_ONLY = len(sys.argv) > 4 and sys.argv[4] == "params"
 T0 = time.monotonic()
 
 
@@ -189,6 +195,22 @@ async def main(grpc_port):
     print("OK", flush=True)
 
 
+async def main_params(grpc_port):
+    drone = mavsdk.System(mavsdk_server_address="127.0.0.1", port=grpc_port)
+    await drone.connect()
+    await first(drone.core.connection_state(), lambda s: s.is_connected, "connected", 10)
+    event("connected")
+    t = time.monotonic()
+    all_params = await drone.param.get_all_params()
+    named = {p.name: p.value for p in all_params.int_params}
+    named.update({p.name: p.value for p in all_params.float_params})
+    n = len(named) + len(all_params.custom_params)
+    if "SIM_SPEEDUP" not in named:
+        fail(f"no SIM_SPEEDUP among {n} parameters: {sorted(named)[:20]}")
+    event(f"params {n} SIM_SPEEDUP={named['SIM_SPEEDUP']:g} in {time.monotonic() - t:.1f} s")
+    print("OK", flush=True)
+
+
 try:
     proc, grpc_port, log = start_server()
 except Failure as e:
@@ -196,7 +218,8 @@ except Failure as e:
     sys.exit(1)
 code = 1
 try:
-    asyncio.run(asyncio.wait_for(main(grpc_port), DEADLINE_S))
+    run = main_params if PARAMS_ONLY else main
+    asyncio.run(asyncio.wait_for(run(grpc_port), DEADLINE_S))
     code = 0
 except Failure as e:
     print(f"FAIL: {e}", flush=True)
