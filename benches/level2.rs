@@ -6,7 +6,9 @@
 //! Baselines in the same run: `validate_fleet` alone (the input checks every
 //! plan starts with: one hash-set pass), so results can be read as ratios;
 //! and (d) the constructive rule against the exact max-flow solver on one
-//! fleet of 500 vehicles up to level 250.
+//! fleet of 500 vehicles up to level 250. P2 (`p2_for_fleet`, which `plan`
+//! runs on every plan) on the plans of (a), (b) and (c), against planning
+//! them in the same run.
 //!
 //! Run: cargo bench -p mavdock --bench level2
 
@@ -15,7 +17,7 @@ use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use mavdock::hierarchy::discrete::{
-    PlanOptions, Policy, Solver, fleets, p2, plan, plan_with, validate_fleet,
+    PlanOptions, Policy, Solver, fleets, p2, p2_for_fleet, plan, plan_with, validate_fleet,
 };
 
 fn level2(c: &mut Criterion) {
@@ -50,6 +52,15 @@ fn level2(c: &mut Criterion) {
     });
     g.bench_function("b_10k_random_radius_200_refuse", |bch| {
         bch.iter(|| plan(black_box(&b), Policy::Refuse).unwrap())
+    });
+    g.bench_function("p2_a_10k_assumption_levels_5000", |bch| {
+        bch.iter(|| assert!(p2_for_fleet(black_box(&pa), &a).ok()))
+    });
+    g.bench_function("p2_b_10k_random_radius_200_refuse", |bch| {
+        bch.iter(|| p2_for_fleet(black_box(&pb), &b))
+    });
+    g.bench_function("p2_c_1k_random_radius_60_hold", |bch| {
+        bch.iter(|| assert!(p2_for_fleet(black_box(&ph), &h).ok()))
     });
     let d = fleets::assumption_fleet(4, 500, 250);
     let exact = PlanOptions {

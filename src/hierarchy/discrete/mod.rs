@@ -11,12 +11,14 @@
 //!   max-flow), the ground truth the rule is tested against.
 //! - [`hold`]: the `hold` policy (exact joint search on small fleets,
 //!   prioritized space-time search otherwise).
-//! - [`predicate`]: P2, which checks any [`DiscretePlan`] however it was made.
+//! - [`predicate`]: P2, which checks any [`DiscretePlan`] however it was made
+//!   (its conflict search on runs in `conflicts`).
 //! - [`fleets`]: seeded fleet generators for tests, scenarios and benches.
 //!
 //! Pure: depends only on [`super::grid`], serde and thiserror.
 
 pub mod assumption;
+mod conflicts;
 pub mod exact;
 pub mod fleets;
 pub mod hold;

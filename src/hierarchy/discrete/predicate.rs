@@ -9,15 +9,16 @@
 //! planned. Holds are reported as holds, not as violations. [`p2_for_fleet`]
 //! also checks that the plan covers exactly the given fleet.
 //!
-//! The conflict check never materialises the whole fleet at once: at step k a
-//! vehicle in cell c has k + level(c) equal to its start level plus the holds
-//! so far, so two vehicles can meet only if those spans overlap; each group
-//! of overlapping spans is checked by sorting its (step, cell) entries.
+//! The check works on the paths' runs, not their cells, so its cost grows
+//! with the number of runs (a few per vehicle), not with path lengths: a run
+//! of inward moves obeys the move rules at once, holds are counted per run,
+//! and conflicts are intersections of run segments ([`super::conflicts`]).
 //! Pure; depends on [`crate::hierarchy::grid`].
 
 use std::collections::HashSet;
 
-use super::{DiscretePlan, Vehicle};
+use super::conflicts::{Shared, shared_cells};
+use super::{DiscretePlan, Vehicle, VehiclePath};
 use crate::hierarchy::grid::{Cell, TERMINAL};
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -197,91 +198,120 @@ pub fn p2(plan: &DiscretePlan) -> P2Report {
     }
     r.unplanned = plan.unplanned.iter().map(|v| v.sysid).collect();
 
-    // Per path: move rules, holds, and the span of k + level.
-    let mut spans: Vec<(u64, u64, usize)> = Vec::with_capacity(plan.paths.len());
-    for (i, p) in plan.paths.iter().enumerate() {
-        let mut prev = p.start;
-        let mut lo = u64::from(p.start.level());
-        let mut hi = lo;
-        let mut holds = Vec::new();
-        for (k, c) in p.cells().enumerate().skip(1) {
-            let k = k as u32;
-            if prev == TERMINAL {
-                r.violations.push(P2Violation::AfterDock {
-                    sysid: p.sysid,
-                    step: k,
-                });
-                break;
-            }
-            if c == prev {
-                holds.push(k);
-            } else if !prev.is_inward_step_to(c) {
-                r.violations.push(P2Violation::BadStep {
-                    sysid: p.sysid,
-                    step: k,
-                    from: prev,
-                    to: c,
-                });
-            }
-            let key = u64::from(k) + u64::from(c.level());
-            lo = lo.min(key);
-            hi = hi.max(key);
-            prev = c;
-        }
-        if prev != TERMINAL {
-            r.violations.push(P2Violation::NotDocked {
-                sysid: p.sysid,
-                end: prev,
-            });
-        }
+    // Per path, run by run: move rules, holds, and the span of k + level.
+    let mut spans: Vec<(u64, u64)> = Vec::with_capacity(plan.paths.len());
+    for p in &plan.paths {
+        let (lo, hi) = check_moves(p, &mut r);
         r.max_delay_steps = r
             .max_delay_steps
             .max(p.dock_step().saturating_sub(p.start.level()));
-        if !holds.is_empty() {
-            r.total_holds += holds.len() as u64;
-            r.holds.push((p.sysid, holds));
-        }
-        spans.push((lo, hi, i));
+        spans.push((lo, hi));
     }
 
-    // Conflicts, group by group of overlapping spans.
+    // Conflicts, reported in the order of the groups of overlapping spans
+    // (two vehicles can meet only inside one), then by step and cell.
     spans.sort_unstable();
-    let mut start = 0;
-    while start < spans.len() {
-        let mut end = start + 1;
-        let mut hi = spans[start].1;
-        while end < spans.len() && spans[end].0 <= hi {
-            hi = hi.max(spans[end].1);
-            end += 1;
+    let mut groups: Vec<(u64, u64)> = Vec::new();
+    for (lo, hi) in spans {
+        match groups.last_mut() {
+            Some(g) if lo <= g.1 => g.1 = g.1.max(hi),
+            _ => groups.push((lo, hi)),
         }
-        if end - start > 1 {
-            conflicts_in(plan, &spans[start..end], &mut r.violations);
-        }
-        start = end;
+    }
+    let mut shared: Vec<(usize, Shared, u32)> = shared_cells(&plan.paths)
+        .into_iter()
+        .map(|s| {
+            let key = s.step + u64::from(s.cell.level());
+            let g = groups.partition_point(|&(_, hi)| hi < key);
+            (g, s, plan.paths[s.path].sysid)
+        })
+        .collect();
+    shared.sort_unstable_by_key(|&(g, s, sysid)| (g, s.step, s.cell, sysid));
+    for same in shared.chunk_by(|a, b| a.0 == b.0 && a.1.step == b.1.step && a.1.cell == b.1.cell) {
+        r.violations.push(P2Violation::Conflict {
+            step: same[0].1.step as u32,
+            cell: same[0].1.cell,
+            sysids: same.iter().map(|e| e.2).collect(),
+        });
     }
     r
 }
 
-fn conflicts_in(plan: &DiscretePlan, group: &[(u64, u64, usize)], out: &mut Vec<P2Violation>) {
-    let mut entries: Vec<(u32, Cell, u32)> = Vec::new();
-    for &(_, _, i) in group {
-        let p = &plan.paths[i];
-        for (k, c) in p.cells().enumerate() {
-            if c != TERMINAL {
-                entries.push((k as u32, c, p.sysid));
+/// One path's move rules and holds, run by run (a run of inward moves is
+/// checked at once; anything else step by step, as it may be a violation at
+/// every step); returns the span of k + level(cell(k)) over the checked
+/// steps.
+fn check_moves(p: &VehiclePath, r: &mut P2Report) -> (u64, u64) {
+    let mut prev = p.start;
+    let mut k: u64 = 0;
+    let mut lo = u64::from(p.start.level());
+    let mut hi = lo;
+    let mut holds: Vec<u32> = Vec::new();
+    'runs: for run in p.runs.iter().filter(|r| r.len > 0) {
+        let len = u64::from(run.len);
+        if run.is_hold() {
+            if prev == TERMINAL {
+                r.violations.push(P2Violation::AfterDock {
+                    sysid: p.sysid,
+                    step: (k + 1) as u32,
+                });
+                break;
             }
+            holds.extend((k + 1..=k + len).map(|s| s as u32));
+            k += len;
+            hi = hi.max(k + u64::from(prev.level()));
+            continue;
+        }
+        let (dx, dy) = (i32::from(run.dx), i32::from(run.dy));
+        // Inward unit moves keep k + level: `m` steps at once.
+        let m = match (dx, dy) {
+            (-1 | 1, 0) if prev.x * dx < 0 => len.min(u64::from(prev.x.unsigned_abs())),
+            (0, -1 | 1) if prev.y * dy < 0 => len.min(u64::from(prev.y.unsigned_abs())),
+            _ => 0,
+        };
+        if m > 0 {
+            let key = k + u64::from(prev.level());
+            lo = lo.min(key);
+            hi = hi.max(key);
+            let mi = m as i32;
+            prev = Cell::new(prev.x + dx * mi, prev.y + dy * mi);
+            k += m;
+        }
+        for _ in m..len {
+            k += 1;
+            if prev == TERMINAL {
+                r.violations.push(P2Violation::AfterDock {
+                    sysid: p.sysid,
+                    step: k as u32,
+                });
+                break 'runs;
+            }
+            let c = Cell::new(prev.x + dx, prev.y + dy);
+            if !prev.is_inward_step_to(c) {
+                r.violations.push(P2Violation::BadStep {
+                    sysid: p.sysid,
+                    step: k as u32,
+                    from: prev,
+                    to: c,
+                });
+            }
+            let key = k + u64::from(c.level());
+            lo = lo.min(key);
+            hi = hi.max(key);
+            prev = c;
         }
     }
-    entries.sort_unstable();
-    for same in entries.chunk_by(|a, b| a.0 == b.0 && a.1 == b.1) {
-        if same.len() > 1 {
-            out.push(P2Violation::Conflict {
-                step: same[0].0,
-                cell: same[0].1,
-                sysids: same.iter().map(|e| e.2).collect(),
-            });
-        }
+    if prev != TERMINAL {
+        r.violations.push(P2Violation::NotDocked {
+            sysid: p.sysid,
+            end: prev,
+        });
     }
+    if !holds.is_empty() {
+        r.total_holds += holds.len() as u64;
+        r.holds.push((p.sysid, holds));
+    }
+    (lo, hi)
 }
 
 #[cfg(test)]
@@ -297,6 +327,244 @@ mod tests {
             blocked: vec![],
             unplanned: vec![],
             hold_method: None,
+        }
+    }
+
+    /// The cell-by-cell P2 this module's run-based one replaced: every step
+    /// of every path expanded, conflicts by sorting the (step, cell)
+    /// entries of each group of overlapping spans. The reference the
+    /// run-based check is compared with.
+    fn p2_by_cells(plan: &DiscretePlan) -> P2Report {
+        let mut r = P2Report::default();
+        let mut ids = HashSet::new();
+        let all_ids = plan
+            .paths
+            .iter()
+            .map(|p| p.sysid)
+            .chain(plan.docked.iter().map(|v| v.sysid))
+            .chain(plan.unplanned.iter().map(|v| v.sysid));
+        for id in all_ids {
+            if !ids.insert(id) {
+                r.violations.push(P2Violation::DuplicateSysid { sysid: id });
+            }
+        }
+        for v in &plan.docked {
+            if v.cell != TERMINAL {
+                r.violations.push(P2Violation::DockedOutside {
+                    sysid: v.sysid,
+                    cell: v.cell,
+                });
+            }
+        }
+        r.unplanned = plan.unplanned.iter().map(|v| v.sysid).collect();
+        let mut spans: Vec<(u64, u64, usize)> = Vec::new();
+        for (i, p) in plan.paths.iter().enumerate() {
+            let mut prev = p.start;
+            let mut lo = u64::from(p.start.level());
+            let mut hi = lo;
+            let mut holds = Vec::new();
+            for (k, c) in p.cells().enumerate().skip(1) {
+                let k = k as u32;
+                if prev == TERMINAL {
+                    r.violations.push(P2Violation::AfterDock {
+                        sysid: p.sysid,
+                        step: k,
+                    });
+                    break;
+                }
+                if c == prev {
+                    holds.push(k);
+                } else if !prev.is_inward_step_to(c) {
+                    r.violations.push(P2Violation::BadStep {
+                        sysid: p.sysid,
+                        step: k,
+                        from: prev,
+                        to: c,
+                    });
+                }
+                let key = u64::from(k) + u64::from(c.level());
+                lo = lo.min(key);
+                hi = hi.max(key);
+                prev = c;
+            }
+            if prev != TERMINAL {
+                r.violations.push(P2Violation::NotDocked {
+                    sysid: p.sysid,
+                    end: prev,
+                });
+            }
+            r.max_delay_steps = r
+                .max_delay_steps
+                .max(p.dock_step().saturating_sub(p.start.level()));
+            if !holds.is_empty() {
+                r.total_holds += holds.len() as u64;
+                r.holds.push((p.sysid, holds));
+            }
+            spans.push((lo, hi, i));
+        }
+        spans.sort_unstable();
+        let mut start = 0;
+        while start < spans.len() {
+            let mut end = start + 1;
+            let mut hi = spans[start].1;
+            while end < spans.len() && spans[end].0 <= hi {
+                hi = hi.max(spans[end].1);
+                end += 1;
+            }
+            let mut entries: Vec<(u32, Cell, u32)> = Vec::new();
+            for &(_, _, i) in &spans[start..end] {
+                let p = &plan.paths[i];
+                for (k, c) in p.cells().enumerate() {
+                    if c != TERMINAL {
+                        entries.push((k as u32, c, p.sysid));
+                    }
+                }
+            }
+            entries.sort_unstable();
+            for same in entries.chunk_by(|a, b| a.0 == b.0 && a.1 == b.1) {
+                if same.len() > 1 {
+                    r.violations.push(P2Violation::Conflict {
+                        step: same[0].0,
+                        cell: same[0].1,
+                        sysids: same.iter().map(|e| e.2).collect(),
+                    });
+                }
+            }
+            start = end;
+        }
+        r
+    }
+
+    /// A random path near the terminal: mostly inward moves and holds, with
+    /// outward, diagonal, jumping and empty runs mixed in when `wild`.
+    fn random_path(rng: &mut impl rand::Rng, sysid: u32, radius: i32, wild: bool) -> VehiclePath {
+        use crate::hierarchy::discrete::Run;
+        use rand::RngExt;
+        let start = Cell::new(
+            rng.random_range(-radius..=radius),
+            rng.random_range(-radius..=radius),
+        );
+        let mut c = start;
+        let mut runs = Vec::new();
+        while c != TERMINAL && runs.len() < 12 {
+            let roll = rng.random_range(0..10);
+            let run = if roll < 2 {
+                Run {
+                    dx: 0,
+                    dy: 0,
+                    len: rng.random_range(1..4),
+                }
+            } else if wild && roll == 2 {
+                Run {
+                    dx: rng.random_range(-2..=2),
+                    dy: rng.random_range(-2..=2),
+                    len: rng.random_range(0..4),
+                }
+            } else if c.x != 0 && (c.y == 0 || rng.random_bool(0.5)) {
+                let max = c.x.unsigned_abs() + u32::from(wild);
+                Run {
+                    dx: -c.x.signum() as i8,
+                    dy: 0,
+                    len: rng.random_range(1..=max),
+                }
+            } else {
+                let max = c.y.unsigned_abs() + u32::from(wild);
+                Run {
+                    dx: 0,
+                    dy: -c.y.signum() as i8,
+                    len: rng.random_range(1..=max),
+                }
+            };
+            let k = run.len as i32;
+            c = Cell::new(c.x + i32::from(run.dx) * k, c.y + i32::from(run.dy) * k);
+            runs.push(run);
+        }
+        if wild && rng.random_bool(0.1) {
+            runs.push(Run {
+                dx: 0,
+                dy: 0,
+                len: rng.random_range(0..3),
+            });
+        }
+        // Not through VehiclePath::new: keep empty and unmerged runs.
+        VehiclePath { sysid, start, runs }
+    }
+
+    #[test]
+    fn run_based_p2_equals_the_cell_by_cell_check() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(14);
+        let (mut conflicts, mut after_dock) = (0, 0);
+        for round in 0..3000 {
+            let wild = round % 2 == 1;
+            let n = rng.random_range(1..12);
+            let radius = rng.random_range(1..6);
+            let paths = (0..n)
+                .map(|i| random_path(&mut rng, i as u32 + 1 + u32::from(i % 5 == 4), radius, wild))
+                .collect();
+            let plan = plan_of(paths);
+            let (new, old) = (p2(&plan), p2_by_cells(&plan));
+            let is_conflict = |v: &&P2Violation| matches!(v, P2Violation::Conflict { .. });
+            conflicts += old.violations.iter().filter(is_conflict).count();
+            if old
+                .violations
+                .iter()
+                .any(|v| matches!(v, P2Violation::AfterDock { .. }))
+            {
+                // The old check looked for conflicts only between paths whose
+                // spans of k + level overlap, which misses meetings after a
+                // vehicle moved on from the terminal; the new one finds them.
+                after_dock += 1;
+                let rest = |r: &P2Report| -> Vec<P2Violation> {
+                    r.violations
+                        .iter()
+                        .filter(|v| !is_conflict(v))
+                        .cloned()
+                        .collect()
+                };
+                assert_eq!(rest(&new), rest(&old), "{plan:?}");
+                // Each old conflict is found, with at least its vehicles.
+                for v in old.violations.iter().filter(is_conflict) {
+                    let P2Violation::Conflict { step, cell, sysids } = v else {
+                        unreachable!()
+                    };
+                    let found = new.violations.iter().any(|w| {
+                        matches!(w, P2Violation::Conflict { step: s, cell: c, sysids: ids }
+                            if s == step && c == cell && sysids.iter().all(|id| ids.contains(id)))
+                    });
+                    assert!(found, "{v:?} missed in {plan:?}");
+                }
+                assert_eq!(
+                    (new.holds.clone(), new.total_holds, new.max_delay_steps),
+                    (old.holds.clone(), old.total_holds, old.max_delay_steps)
+                );
+            } else {
+                assert_eq!(new, old, "{plan:?}");
+            }
+        }
+        // The random plans exercise what they are meant to.
+        assert!(
+            conflicts > 1000 && after_dock > 100,
+            "{conflicts} {after_dock}"
+        );
+    }
+
+    #[test]
+    fn run_based_p2_equals_the_cell_by_cell_check_on_planned_fleets() {
+        use crate::hierarchy::discrete::{fleets, plan};
+        for seed in 0..20 {
+            let fleet = fleets::random_fleet(seed, 60, 8);
+            let mut pl = plan(&fleet, Policy::Hold).unwrap();
+            assert_eq!(p2(&pl), p2_by_cells(&pl));
+            assert!(p2(&pl).ok());
+            // One vehicle's path replaced by its neighbour's from its start:
+            // conflicts wherever the two now meet.
+            let other = pl.paths[1].clone();
+            pl.paths[0].runs = other.runs;
+            pl.paths[0].start = other.start;
+            let r = p2(&pl);
+            assert_eq!(r, p2_by_cells(&pl));
+            assert!(!r.violations.is_empty());
         }
     }
 
