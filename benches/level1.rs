@@ -165,5 +165,39 @@ fn fleet_end_to_end(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, one_vehicle, fleet_end_to_end);
+/// `mavdock plan --json` end to end through the library (identities beyond
+/// 255): the start planner, Level 2, P2, Level 1 with P1, the print-out (to
+/// a sink) and the JSON document (streamed to /dev/null: serialisation, not
+/// the disk). Fleets as Level 2's bench (a): `assumption_fleet(1, n, n / 2)`,
+/// every level feasible, paths up to n / 2 steps. n = 2,500 by default;
+/// with `PLAN_10K=1` also n = 10,000 (25 million steps in all; one run
+/// takes minutes: see the README for the measured figures).
+fn plan_e2e(c: &mut Criterion) {
+    use mavdock::cli::plan::{Outputs, plan_fleet_to};
+    let cfg = mavdock::config::Config::load(None, None).unwrap();
+    let starts = std::collections::HashMap::new();
+    let out = Outputs {
+        json: Some(std::path::Path::new("/dev/null")),
+        svg: None,
+    };
+    let mut sizes = vec![2_500usize];
+    if std::env::var_os("PLAN_10K").is_some() {
+        sizes.push(10_000);
+    }
+    let mut g = c.benchmark_group("plan_e2e");
+    g.sample_size(10);
+    g.measurement_time(std::time::Duration::from_secs(20));
+    for n in sizes {
+        let fleet = fleets::assumption_fleet(1, n, n as u32 / 2);
+        let run = || {
+            let mut text = std::io::sink();
+            plan_fleet_to(&mut text, &cfg, Policy::Refuse, &fleet, &starts, out).unwrap()
+        };
+        assert_eq!(run(), mavdock::exit::OK);
+        g.bench_function(BenchmarkId::new("assumption_refuse", n), |b| b.iter(&run));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, one_vehicle, fleet_end_to_end, plan_e2e);
 criterion_main!(benches);

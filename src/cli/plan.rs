@@ -3,6 +3,7 @@
 //! Thin: all logic lives in `config`, `hierarchy::discrete` and `report`.
 
 use std::collections::HashMap;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -12,7 +13,6 @@ use crate::config::Config;
 use crate::exit;
 use crate::hierarchy::discrete::{self, DiscretePlan, P2Report, Policy};
 use crate::report::level1::StartState;
-use crate::report::plan::PlanJson;
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -77,6 +77,23 @@ pub fn plan_fleet(
     starts: &HashMap<u32, StartState>,
     out: Outputs<'_>,
 ) -> anyhow::Result<u8> {
+    let stdout = std::io::stdout();
+    let mut text = std::io::BufWriter::new(stdout.lock());
+    let code = plan_fleet_to(&mut text, cfg, policy, fleet, starts, out);
+    text.flush()?;
+    code
+}
+
+/// [`plan_fleet`] with the print-out going to `text` (a sink for benches
+/// and profiling).
+pub fn plan_fleet_to(
+    text: &mut dyn Write,
+    cfg: &Config,
+    policy: Policy,
+    fleet: &[discrete::Vehicle],
+    starts: &HashMap<u32, StartState>,
+    out: Outputs<'_>,
+) -> anyhow::Result<u8> {
     let measured = crate::report::level1::measured(fleet, starts);
     let sp = crate::hierarchy::start::plan_from_states(
         &measured,
@@ -84,8 +101,8 @@ pub fn plan_fleet(
     )?;
     let plan = &sp.plan;
     let report = discrete::p2_for_fleet(plan, &sp.fleet);
-    print!("{}", crate::report::level1::render_starts(cfg, &sp));
-    print!("{}", render(plan, &report));
+    write!(text, "{}", crate::report::level1::render_starts(cfg, &sp))?;
+    write!(text, "{}", render(plan, &report))?;
     // Level 1 only on a plan that satisfies P2; a plan that cannot meet
     // rho + 2 eps is an error (exit 4) and nothing is written.
     let level1 = if report.violations.is_empty() {
@@ -94,7 +111,7 @@ pub fn plan_fleet(
         None
     };
     if let Some((_, fleet)) = level1 {
-        print!("{}", crate::report::level1::render(cfg, plan, fleet));
+        write!(text, "{}", crate::report::level1::render(cfg, plan, fleet))?;
     }
     if let (Some(out), Some((problems, fleet))) = (out.svg, level1) {
         let waypoints: Vec<Vec<[f64; 2]>> = problems.iter().map(|p| p.waypoints.clone()).collect();
@@ -102,14 +119,21 @@ pub fn plan_fleet(
         crate::plot::fleet_svg(out, &waypoints, &splines)?;
     }
     if let Some(out) = out.json {
-        let mut json = PlanJson::new(plan, &report, cfg.grid.cell_m, cfg.grid.step_s);
-        if let Some((_, fleet)) = level1 {
-            crate::report::level1::add_to_json(&mut json, cfg, plan, fleet);
-        }
-        json.start = Some(crate::report::level1::start_json(cfg, &sp));
-        let text = serde_json::to_string(&json)?;
-        std::fs::write(out, text + "\n")
-            .with_context(|| format!("cannot write {}", out.display()))?;
+        // Streamed: a 10,000-vehicle document is over a gigabyte.
+        let write = || -> std::io::Result<()> {
+            let mut w = std::io::BufWriter::new(std::fs::File::create(out)?);
+            crate::report::level1::write_plan_json(
+                &mut w,
+                cfg,
+                plan,
+                &report,
+                level1.map(|(_, fleet)| fleet),
+                crate::report::level1::start_json(cfg, &sp),
+            )?;
+            w.write_all(b"\n")?;
+            w.flush()
+        };
+        write().with_context(|| format!("cannot write {}", out.display()))?;
     }
     // A plan the vehicles cannot fly is written (to be looked at) but is
     // an error: exit 4, as `run` refuses to upload it.

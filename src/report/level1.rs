@@ -12,7 +12,7 @@ use crate::hierarchy::grid::Cell;
 use crate::hierarchy::separation::PairMin;
 use crate::hierarchy::spline::{FleetError, FleetPlan, Params, Piece, Problem, solve_fleet};
 use crate::hierarchy::start::{Measured, StartParams, StartPlan};
-use crate::report::plan::PlanJson;
+use crate::report::plan::{Level1Fields, PlanJson, Streamed};
 
 /// Level 1 parameters from the config.
 pub fn params(cfg: &Config) -> Params {
@@ -374,15 +374,64 @@ fn pair_json(m: &PairMin, plan: &DiscretePlan, required: f64, rounds: usize) -> 
 pub fn add_to_json(json: &mut PlanJson, cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) {
     let (cell_m, step_s) = (cfg.grid.cell_m, cfg.grid.step_s);
     for (i, path) in plan.paths.iter().enumerate() {
-        if let Some(v) = json.vehicles.iter_mut().find(|v| v.sysid == path.sysid) {
+        // The document lists the plan's vehicles in the plan's order.
+        let at_i = json.vehicles.get(i).is_some_and(|v| v.sysid == path.sysid);
+        let v = if at_i {
+            json.vehicles.get_mut(i)
+        } else {
+            json.vehicles.iter_mut().find(|v| v.sysid == path.sysid)
+        };
+        if let Some(v) = v {
             v.level1 = Some(vehicle_fields(fleet, i, cell_m, step_s));
         }
     }
+    json.separation = separation_json(cfg, plan, fleet);
+}
+
+fn separation_json(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> Option<SeparationJson> {
     let required = cfg.safety.rho_cells + 2.0 * cfg.safety.epsilon_cells;
-    json.separation = fleet
+    fleet
         .p1
         .min_separation
-        .map(|m| pair_json(&m, plan, required, fleet.separation_rounds));
+        .map(|m| pair_json(&m, plan, required, fleet.separation_rounds))
+}
+
+/// Writes the `plan --json` document of `plan` (with its Level 1 fields
+/// when `fleet` is given, and `start`) to `w` vehicle by vehicle: the bytes
+/// of `serde_json::to_string` of [`PlanJson::new`] completed by
+/// [`add_to_json`] and `start`, without building that document.
+pub fn write_plan_json(
+    w: &mut impl std::io::Write,
+    cfg: &Config,
+    plan: &DiscretePlan,
+    p2: &crate::hierarchy::discrete::P2Report,
+    fleet: Option<&FleetPlan>,
+    start: StartJson,
+) -> serde_json::Result<()> {
+    let (cell_m, step_s) = (cfg.grid.cell_m, cfg.grid.step_s);
+    let mut head = PlanJson::without_vehicles(plan, p2, cell_m, step_s);
+    head.separation = fleet.and_then(|f| separation_json(cfg, plan, f));
+    head.start = Some(start);
+    let level1 = |i: usize| {
+        fleet.map(|f| {
+            let s = &f.solutions[i];
+            let d = Demand::of(0, &s.spline, cell_m, step_s);
+            Level1Fields {
+                objective: s.objective,
+                max_speed_mps: d.speed_mps,
+                max_accel_mps2: d.accel_mps2,
+                pieces: &s.spline.pieces,
+            }
+        })
+    };
+    serde_json::to_writer(
+        w,
+        &Streamed {
+            head: &head,
+            paths: &plan.paths,
+            level1,
+        },
+    )
 }
 
 /// The Level 1 lines of the `plan` print-out.
@@ -490,6 +539,60 @@ mod tests {
                 (v.sysid, state)
             })
             .collect()
+    }
+
+    /// The streamed `plan --json` is byte for byte the document built in
+    /// memory, for the default fleet, every scenario and fleets with holds
+    /// (with and without Level 1, which `plan` leaves out on a P2 failure).
+    #[test]
+    fn streamed_plan_json_equals_the_built_document() {
+        let default = Config::load(None, None).unwrap();
+        let at_rest = starts_at_rest(&default);
+        let mut cases = vec![(default.clone(), default.fleet().unwrap(), at_rest)];
+        for (name, _) in SCENARIOS {
+            let cfg = Config::load(None, Some(name)).unwrap();
+            let fleet = cfg.fleet().unwrap();
+            let starts = starts_at_rest(&cfg);
+            cases.push((cfg, fleet, starts));
+        }
+        let mut holding = default.clone();
+        holding.plan.policy = Policy::Hold;
+        cases.push((holding, fleets::random_fleet(3, 40, 6), HashMap::new()));
+        let mut written = 0;
+        for (cfg, fleet, starts) in &cases {
+            let policy = cfg.plan.policy;
+            let measured = measured(fleet, starts);
+            // A fleet `plan` rejects outright writes no document.
+            let Ok(sp) =
+                crate::hierarchy::start::plan_from_states(&measured, &start_params(cfg, policy))
+            else {
+                continue;
+            };
+            written += 1;
+            let p2 = discrete::p2_for_fleet(&sp.plan, &sp.fleet);
+            let l1 = sp.level1.as_ref().map(|(_, f)| f);
+            for with_level1 in [false, true] {
+                let fleet_plan = l1.filter(|_| with_level1);
+                let mut json = PlanJson::new(&sp.plan, &p2, cfg.grid.cell_m, cfg.grid.step_s);
+                if let Some(f) = fleet_plan {
+                    add_to_json(&mut json, cfg, &sp.plan, f);
+                }
+                json.start = Some(start_json(cfg, &sp));
+                let built = serde_json::to_string(&json).unwrap();
+                let mut streamed = Vec::new();
+                write_plan_json(
+                    &mut streamed,
+                    cfg,
+                    &sp.plan,
+                    &p2,
+                    fleet_plan,
+                    start_json(cfg, &sp),
+                )
+                .unwrap();
+                assert_eq!(String::from_utf8(streamed).unwrap(), built);
+            }
+        }
+        assert!(written > cases.len() / 2, "{written} of {}", cases.len());
     }
 
     #[test]

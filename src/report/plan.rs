@@ -4,8 +4,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::hierarchy::discrete::hold::holds_lower_bound;
-use crate::hierarchy::discrete::{DiscretePlan, P2Report, Vehicle};
+use crate::hierarchy::discrete::{DiscretePlan, P2Report, Vehicle, VehiclePath};
 use crate::hierarchy::grid::Cell;
+use crate::hierarchy::spline::Piece;
 
 /// The whole `plan --json` output.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -82,6 +83,13 @@ pub struct P2Json {
 
 impl PlanJson {
     pub fn new(plan: &DiscretePlan, p2: &P2Report, cell_m: f64, step_s: f64) -> Self {
+        let mut json = PlanJson::without_vehicles(plan, p2, cell_m, step_s);
+        json.vehicles = plan.paths.iter().map(vehicle_json).collect();
+        json
+    }
+
+    /// Everything but the per-vehicle entries (for [`Streamed`]).
+    pub fn without_vehicles(plan: &DiscretePlan, p2: &P2Report, cell_m: f64, step_s: f64) -> Self {
         let starts: Vec<Vehicle> = plan
             .paths
             .iter()
@@ -104,20 +112,7 @@ impl PlanJson {
                     vehicles: b.vehicles.clone(),
                 })
                 .collect(),
-            vehicles: plan
-                .paths
-                .iter()
-                .map(|p| VehicleJson {
-                    sysid: p.sysid,
-                    start_cell: p.start,
-                    level: p.start.level(),
-                    cells: p.cells().collect(),
-                    holds: p.holds(),
-                    hold_steps: p.hold_steps(),
-                    dock_step: p.dock_step(),
-                    level1: None,
-                })
-                .collect(),
+            vehicles: Vec::new(),
             docked: plan.docked.iter().map(|v| v.sysid).collect(),
             unplanned: plan.unplanned.iter().map(|v| v.sysid).collect(),
             p2: P2Json {
@@ -139,5 +134,130 @@ impl PlanJson {
             separation: None,
             start: None,
         }
+    }
+}
+
+fn vehicle_json(p: &VehiclePath) -> VehicleJson {
+    VehicleJson {
+        sysid: p.sysid,
+        start_cell: p.start,
+        level: p.start.level(),
+        cells: p.cells().collect(),
+        holds: p.holds(),
+        hold_steps: p.hold_steps(),
+        dock_step: p.dock_step(),
+        level1: None,
+    }
+}
+
+/// One vehicle's Level 1 fields, borrowed: serialised as
+/// [`crate::report::level1::Level1VehicleJson`] is.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Level1Fields<'a> {
+    pub objective: f64,
+    pub max_speed_mps: f64,
+    pub max_accel_mps2: f64,
+    pub pieces: &'a [Piece],
+}
+
+/// The `plan --json` document written vehicle by vehicle straight from the
+/// plan, never held in memory: the same bytes as serialising the
+/// [`PlanJson`] `head` with its `vehicles` filled in as [`PlanJson::new`]
+/// and `report::level1::add_to_json` fill them. `level1(i)` gives the
+/// Level 1 fields of `paths[i]`, if any.
+pub struct Streamed<'a, F> {
+    /// The document without its vehicles ([`PlanJson::without_vehicles`]).
+    pub head: &'a PlanJson,
+    pub paths: &'a [VehiclePath],
+    pub level1: F,
+}
+
+impl<'a, F: Fn(usize) -> Option<Level1Fields<'a>>> Serialize for Streamed<'a, F> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let h = self.head;
+        let mut st = s.serialize_struct("PlanJson", 11)?;
+        st.serialize_field("feasible", &h.feasible)?;
+        st.serialize_field("policy", &h.policy)?;
+        st.serialize_field("blocked", &h.blocked)?;
+        st.serialize_field(
+            "vehicles",
+            &Vehicles {
+                paths: self.paths,
+                level1: &self.level1,
+            },
+        )?;
+        st.serialize_field("docked", &h.docked)?;
+        st.serialize_field("unplanned", &h.unplanned)?;
+        st.serialize_field("p2", &h.p2)?;
+        st.serialize_field("step_s", &h.step_s)?;
+        st.serialize_field("cell_m", &h.cell_m)?;
+        match &h.separation {
+            Some(sep) => st.serialize_field("separation", sep)?,
+            None => st.skip_field("separation")?,
+        }
+        match &h.start {
+            Some(start) => st.serialize_field("start", start)?,
+            None => st.skip_field("start")?,
+        }
+        st.end()
+    }
+}
+
+struct Vehicles<'a, 'f, F> {
+    paths: &'a [VehiclePath],
+    level1: &'f F,
+}
+
+impl<'a, F: Fn(usize) -> Option<Level1Fields<'a>>> Serialize for Vehicles<'a, '_, F> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.paths.iter().enumerate().map(|(i, p)| VehicleRef {
+            sysid: p.sysid,
+            start_cell: p.start,
+            level: p.start.level(),
+            cells: Cells(p),
+            holds: p.holds(),
+            hold_steps: HoldSteps(p),
+            dock_step: p.dock_step(),
+            level1: (self.level1)(i),
+        }))
+    }
+}
+
+/// A [`VehicleJson`] borrowing its path.
+#[derive(Serialize)]
+struct VehicleRef<'a> {
+    sysid: u32,
+    start_cell: Cell,
+    level: u32,
+    cells: Cells<'a>,
+    holds: u32,
+    hold_steps: HoldSteps<'a>,
+    dock_step: u32,
+    #[serde(skip_serializing_if = "Option::is_none", flatten)]
+    level1: Option<Level1Fields<'a>>,
+}
+
+/// A path's cells at every step, expanded as they are written.
+struct Cells<'a>(&'a VehiclePath);
+
+impl Serialize for Cells<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(self.0.cells())
+    }
+}
+
+/// [`VehiclePath::hold_steps`], expanded as they are written.
+struct HoldSteps<'a>(&'a VehiclePath);
+
+impl Serialize for HoldSteps<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut k = 0;
+        s.collect_seq(self.0.runs.iter().flat_map(|r| {
+            let from = k;
+            k += r.len;
+            let held = if r.is_hold() { r.len } else { 0 };
+            from + 1..=from + held
+        }))
     }
 }
