@@ -3,7 +3,8 @@
 //!
 //! Run: `cargo bench -p mavdock --bench tlog` (needs `.venv/` from the
 //! README's test command for the pymavlink baseline). Prints criterion's
-//! figures for mavdock, then one line with both rates and their ratio.
+//! figures for mavdock, then one line with both rates and their ratio, each
+//! the median of the same number of passes timed the same way.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -87,19 +88,27 @@ fn read_count(path: &Path) -> u64 {
     n
 }
 
+/// Passes per side for the printed ratio: both sides report the median of
+/// this many full reads of the file, timed the same way (open to last
+/// message, inside the process, no interpreter start-up).
+const PASSES: usize = 5;
+
 const PY: &str = r#"
 import sys, time
 from pymavlink import mavutil
-t0 = time.perf_counter()
-m = mavutil.mavlink_connection(sys.argv[1], dialect='ardupilotmega')
-n = 0
-while m.recv_match() is not None:
-    n += 1
-print(n, time.perf_counter() - t0)
+for _ in range(int(sys.argv[2])):
+    t0 = time.perf_counter()
+    m = mavutil.mavlink_connection(sys.argv[1], dialect='ardupilotmega')
+    n = 0
+    while m.recv_match() is not None:
+        n += 1
+    m.close()
+    print(n, time.perf_counter() - t0)
 "#;
 
-/// pymavlink's rate on the same file, or None without the virtualenv.
-fn pymavlink_rate(path: &Path) -> Option<(u64, f64)> {
+/// pymavlink's per-pass (messages, seconds) on the same file, or None
+/// without the virtualenv.
+fn pymavlink_passes(path: &Path) -> Option<Vec<(u64, f64)>> {
     let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
     if !py.exists() {
         eprintln!("no {}: pymavlink baseline skipped", py.display());
@@ -110,13 +119,23 @@ fn pymavlink_rate(path: &Path) -> Option<(u64, f64)> {
         .arg("-c")
         .arg(PY)
         .arg(path)
+        .arg(PASSES.to_string())
         .output()
         .ok()?;
     let text = String::from_utf8_lossy(&out.stdout);
-    let mut it = text.split_whitespace();
-    let n: u64 = it.next()?.parse().ok()?;
-    let s: f64 = it.next()?.parse().ok()?;
-    Some((n, n as f64 / s))
+    let passes: Option<Vec<(u64, f64)>> = text
+        .lines()
+        .map(|l| {
+            let mut it = l.split_whitespace();
+            Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
+        })
+        .collect();
+    passes.filter(|p| p.len() == PASSES)
+}
+
+fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[xs.len() / 2]
 }
 
 fn main() {
@@ -137,20 +156,29 @@ fn main() {
     }
     c.final_summary();
 
-    // Same-run baseline: best of 5 for mavdock, one pymavlink pass.
-    let best = (0..5)
-        .map(|_| {
-            let t = Instant::now();
-            assert_eq!(read_count(&path), MESSAGES);
-            t.elapsed().as_secs_f64()
-        })
-        .fold(f64::INFINITY, f64::min);
-    let ours = MESSAGES as f64 / best;
-    match pymavlink_rate(&path) {
-        Some((n, theirs)) => {
-            assert_eq!(n, MESSAGES, "pymavlink read a different count");
+    // Same-run baseline, the same statistic on both sides: the median of
+    // PASSES timed reads (mavdock's first, then pymavlink's).
+    let ours_s = median(
+        (0..PASSES)
+            .map(|_| {
+                let t = Instant::now();
+                assert_eq!(read_count(&path), MESSAGES);
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    );
+    let ours = MESSAGES as f64 / ours_s;
+    match pymavlink_passes(&path) {
+        Some(passes) => {
+            assert!(
+                passes.iter().all(|&(n, _)| n == MESSAGES),
+                "pymavlink read a different count: {passes:?}"
+            );
+            let theirs_s = median(passes.iter().map(|&(_, s)| s).collect());
+            let theirs = MESSAGES as f64 / theirs_s;
             println!(
-                "tlog read: mavdock {ours:.0} msg/s, pymavlink {theirs:.0} msg/s, ratio {:.1}x",
+                "tlog read, median of {PASSES} passes each: mavdock {ours:.0} msg/s, \
+                 pymavlink {theirs:.0} msg/s, ratio {:.1}x",
                 ours / theirs
             );
         }
