@@ -12,6 +12,8 @@ pub mod bridge;
 pub mod cli;
 pub mod config;
 pub mod exit;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod geo;
 pub mod hierarchy;
 pub mod link;
