@@ -5,7 +5,9 @@ vehicle address given on the command line (udpout, so the SITL answers it
 where it wrote from), prints "ready", then for every "upload N" line on
 stdin uploads N items with mission_raw.upload_mission to all vehicles at
 once and prints the wall time of the transfers alone, from the first
-upload call to the last one returning, in seconds ("quit" ends).
+upload call to the last one returning, in seconds ("quit" ends). With
+"upload N T", a transfer not done within T seconds, or failing, prints
+"fail SECONDS WHY" instead (the lossy mode's bounded attempts).
 
 The timed part is the same statistic the Rust side takes of mavdock: the
 transfer itself, not server start-up or connection. Items are plain
@@ -71,8 +73,18 @@ async def main():
         if not line or line[0] == "quit":
             break
         mission = items(int(line[1]), lat_deg, lon_deg)
+        limit_s = float(line[2]) if len(line) > 2 else None
         t0 = time.perf_counter()
-        await asyncio.gather(*(d.mission_raw.upload_mission(mission) for d in drones))
+        try:
+            await asyncio.wait_for(
+                asyncio.gather(*(d.mission_raw.upload_mission(mission) for d in drones)),
+                limit_s,
+            )
+        except Exception as e:  # a failed or timed-out transfer is a result
+            # The first clause only (MAVSDK's message lists every item).
+            why = " ".join((type(e).__name__ + " " + str(e).split(";")[0]).split())
+            print(f"fail {time.perf_counter() - t0:.6f} {why}", flush=True)
+            continue
         print(f"{time.perf_counter() - t0:.6f}", flush=True)
     for d in drones:
         d._stop_mavsdk_server()

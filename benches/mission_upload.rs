@@ -18,8 +18,10 @@
 //! profiling, e.g. under `strace -f`). `MISSION_UPLOAD_LOSS=0.3` instead
 //! times 100-item transfers with the CLI's default settings to one vehicle
 //! losing that share of packets each way (seeded, real-time vehicle
-//! timers): upload, upload with verify, download; medians over
-//! `MISSION_UPLOAD_SEEDS` seeds (5).
+//! timers): upload, upload with verify, download, and MAVSDK's upload to
+//! the same vehicle; medians over `MISSION_UPLOAD_SEEDS` seeds (3) of
+//! `MISSION_UPLOAD_ITEMS` items (100), each transfer given up (a failure)
+//! after `MISSION_UPLOAD_ATTEMPT_S` seconds (120).
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
@@ -90,13 +92,39 @@ impl Mavsdk {
     /// One upload of `stored` items to every vehicle: MAVSDK's own timing.
     fn upload(&mut self, stored: usize) -> Duration {
         writeln!(self.stdin, "upload {stored}").expect("script stdin");
+        match self.answer() {
+            Ok(d) => d,
+            Err((_, why)) => panic!("MAVSDK upload failed: {why}"),
+        }
+    }
+
+    /// One upload given up after `limit`: the time, or the time and why.
+    fn upload_within(
+        &mut self,
+        stored: usize,
+        limit: Duration,
+    ) -> Result<Duration, (Duration, String)> {
+        writeln!(self.stdin, "upload {stored} {}", limit.as_secs_f64()).expect("script stdin");
+        self.answer()
+    }
+
+    fn answer(&mut self) -> Result<Duration, (Duration, String)> {
         let mut line = String::new();
         self.stdout.read_line(&mut line).expect("script stdout");
-        let s: f64 = line
-            .trim()
-            .parse()
-            .unwrap_or_else(|_| panic!("MAVSDK script answered {line:?}"));
-        Duration::from_secs_f64(s)
+        let secs = |w: Option<&str>| -> Duration {
+            let s: f64 = w
+                .and_then(|w| w.parse().ok())
+                .unwrap_or_else(|| panic!("MAVSDK script answered {line:?}"));
+            Duration::from_secs_f64(s)
+        };
+        let mut words = line.split_whitespace();
+        match words.next() {
+            Some("fail") => {
+                let d = secs(words.next());
+                Err((d, words.collect::<Vec<_>>().join(" ")))
+            }
+            w => Ok(secs(w)),
+        }
     }
 }
 
@@ -220,16 +248,62 @@ fn median(mut v: Vec<Duration>) -> Duration {
     v[v.len() / 2]
 }
 
-/// `MISSION_UPLOAD_LOSS`: upload, verified upload and download of 100
-/// items at that loss, default settings; medians of 5 seeds.
+/// One timed transfer of the lossy mode: its time, or a failure (an
+/// error, or no result within the attempt limit).
+struct Attempt {
+    secs: f64,
+    ok: bool,
+}
+
+fn summary(name: &str, loss: f64, items: usize, runs: &[Attempt]) -> String {
+    let mut ok: Vec<f64> = runs.iter().filter(|a| a.ok).map(|a| a.secs).collect();
+    ok.sort_by(f64::total_cmp);
+    let failed = runs.len() - ok.len();
+    if ok.is_empty() {
+        return format!(
+            "{items} items at {:.0} % loss, {name}: every one of {} failed",
+            loss * 100.0,
+            runs.len()
+        );
+    }
+    format!(
+        "{items} items at {:.0} % loss, {name}: median {:.2} s of {} done (min {:.2}, max {:.2}), {failed} failed",
+        loss * 100.0,
+        ok[ok.len() / 2],
+        ok.len(),
+        ok[0],
+        ok[ok.len() - 1],
+    )
+}
+
+/// `MISSION_UPLOAD_LOSS`: upload, verified upload and download of
+/// `MISSION_UPLOAD_ITEMS` (100) items at that loss, default settings, and
+/// MAVSDK's upload to the same vehicle (venv present); medians over
+/// `MISSION_UPLOAD_SEEDS` (3) seeds. Each transfer is given up after
+/// `MISSION_UPLOAD_ATTEMPT_S` (120) seconds, counted as a failure.
 fn lossy(loss: f64) {
-    let mut times: [Vec<Duration>; 3] = Default::default();
-    let seeds: u64 = std::env::var("MISSION_UPLOAD_SEEDS")
-        .map(|v| v.parse().expect("MISSION_UPLOAD_SEEDS: a count"))
-        .unwrap_or(5);
+    let env = |name: &str, default: f64| -> f64 {
+        std::env::var(name)
+            .map(|v| v.parse().unwrap_or_else(|_| panic!("{name}: a number")))
+            .unwrap_or(default)
+    };
+    let seeds = env("MISSION_UPLOAD_SEEDS", 3.0) as u64;
+    let items = env("MISSION_UPLOAD_ITEMS", 100.0) as usize;
+    let limit = Duration::from_secs_f64(env("MISSION_UPLOAD_ATTEMPT_S", 120.0));
+    let names = [
+        "mavdock upload",
+        "mavdock upload --verify",
+        "mavdock download",
+        "MAVSDK upload",
+    ];
+    let mut runs: [Vec<Attempt>; 4] = Default::default();
+    let mut missing = None;
     for seed in 1..=seeds {
-        let (s, _) = setup_with(1, false, loss, seed);
-        let m = mission(s.origin, 100);
+        let (mut s, why) = setup_with(1, true, loss, seed);
+        if why.is_some() {
+            missing = why;
+        }
+        let m = mission(s.origin, items);
         s.rt.block_on(async {
             for (k, verify) in [false, true].into_iter().enumerate() {
                 let t = Instant::now();
@@ -237,33 +311,89 @@ fn lossy(loss: f64) {
                     verify,
                     ..UploadOptions::default()
                 };
-                let r = s.hub.upload(1, &m, opts, None).await;
-                times[k].push(t.elapsed());
-                println!(
-                    "seed {seed} upload verify={verify}: {:?} in {:?}",
-                    r.map(|r| r.items),
-                    t.elapsed()
-                );
+                let r = tokio::time::timeout(limit, s.hub.upload(1, &m, opts, None)).await;
+                let secs = t.elapsed().as_secs_f64();
+                // Where the time goes: re-sends, attempts, the round trip,
+                // the transfer and the read-back apart.
+                let detail = match &r {
+                    Ok(Ok(r)) => format!(
+                        "{} items, {} item sends, {} re-sends, {} attempt(s), srtt {:?}, transfer {:.2} s, read-back {}",
+                        r.items,
+                        r.item_sends,
+                        r.resends,
+                        r.attempts,
+                        r.srtt,
+                        r.transfer.as_secs_f64(),
+                        r.readback.map_or("none".into(), |b| format!(
+                            "{:.2} s ({} re-requests, {} attempt(s))",
+                            b.elapsed.as_secs_f64(),
+                            b.resends,
+                            b.attempts
+                        )),
+                    ),
+                    Ok(Err(e)) => format!("failed: {e}"),
+                    Err(_) => format!("no result within {limit:?}"),
+                };
+                println!("seed {seed} {}: {secs:.2} s, {detail}", names[k]);
+                runs[k].push(Attempt {
+                    secs,
+                    ok: matches!(r, Ok(Ok(_))),
+                });
             }
             let t = Instant::now();
-            let r = s.hub.download(1, Duration::from_secs(5), None).await;
-            times[2].push(t.elapsed());
-            println!(
-                "seed {seed} download: {:?} in {:?}",
-                r.map(|m| m.items.len()),
-                t.elapsed()
-            );
+            let r = tokio::time::timeout(
+                limit,
+                s.hub.download_reported(1, Duration::from_secs(5), None),
+            )
+            .await;
+            let secs = t.elapsed().as_secs_f64();
+            let detail = match &r {
+                Ok(Ok((m, st))) => format!(
+                    "{} items, {} re-requests, {} attempt(s), srtt {:?}",
+                    m.items.len(),
+                    st.resends,
+                    st.attempts,
+                    st.srtt
+                ),
+                Ok(Err(e)) => format!("failed: {e}"),
+                Err(_) => format!("no result within {limit:?}"),
+            };
+            println!("seed {seed} {}: {secs:.2} s, {detail}", names[2]);
+            runs[2].push(Attempt {
+                secs,
+                ok: matches!(r, Ok(Ok(_))),
+            });
         });
+        if let Some(k) = s.mavsdk.as_mut() {
+            // The home slot: what MAVSDK uploads is what mavdock stores.
+            let (secs, ok, detail) = match k.upload_within(items + 1, limit) {
+                Ok(d) => (d.as_secs_f64(), true, String::new()),
+                Err((d, why)) => (d.as_secs_f64(), false, format!(", failed: {why}")),
+            };
+            println!("seed {seed} {}: {secs:.2} s{detail}", names[3]);
+            runs[3].push(Attempt { secs, ok });
+        }
         shutdown(s);
     }
-    for (name, t) in ["upload", "upload --verify", "download"].iter().zip(times) {
+    for (name, r) in names.iter().zip(&runs) {
+        if !r.is_empty() {
+            println!("{}", summary(name, loss, items, r));
+        }
+    }
+    let med = |r: &[Attempt]| {
+        let mut ok: Vec<f64> = r.iter().filter(|a| a.ok).map(|a| a.secs).collect();
+        ok.sort_by(f64::total_cmp);
+        ok.get(ok.len() / 2).copied()
+    };
+    if let (Some(ours), Some(theirs)) = (med(&runs[0]), med(&runs[3])) {
         println!(
-            "100 items at {:.0} % loss, {name}: median {:.2} s of {seeds} (min {:.2}, max {:.2})",
+            "upload at {:.0} % loss: MAVSDK/mavdock = {:.2}x (medians, same vehicles)",
             loss * 100.0,
-            median(t.clone()).as_secs_f64(),
-            t.iter().min().unwrap().as_secs_f64(),
-            t.iter().max().unwrap().as_secs_f64()
+            theirs / ours
         );
+    }
+    if let Some(why) = missing {
+        println!("MAVSDK side not run ({why}): mavdock alone");
     }
 }
 
