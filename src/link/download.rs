@@ -4,6 +4,15 @@
 //! The ground station drives a download: it re-sends the list request while
 //! no count comes, re-requests an item on timeout, ignores duplicates,
 //! foreign and other-mission-type messages, and acknowledges at the end.
+//!
+//! By default one item is requested at a time, as the protocol describes.
+//! [`Download::with_window`] keeps up to N requests in flight instead
+//! (selective repeat): each answer requests the next unrequested item, and
+//! a timeout re-requests every item still missing, so at 30 % loss each
+//! way a lost exchange costs one timeout per window rather than one per
+//! item. Only for vehicles that answer any item request on its own
+//! (ArduPilot: `MissionItemProtocol::handle_mission_request_int` keeps no
+//! download state).
 //! Same interface as [`super::upload`]. Depends on [`super::transfer`] and
 //! `mavlink` only.
 
@@ -28,6 +37,11 @@ use crate::mission::MissionItem;
 /// The fewest re-requests of one item before a download gives up.
 pub const MIN_ITEM_RETRIES: u32 = 10;
 
+/// Item requests kept in flight for a vehicle that answers any request
+/// (see [`Download::with_window`]): a burst a telemetry radio carries
+/// (8 items are about 400 bytes).
+pub const ARDUPILOT_WINDOW: usize = 8;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DownloadPhase {
     List,
@@ -42,7 +56,14 @@ pub struct Download {
     mission_type: MavMissionType,
     settings: MissionTransferSettings,
     phase: DownloadPhase,
-    items: Vec<MissionItem>,
+    /// One slot per item of the count, filled as items arrive.
+    slots: Vec<Option<MissionItem>>,
+    /// Items received.
+    done: usize,
+    /// The next item never requested.
+    next_seq: usize,
+    /// Item requests kept in flight (1: one at a time).
+    window: usize,
     count: usize,
     deadline: Option<Duration>,
     /// Timeouts since the last answer (for the back-off and the report).
@@ -55,6 +76,10 @@ pub struct Download {
     /// When the request whose answer gives a round-trip sample went out
     /// (only one sent once: Karn's rule).
     awaiting_since: Option<Duration>,
+    /// The item whose answer gives that sample (the last one requested;
+    /// none for the list): with a window, an earlier item's answer would
+    /// take the time since a later request for the round trip.
+    sample_seq: Option<usize>,
     outcome: Option<Result<Vec<MissionItem>, MissionError>>,
 }
 
@@ -70,7 +95,10 @@ impl Download {
             target,
             mission_type,
             phase: DownloadPhase::List,
-            items: Vec::new(),
+            slots: Vec::new(),
+            done: 0,
+            next_seq: 0,
+            window: 1,
             count: 0,
             deadline: None,
             retries: 0,
@@ -78,6 +106,7 @@ impl Download {
             last_progress: Duration::ZERO,
             rtt: RttEstimator::new(settings.adaptive_timeouts),
             awaiting_since: None,
+            sample_seq: None,
             outcome: None,
             settings,
         }
@@ -91,9 +120,15 @@ impl Download {
         })
     }
 
-    fn item_request(&self) -> Msg {
+    /// Keeps up to `window` item requests in flight (at least 1).
+    pub fn with_window(mut self, window: usize) -> Self {
+        self.window = window.max(1);
+        self
+    }
+
+    fn item_request(&self, seq: usize) -> Msg {
         Msg::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
-            seq: self.items.len() as u16,
+            seq: seq as u16,
             target_system: self.target.system_id,
             target_component: self.target.component_id,
             mission_type: self.mission_type,
@@ -138,8 +173,10 @@ impl Download {
     }
 
     /// An answer came: take the round trip, reset the retry budget.
-    fn answered(&mut self, now: Duration) {
-        if let Some(at) = self.awaiting_since.take() {
+    fn answered(&mut self, now: Duration, seq: Option<usize>) {
+        if seq == self.sample_seq
+            && let Some(at) = self.awaiting_since.take()
+        {
             self.rtt.sample(now.saturating_sub(at));
         }
         self.retries = 0;
@@ -152,10 +189,13 @@ impl Download {
         self.outcome = Some(outcome);
     }
 
-    fn next_or_done(&mut self, now: Duration) -> Vec<Msg> {
-        self.answered(now);
-        if self.items.len() == self.count {
-            let items = std::mem::take(&mut self.items);
+    fn next_or_done(&mut self, now: Duration, answered: Option<usize>) -> Vec<Msg> {
+        self.answered(now, answered);
+        if self.done == self.count {
+            let items = std::mem::take(&mut self.slots)
+                .into_iter()
+                .flatten()
+                .collect();
             self.finish(Ok(items));
             return vec![ack(
                 self.target,
@@ -163,8 +203,31 @@ impl Download {
                 self.mission_type,
             )];
         }
-        self.arm(now, false);
-        vec![self.item_request()]
+        // Fill the window: requests in flight are those sent and not yet
+        // answered (`next_seq - done`).
+        let mut out = Vec::new();
+        while self.next_seq < self.count && self.next_seq - self.done < self.window {
+            out.push(self.item_request(self.next_seq));
+            self.sample_seq = Some(self.next_seq);
+            self.next_seq += 1;
+        }
+        if !out.is_empty() {
+            self.arm(now, false);
+        }
+        out
+    }
+
+    /// Stores item `seq` if it was requested and is still missing.
+    fn store(&mut self, seq: u16, item: MissionItem, now: Duration) -> Vec<Msg> {
+        let seq = usize::from(seq);
+        match self.slots.get_mut(seq) {
+            Some(slot @ None) if seq < self.next_seq => {
+                *slot = Some(item);
+                self.done += 1;
+                self.next_or_done(now, Some(seq))
+            }
+            _ => Vec::new(), // duplicate, stale or never asked for
+        }
     }
 
     /// Feeds one received message.
@@ -180,7 +243,8 @@ impl Download {
                 if self.phase == DownloadPhase::List {
                     self.phase = DownloadPhase::Items;
                     self.count = usize::from(c.count);
-                    return self.next_or_done(now);
+                    self.slots = vec![None; self.count];
+                    return self.next_or_done(now, None);
                 }
                 // A second COUNT answers a re-sent list request: ignore.
                 Vec::new()
@@ -190,22 +254,14 @@ impl Download {
                     && self.own.addressed_by(i.target_system, i.target_component)
                     && i.mission_type == self.mission_type =>
             {
-                if usize::from(i.seq) != self.items.len() {
-                    return Vec::new(); // duplicate or stale
-                }
-                self.items.push(from_wire(i));
-                self.next_or_done(now)
+                self.store(i.seq, from_wire(i), now)
             }
             Msg::MISSION_ITEM(i)
                 if self.phase == DownloadPhase::Items
                     && self.own.addressed_by(i.target_system, i.target_component)
                     && i.mission_type == self.mission_type =>
             {
-                if usize::from(i.seq) != self.items.len() {
-                    return Vec::new();
-                }
-                self.items.push(from_legacy_wire(i));
-                self.next_or_done(now)
+                self.store(i.seq, from_legacy_wire(i), now)
             }
             Msg::MISSION_ACK(a)
                 if self.own.addressed_by(a.target_system, a.target_component)
@@ -251,14 +307,18 @@ impl Download {
             return Vec::new();
         }
         self.retries += 1;
-        self.resends += 1;
-        let msg = match self.phase {
-            DownloadPhase::List => self.list_request(),
-            DownloadPhase::Items => self.item_request(),
+        let out: Vec<Msg> = match self.phase {
+            DownloadPhase::List => vec![self.list_request()],
+            // Every item requested and still missing (one, one at a time).
+            DownloadPhase::Items => (0..self.next_seq)
+                .filter(|&s| self.slots[s].is_none())
+                .map(|s| self.item_request(s))
+                .collect(),
             DownloadPhase::Finished => return Vec::new(),
         };
+        self.resends += out.len() as u32;
         self.arm(now, true);
-        vec![msg]
+        out
     }
 
     /// Re-requests sent so far (list and items).
@@ -297,7 +357,7 @@ impl Download {
 
     pub fn progress(&self) -> Progress {
         Progress {
-            done: self.items.len(),
+            done: self.done,
             total: self.count,
         }
     }
@@ -337,6 +397,10 @@ mod tests {
     }
 
     fn run(script: &[Step]) -> (Vec<String>, Download) {
+        run_windowed(1, script)
+    }
+
+    fn run_windowed(window: usize, script: &[Step]) -> (Vec<String>, Download) {
         let settings = MissionTransferSettings {
             ack_timeout_s: 1.5,
             item_timeout_s: 0.25,
@@ -344,9 +408,65 @@ mod tests {
             upload_attempts: 1,
             adaptive_timeouts: false,
         };
-        let mut d = Download::new(GCS, VEH, MT, settings);
+        let mut d = Download::new(GCS, VEH, MT, settings).with_window(window);
         let sent = play(&mut d, script);
         (sent, d)
+    }
+
+    #[test]
+    fn table_of_windowed_download_situations() {
+        use Step::*;
+        let cases: Vec<(&str, Vec<Step>, Vec<&str>)> = vec![
+            (
+                "three requests in flight, refilled as answers come",
+                vec![
+                    Rx(10, count(5)),
+                    Rx(20, item(0)),
+                    Rx(21, item(1)),
+                    Rx(22, item(2)),
+                    Rx(23, item(3)),
+                    Rx(24, item(4)),
+                ],
+                vec!["LIST", "REQ0", "REQ1", "REQ2", "REQ3", "REQ4", "ACK0"],
+            ),
+            (
+                "one timeout re-requests every missing item; late ones fill their slots",
+                vec![
+                    Rx(10, count(4)),
+                    Rx(20, item(1)),
+                    Rx(30, item(2)),
+                    Tick(269),
+                    Tick(270),
+                    Rx(280, item(3)),
+                    Rx(290, item(0)),
+                ],
+                vec![
+                    "LIST", "REQ0", "REQ1", "REQ2", "REQ3", "REQ0", "REQ3", "ACK0",
+                ],
+            ),
+            (
+                "an item never requested, and duplicates, are ignored",
+                vec![
+                    Rx(10, count(4)),
+                    Rx(20, item(3)),
+                    Rx(21, item(0)),
+                    Rx(22, item(0)),
+                    Rx(23, item(1)),
+                    Rx(24, item(2)),
+                    Rx(25, item(3)),
+                ],
+                vec!["LIST", "REQ0", "REQ1", "REQ2", "REQ3", "ACK0"],
+            ),
+        ];
+        for (name, script, want_sent) in cases {
+            let (sent, mut d) = run_windowed(3, &script);
+            assert_eq!(sent, want_sent, "{name}");
+            let items = d.take_outcome().expect(name).expect(name);
+            assert_eq!(items.len(), d.progress().total, "{name}");
+            for (i, it) in items.iter().enumerate() {
+                assert!(it.same_on_vehicle(&wp(i as u16)), "{name}: item {i}");
+            }
+        }
     }
 
     #[test]

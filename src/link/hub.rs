@@ -740,9 +740,21 @@ impl Hub {
         let settings = self.inner.settings.mission.clone();
         let attempts = self.inner.settings.mission.upload_attempts.max(1);
         let mut stats = TransferStats::default();
+        // ArduPilot answers any item request on its own: several in
+        // flight make a lost exchange cost one timeout per window.
+        let ardupilot = self
+            .vehicle(system_id)
+            .and_then(|v| v.heartbeat)
+            .is_some_and(|h| h.autopilot == MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA);
+        let window = if ardupilot {
+            super::download::ARDUPILOT_WINDOW
+        } else {
+            1
+        };
         loop {
             stats.attempts += 1;
-            let d = Download::new(self.inner.own, target, mission_type, settings.clone());
+            let d = Download::new(self.inner.own, target, mission_type, settings.clone())
+                .with_window(window);
             let mut d = self
                 .drive(system_id, d, |m, now| m.start(now), progress)
                 .await?;
