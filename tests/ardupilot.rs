@@ -13,9 +13,14 @@
 
 mod ardupilot_common;
 
-use ardupilot_common::{binary_or_skip, config, fly};
+use std::time::Duration;
+
+use ardupilot_common::{binary_or_skip, config, fleet_config, fly, one_at_a_time, start_copters};
 use mavdock::bridge::RunOutcome;
 use mavdock::config::{Config, Level0Mode};
+use mavdock::link::transfer::{self, MissionError, MissionNack};
+use mavdock::link::{Hub, UploadOptions};
+use mavdock::mission::{Mission, MissionItem};
 
 /// The worst tracking error over the fleet, metres.
 fn max_error_m(cfg: &Config, out: &RunOutcome) -> f64 {
@@ -111,4 +116,81 @@ fn mission_mode_starts_together_and_holds_a_vehicle_that_lags() {
         "mission mode: max tracking error {:.2} m, held {held:?}",
         max_error_m(&cfg, &out)
     );
+}
+
+/// Mission transfer against ArduPilot's own protocol code: 100 waypoints
+/// up with read-back, then down again. The download keeps several item
+/// requests in flight for ArduPilot (its request handler keeps no download
+/// state), so this is where that is judged: every item must come back as
+/// sent, without a restart.
+#[test]
+fn a_100_item_mission_goes_up_verified_and_comes_back_intact() {
+    let Some(bin) = binary_or_skip() else { return };
+    let _one = one_at_a_time();
+    let cfg = fleet_config(8.0, "setpoints", "", &[(1, [2, 0])]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let hub = Hub::open(cfg.link.clone()).await.unwrap();
+        let port = hub.local_addr(0).unwrap().port();
+        let _copters = start_copters(&bin, &cfg, port, 30, "");
+        hub.wait_for_vehicle(1, Duration::from_secs(30))
+            .await
+            .expect("ArduCopter's first HEARTBEAT");
+        let geo = cfg.terminal.geo();
+        let mission = Mission {
+            home: None,
+            items: (0..100)
+                .map(|i| {
+                    MissionItem::waypoint(
+                        geo.lat_deg + f64::from(i) * 2e-6,
+                        geo.lon_deg - f64::from(i) * 1e-6,
+                        10.0 + (i % 7) as f32,
+                    )
+                })
+                .collect(),
+        };
+        let options = UploadOptions {
+            verify: true,
+            wait_vehicle_s: 30.0,
+            ..UploadOptions::default()
+        };
+        // Just after boot ArduCopter answers MISSION_COUNT with NO_SPACE
+        // (its mission store is not up yet): a refusal, retried here as an
+        // operator would, for at most 30 s.
+        let began = std::time::Instant::now();
+        let up = loop {
+            let attempt = tokio::time::timeout(
+                Duration::from_secs(60),
+                hub.upload(1, &mission, options, None),
+            )
+            .await
+            .expect("the upload ends within 60 s");
+            match attempt {
+                Err(MissionError::Rejected {
+                    nack: MissionNack::NoSpace,
+                    ..
+                }) if began.elapsed() < Duration::from_secs(30) => {
+                    tokio::time::sleep(Duration::from_millis(500)).await;
+                }
+                other => break other.expect("ArduCopter stores and reads back the mission"),
+            }
+        };
+        assert_eq!(up.items, 101, "home + 100 items stored");
+        let (back, stats) = tokio::time::timeout(
+            Duration::from_secs(60),
+            hub.download_reported(1, Duration::from_secs(5), None),
+        )
+        .await
+        .expect("the download ends within 60 s")
+        .expect("ArduCopter's mission downloads");
+        transfer::verify(1, &mission.items, &back.items).expect("every item as sent");
+        assert!(back.home.is_some(), "ArduPilot's item 0 is home");
+        assert_eq!(stats.attempts, 1, "no restart: {stats:?}");
+        eprintln!(
+            "ArduCopter: 100 items up (verified) in {:.3} s, down in {:.3} s, {} re-requests",
+            up.transfer.as_secs_f64(),
+            stats.elapsed.as_secs_f64(),
+            stats.resends
+        );
+    });
 }
