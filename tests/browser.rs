@@ -62,8 +62,9 @@ fn chrome(bin: &Path, url: &str, what: &str) -> String {
             "--disable-dev-shm-usage",
             "--window-size=1400,900",
             // Let the page run (and its event stream deliver) before the
-            // DOM is taken.
-            "--timeout=1500",
+            // DOM is taken. 1.5 s once ran out before the first event, at
+            // the first launch of a CI run (an idle machine).
+            "--timeout=4000",
         ])
         .arg(format!("--user-data-dir={}", profile.path().display()))
         .arg(what)
@@ -221,6 +222,9 @@ fn live_page_during_a_demo_and_the_written_html() {
     let shots = artefacts();
     let mut demo = start_demo(dir.path(), "2");
     let url = format!("http://{}/", demo.addr);
+    // Chromium's first launch on a machine builds its caches: not while a
+    // timed page is open.
+    chrome(&bin, "about:blank", "--dump-dom");
 
     // Wait for the flight (plan time 0 passed on some vehicle).
     let deadline = Instant::now() + Duration::from_secs(120);
