@@ -45,7 +45,8 @@ struct Args {
     /// Seed of wind, GPS noise and faults.
     #[arg(long)]
     seed: Option<u64>,
-    /// Write ground truth here at exit (.csv, else JSON).
+    /// Write ground truth here while it runs, completed at exit (.csv,
+    /// else JSON).
     #[arg(long)]
     truth: Option<PathBuf>,
     /// Stream all telemetry from boot without being asked (ArduPilot sends
