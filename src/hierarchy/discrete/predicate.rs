@@ -173,8 +173,9 @@ pub fn p2_for_fleet(plan: &DiscretePlan, fleet: &[Vehicle]) -> P2Report {
     r
 }
 
-/// Checks P2 on `plan`.
-pub fn p2(plan: &DiscretePlan) -> P2Report {
+/// The checks of the fleet as a whole, before any path: every sysid once,
+/// docked vehicles in the terminal, the unplanned listed.
+fn fleet_checks(plan: &DiscretePlan) -> P2Report {
     let mut r = P2Report::default();
     let mut ids = HashSet::new();
     let all_ids = plan
@@ -197,6 +198,12 @@ pub fn p2(plan: &DiscretePlan) -> P2Report {
         }
     }
     r.unplanned = plan.unplanned.iter().map(|v| v.sysid).collect();
+    r
+}
+
+/// Checks P2 on `plan`.
+pub fn p2(plan: &DiscretePlan) -> P2Report {
+    let mut r = fleet_checks(plan);
 
     // Per path, run by run: move rules, holds, and the span of k + level.
     let mut spans: Vec<(u64, u64)> = Vec::with_capacity(plan.paths.len());
@@ -335,28 +342,7 @@ mod tests {
     /// entries of each group of overlapping spans. The reference the
     /// run-based check is compared with.
     fn p2_by_cells(plan: &DiscretePlan) -> P2Report {
-        let mut r = P2Report::default();
-        let mut ids = HashSet::new();
-        let all_ids = plan
-            .paths
-            .iter()
-            .map(|p| p.sysid)
-            .chain(plan.docked.iter().map(|v| v.sysid))
-            .chain(plan.unplanned.iter().map(|v| v.sysid));
-        for id in all_ids {
-            if !ids.insert(id) {
-                r.violations.push(P2Violation::DuplicateSysid { sysid: id });
-            }
-        }
-        for v in &plan.docked {
-            if v.cell != TERMINAL {
-                r.violations.push(P2Violation::DockedOutside {
-                    sysid: v.sysid,
-                    cell: v.cell,
-                });
-            }
-        }
-        r.unplanned = plan.unplanned.iter().map(|v| v.sysid).collect();
+        let mut r = super::fleet_checks(plan);
         let mut spans: Vec<(u64, u64, usize)> = Vec::new();
         for (i, p) in plan.paths.iter().enumerate() {
             let mut prev = p.start;
