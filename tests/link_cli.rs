@@ -49,12 +49,7 @@ fn upload_to_an_absent_vehicle_is_a_link_failure() {
         .arg(&f)
         .output()
         .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(5),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_eq!(out.status.code(), Some(5), "{}", text(&out));
     assert!(String::from_utf8_lossy(&out.stderr).contains("vehicle 7 is not known"));
 }
 
@@ -84,12 +79,7 @@ fn telemetry_runs_for_its_duration_and_records_a_tlog() {
         .arg(&log)
         .output()
         .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
     assert!(String::from_utf8_lossy(&out.stdout).contains("sysid"));
     // Our own heartbeats are recorded as sent frames.
     let n = TlogReader::open(&log).unwrap().records().count();
@@ -142,12 +132,7 @@ async fn upload_and_download_a_plan_file_against_the_sitl() {
     })
     .await
     .unwrap();
-    assert_eq!(
-        up.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&up.stderr)
-    );
+    assert_eq!(up.status.code(), Some(0), "{}", text(&up));
     let up_text = String::from_utf8_lossy(&up.stdout);
     assert!(
         up_text.contains("uploaded 12 items to vehicle 1 in ")
@@ -161,12 +146,7 @@ async fn upload_and_download_a_plan_file_against_the_sitl() {
             && down_text.contains(" re-requests"),
         "{down_text}"
     );
-    assert_eq!(
-        down.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&down.stderr)
-    );
+    assert_eq!(down.status.code(), Some(0), "{}", text(&down));
     let back = Mission::read(&out_path).unwrap();
     assert_eq!(back.items.len(), 12);
     assert!(
@@ -230,12 +210,7 @@ async fn telemetry_with_a_vehicle_runs_past_wait_s() {
     })
     .await
     .unwrap();
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_eq!(out.status.code(), Some(0), "{}", text(&out));
     let shown = String::from_utf8_lossy(&out.stdout);
     assert!(
         shown.lines().any(|l| l.trim_start().starts_with("1 ")),

@@ -5,6 +5,8 @@
 //! timeouts, BRAKE, landed state, AUTO slow-downs at dense waypoints.
 #![allow(deprecated)]
 
+mod common;
+
 use mavdock_sitl::fleet::build_vehicles;
 use mavdock_sitl::mission::Peer;
 use mavdock_sitl::vehicle::Vehicle;
@@ -63,19 +65,7 @@ impl Sim {
     }
 
     fn command(&mut self, cmd: MavCmd, p: [f32; 7]) -> (MavResult, Vec<MavMessage>) {
-        let out = self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command: cmd,
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        }));
+        let out = self.send(common::command_long(cmd, p));
         let r = out
             .iter()
             .find_map(|m| match m {

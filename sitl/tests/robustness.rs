@@ -2,6 +2,8 @@
 //! items and setpoints (NaN, infinities, huge values) followed by flight.
 #![allow(deprecated)]
 
+mod common;
+
 use mavdock_sitl::fleet::build_vehicles;
 use mavdock_sitl::mission::Peer;
 use mavdock_sitl::{FleetConfig, VehicleConfig};
@@ -40,21 +42,8 @@ fn any_f32() -> impl Strategy<Value = f32> {
 }
 
 fn msg() -> impl Strategy<Value = MavMessage> {
-    let cmd = (0..CMDS.len(), prop::array::uniform7(any_f32())).prop_map(|(c, p)| {
-        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command: CMDS[c],
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        })
-    });
+    let cmd = (0..CMDS.len(), prop::array::uniform7(any_f32()))
+        .prop_map(|(c, p)| common::command_long(CMDS[c], p));
     let count = (0u16..5).prop_map(|n| {
         MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
             count: n,

@@ -9,6 +9,23 @@ use mavlink::dialects::ardupilotmega::*;
 use mavlink::{MavHeader, MavlinkReader};
 use tokio::net::UdpSocket;
 
+/// COMMAND_LONG `cmd` with params `p` to system 1, component 1.
+pub fn command_long(cmd: MavCmd, p: [f32; 7]) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command: cmd,
+        target_system: 1,
+        target_component: 1,
+        confirmation: 0,
+    })
+}
+
 pub struct Gcs {
     pub sock: UdpSocket,
     pub to: SocketAddr,
@@ -111,20 +128,7 @@ impl Gcs {
     }
 
     pub async fn command(&mut self, cmd: MavCmd, p: [f32; 7]) -> Option<MavResult> {
-        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command: cmd,
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        }))
-        .await;
+        self.send(&command_long(cmd, p)).await;
         self.expect(Duration::from_secs(3), |m| match m {
             MavMessage::COMMAND_ACK(a) if a.command == cmd => Some(a.result),
             _ => None,
