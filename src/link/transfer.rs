@@ -79,7 +79,14 @@ pub enum MissionNack {
     UnsupportedFrame,
     #[error("command not supported (MAV_MISSION_UNSUPPORTED)")]
     Unsupported,
-    #[error("mission does not fit in the vehicle's storage (MAV_MISSION_NO_SPACE)")]
+    // ArduCopter answers NO_SPACE for a while after boot, before its
+    // mission storage is up (seen on the real SITL binary): say so, since
+    // the usual remedy then is to wait, not to shorten the mission.
+    #[error(
+        "mission does not fit in the vehicle's storage (MAV_MISSION_NO_SPACE; \
+         a vehicle that has just booted may answer this until its mission storage is ready: \
+         try again in a few seconds)"
+    )]
     NoSpace,
     #[error("a parameter is invalid (MAV_MISSION_INVALID)")]
     Invalid,
@@ -469,6 +476,18 @@ pub fn ack(target: Ids, result: MavMissionResult, mission_type: MavMissionType) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// NO_SPACE from a vehicle that has just booted means "wait", so the
+    /// message says so beside the storage reading.
+    #[test]
+    fn no_space_names_the_booting_vehicle_case() {
+        let text = MissionNack::NoSpace.to_string();
+        assert!(text.contains("MAV_MISSION_NO_SPACE"), "{text}");
+        assert!(
+            text.contains("just booted") && text.contains("try again"),
+            "{text}"
+        );
+    }
 
     /// Loss-caused failures are link failures (5), a refusal is 6; a
     /// download's timeout never speaks of a "previous mission", and a lost
