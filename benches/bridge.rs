@@ -32,7 +32,7 @@ use mavdock::geo::LocalFrame;
 use mavdock::hierarchy::discrete;
 use mavdock::link::{Hub, LinkSettings, UploadOptions};
 use mavdock::mission::Mission;
-use mavdock::report::level1::plan_level1;
+use mavdock::planner::plan_level1;
 use mavdock_sitl::Fleet;
 
 /// Mission altitudes, alternated so each upload replaces what is stored.

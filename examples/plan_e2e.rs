@@ -75,10 +75,12 @@ fn write_built(
     fleet: &[mavdock::hierarchy::discrete::Vehicle],
     out: &Path,
 ) {
+    use mavdock::planner;
     use mavdock::report::level1 as l1;
-    let measured = l1::measured(fleet, &HashMap::new());
-    let sp = mavdock::hierarchy::start::plan_from_states(&measured, &l1::start_params(cfg, policy))
-        .unwrap();
+    let measured = planner::measured(fleet, &HashMap::new());
+    let sp =
+        mavdock::hierarchy::start::plan_from_states(&measured, &planner::start_params(cfg, policy))
+            .unwrap();
     let report = mavdock::hierarchy::discrete::p2_for_fleet(&sp.plan, &sp.fleet);
     let mut json =
         mavdock::report::plan::PlanJson::new(&sp.plan, &report, cfg.grid.cell_m, cfg.grid.step_s);

@@ -548,6 +548,15 @@ impl SplineSection {
     }
 }
 
+/// Where a command's fleet comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fleet {
+    /// The config's `[[vehicle]]` list (at least one).
+    Configured,
+    /// Elsewhere (a tlog): the list may be empty.
+    Elsewhere,
+}
+
 impl Config {
     /// Parses and validates one TOML document; `what` names it in errors.
     pub fn from_toml(text: &str, what: &str) -> Result<Config, ConfigError> {
@@ -557,6 +566,10 @@ impl Config {
     /// Parses TOML documents laid over one another (base first) and
     /// validates the result.
     pub fn from_layers(layers: &[(&str, &str)]) -> Result<Config, ConfigError> {
+        Config::from_layers_for(layers, Fleet::Configured)
+    }
+
+    fn from_layers_for(layers: &[(&str, &str)], fleet: Fleet) -> Result<Config, ConfigError> {
         let mut merged = toml::Table::new();
         for (text, what) in layers {
             let table: toml::Table =
@@ -573,13 +586,39 @@ impl Config {
                 what,
                 message: e.message().trim().replace('\n', " "),
             })?;
-        cfg.validate()?;
+        match fleet {
+            Fleet::Configured => cfg.validate()?,
+            Fleet::Elsewhere => {
+                cfg.validate_settings()?;
+                if !cfg.vehicles.is_empty() {
+                    cfg.validate_vehicles()?;
+                }
+            }
+        }
         Ok(cfg)
     }
 
     /// Loads `--config FILE` (or the embedded default) and lays
     /// `--scenario NAME|FILE` over it.
     pub fn load(config: Option<&Path>, scenario: Option<&str>) -> Result<Config, ConfigError> {
+        Config::load_for(config, scenario, Fleet::Configured)
+    }
+
+    /// [`Config::load`] for a command whose fleet comes from elsewhere (a
+    /// tlog): the config may have no `[[vehicle]]`; vehicles it does list
+    /// are still checked.
+    pub fn load_without_fleet(
+        config: Option<&Path>,
+        scenario: Option<&str>,
+    ) -> Result<Config, ConfigError> {
+        Config::load_for(config, scenario, Fleet::Elsewhere)
+    }
+
+    fn load_for(
+        config: Option<&Path>,
+        scenario: Option<&str>,
+        fleet: Fleet,
+    ) -> Result<Config, ConfigError> {
         let (base, base_name) = match config {
             Some(p) => (read(p)?, p.display().to_string()),
             None => (
@@ -588,16 +627,23 @@ impl Config {
             ),
         };
         match scenario {
-            None => Config::from_toml(&base, &base_name),
+            None => Config::from_layers_for(&[(&base, &base_name)], fleet),
             Some(s) => {
                 let (text, name) = read_scenario(s)?;
-                Config::from_layers(&[(&base, &base_name), (&text, &name)])
+                Config::from_layers_for(&[(&base, &base_name), (&text, &name)], fleet)
             }
         }
     }
 
     /// Checks every value; errors name the field and what is wrong.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_settings()?;
+        self.validate_vehicles()
+    }
+
+    /// [`Config::validate`] but for the `[[vehicle]]` list, which a fleet
+    /// from elsewhere replaces.
+    fn validate_settings(&self) -> Result<(), ConfigError> {
         self.terminal.validate()?;
         self.grid.validate()?;
         self.safety.validate()?;
@@ -624,7 +670,7 @@ impl Config {
         self.link
             .validate()
             .map_err(|e| invalid(format!("link.{}", e.field), e.detail))?;
-        self.validate_vehicles()
+        Ok(())
     }
 
     fn validate_vehicles(&self) -> Result<(), ConfigError> {
@@ -899,6 +945,27 @@ cell = [2, -1]
         assert!(e.starts_with("vehicle[0].geo"), "{e}");
         let e = err("vehicle = []");
         assert!(e.contains("vehicle list is empty"), "{e}");
+    }
+
+    /// A fleet from elsewhere (`replay`'s tlog) needs no `[[vehicle]]`;
+    /// vehicles that are listed are still checked.
+    #[test]
+    fn a_config_without_vehicles_loads_for_a_fleet_from_elsewhere() {
+        let dir = std::env::temp_dir().join(format!("mavdock-nofleet-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let settings = DEFAULT_TOML.split("[[vehicle]]").next().unwrap();
+        let path = dir.join("nofleet.toml");
+        std::fs::write(&path, settings).unwrap();
+        let e = Config::load(Some(&path), None).unwrap_err().to_string();
+        assert!(e.contains("vehicle list is empty"), "{e}");
+        let c = Config::load_without_fleet(Some(&path), None).unwrap();
+        assert!(c.vehicles.is_empty());
+        let dup = format!(
+            "{settings}[[vehicle]]\nsysid = 1\ncell = [1, 0]\n[[vehicle]]\nsysid = 1\ncell = [2, 0]\n"
+        );
+        std::fs::write(&path, dup).unwrap();
+        assert!(Config::load_without_fleet(Some(&path), None).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// One default: the code's and default.toml's samples per step agree.

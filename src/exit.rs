@@ -2,6 +2,9 @@
 //! tell a blocked fleet from a bad config from a lost link.
 //!
 //! Depends on nothing but the error types of the modules it classifies.
+//! The planning core (`hierarchy`) and the pipeline (`planner`) know no
+//! exit codes: their errors are mapped here, at the edge, by the functions
+//! below; the other modules' errors implement [`Coded`].
 
 /// A plan satisfying the predicates was produced, or the command succeeded.
 pub const OK: u8 = 0;
@@ -42,16 +45,26 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
             $( if let Some(e) = cause.downcast_ref::<$t>() { return Some(e.exit_code()); } )*
         };
     }
-    // Add each module's error type here.
+    macro_rules! try_mapped {
+        ($($t:ty => $f:expr),* $(,)?) => {
+            $( if let Some(e) = cause.downcast_ref::<$t>() { return Some($f(e)); } )*
+        };
+    }
+    // The core's and the pipeline's errors, mapped here.
+    try_mapped!(
+        crate::hierarchy::discrete::PlanError => of_plan,
+        crate::hierarchy::spline::SplineError => of_spline,
+        crate::hierarchy::spline::FleetError => of_fleet,
+        crate::hierarchy::separation::P1Violation => |_| UNSAFE,
+        crate::hierarchy::capability::CapabilityError => |_| UNSAFE,
+        crate::hierarchy::sample::SampleError => |_| BAD_INPUT,
+        crate::hierarchy::start::StartError => of_start,
+        crate::planner::Refusal => of_refusal,
+        crate::planner::PlannerError => of_planner,
+    );
+    // Add each other module's error type here.
     try_types!(
         crate::config::ConfigError,
-        crate::hierarchy::discrete::PlanError,
-        crate::hierarchy::spline::SplineError,
-        crate::hierarchy::spline::FleetError,
-        crate::hierarchy::separation::P1Violation,
-        crate::hierarchy::capability::CapabilityError,
-        crate::hierarchy::sample::SampleError,
-        crate::hierarchy::start::StartError,
         crate::plot::PlotError,
         crate::link::settings::SettingsError,
         crate::link::signing::SigningError,
@@ -71,4 +84,60 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::cli::InputError,
     );
     None
+}
+
+/// Level 2's errors: a solver disagreement is a bug; the rest is input.
+pub fn of_plan(e: &crate::hierarchy::discrete::PlanError) -> u8 {
+    match e {
+        crate::hierarchy::discrete::PlanError::SolverDisagreement { .. } => FAILURE,
+        _ => BAD_INPUT,
+    }
+}
+
+/// A vehicle's spline: bad input, or no safe spline.
+pub fn of_spline(e: &crate::hierarchy::spline::SplineError) -> u8 {
+    use crate::hierarchy::spline::SplineError as E;
+    match e {
+        E::BadInput { .. } => BAD_INPUT,
+        E::Infeasible { .. } | E::Solver { .. } => UNSAFE,
+    }
+}
+
+/// The fleet at Level 1: a bad rho is input; the rest is unsafe.
+pub fn of_fleet(e: &crate::hierarchy::spline::FleetError) -> u8 {
+    use crate::hierarchy::spline::FleetError as E;
+    match e {
+        E::Spline(e) => of_spline(e),
+        E::BadRho(_) => BAD_INPUT,
+        _ => UNSAFE,
+    }
+}
+
+/// Planning from measured states.
+pub fn of_start(e: &crate::hierarchy::start::StartError) -> u8 {
+    use crate::hierarchy::start::StartError as E;
+    match e {
+        E::Plan(e) => of_plan(e),
+        E::NotFinite { .. } | E::OutOfRange { .. } => BAD_INPUT,
+        E::Level1 { source, .. } => of_fleet(source),
+        E::Crowded { .. } | E::Settle { .. } | E::Closing { .. } => UNSAFE,
+    }
+}
+
+/// The pipeline's refusal: blocked (3), or unsafe or beyond the vehicles'
+/// limits (4).
+pub fn of_refusal(r: &crate::planner::Refusal) -> u8 {
+    use crate::planner::Refusal as R;
+    match r {
+        R::Blocked { .. } => BLOCKED,
+        R::Unsafe { .. } | R::BeyondLimits { .. } => UNSAFE,
+    }
+}
+
+/// The pipeline's error: its start-state error or its refusal.
+pub fn of_planner(e: &crate::planner::PlannerError) -> u8 {
+    match e {
+        crate::planner::PlannerError::Start(e) => of_start(e),
+        crate::planner::PlannerError::Refused(r) => of_refusal(r),
+    }
 }

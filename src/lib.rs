@@ -16,6 +16,10 @@
 //!   ([`hierarchy::flight`], P0), planning from measured states
 //!   ([`hierarchy::start`]) and sampling splines into metres and seconds
 //!   ([`hierarchy::sample`]).
+//! - [`planner`]: the one pipeline over the core: a fleet's state and the
+//!   config → Level 2, P2, Level 1, P1 and the vehicles' limits → a
+//!   [`planner::CertifiedPlan`] (the only plan that may be flown) or a typed
+//!   [`planner::Refusal`]. Pure too; knows no exit codes.
 //!
 //! The MAVLink side, which knows nothing of planning (never imports
 //! [`hierarchy`]):
@@ -34,11 +38,13 @@
 //!   in-process demo and replay of recorded flights; the only module that
 //!   uses `mavdock_sitl` (for the demo).
 //! - [`config`]: the TOML schema, defaults, scenario overlays, validation.
-//! - [`report`]: the JSON documents and the flight plots; [`plot`]: Level 1
+//! - [`report`]: renders the pipeline's result (JSON documents, print-out)
+//!   and the flight plots; [`plot`]: Level 1
 //!   pictures; [`web`]: the operator's live page and flight files.
 //! - [`cli`]: clap definitions, one thin file per subcommand; [`exit`]: the
-//!   exit codes, and the map from each module's error type to them that the
-//!   binary's `main` applies at the edge.
+//!   exit codes, and the map from each module's error type (the core's and
+//!   the planner's included) to them that the binary's `main` applies at
+//!   the edge.
 //! - [`geo`] (WGS84 ↔ local ENU), [`timing`] (seconds from outside to
 //!   `Duration`s without a panic), [`num`] (numbers printed back readable).
 
@@ -53,6 +59,7 @@ pub mod hierarchy;
 pub mod link;
 pub mod mission;
 pub mod num;
+pub mod planner;
 pub mod plot;
 pub mod report;
 pub mod timing;

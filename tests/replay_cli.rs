@@ -185,3 +185,70 @@ fn corrupt_unreadable_and_vehicle_less_logs_are_bad_input() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
 }
+
+/// Three copters hovering at 20 m east, 30 m north and (−20, −10) m of
+/// the default terminal, at rest, for 2 s (GLOBAL_POSITION_INT at 10 Hz).
+fn three_copters(path: &Path) {
+    const LAT0: i32 = 473_977_420;
+    const LON0: i32 = 85_455_940;
+    // Degrees × 1e7 per metre at the terminal.
+    let per_m_lat = 1e7 / 111_132.0;
+    let per_m_lon = 1e7 / (111_320.0 * 47.397742_f64.to_radians().cos());
+    let at = [[20.0, 0.0], [0.0, 30.0], [-20.0, -10.0]];
+    let mut w = TlogWriter::new(Vec::new());
+    for i in 0..20u32 {
+        for (k, [e, n]) in at.iter().enumerate() {
+            let header = MavHeader {
+                system_id: 1 + k as u32,
+                component_id: 1,
+                sequence: i as u8,
+            };
+            let msg = if i % 5 == 0 {
+                heartbeat(MavType::MAV_TYPE_QUADROTOR)
+            } else {
+                Msg::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms: 1000 + 100 * i,
+                    lat: LAT0 + (n * per_m_lat) as i32,
+                    lon: LON0 + (e * per_m_lon) as i32,
+                    alt: 508_000,
+                    relative_alt: 20_000,
+                    vx: 0,
+                    vy: 0,
+                    vz: 0,
+                    hdg: 0,
+                })
+            };
+            let frame = encode_with_header(header, MavlinkVersion::V2, &msg);
+            let t_us = 1_700_000_000_000_000 + u64::from(i) * 100_000 + k as u64 * 1000;
+            w.write_frame(t_us, &frame).unwrap();
+        }
+    }
+    std::fs::write(path, w.into_inner().unwrap()).unwrap();
+}
+
+/// `replay --config` takes the terminal, grid and safety from a config
+/// without `[[vehicle]]`: the log supplies the fleet (it was refused as
+/// "vehicle list is empty", exit 2).
+#[test]
+fn replay_at_plans_the_logs_fleet_with_a_config_without_vehicles() {
+    let dir = TempDir::new("replay-nofleet");
+    let log = dir.join("three.tlog");
+    three_copters(&log);
+    let default =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/default.toml"))
+            .unwrap();
+    let settings = default.split("[[vehicle]]").next().unwrap();
+    let cfg = dir.join("nofleet.toml");
+    std::fs::write(&cfg, settings).unwrap();
+    let out = mavdock()
+        .args(["replay", log.to_str().unwrap(), "--at", "1.5", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let t = text(&out);
+    assert_eq!(out.status.code(), Some(0), "{t}");
+    for sysid in 1..=3 {
+        assert!(t.contains(&format!("  vehicle {sysid} ")), "{t}");
+    }
+    assert!(t.contains("P1 holds"), "{t}");
+}

@@ -111,7 +111,7 @@ impl Default for DemoOptions {
 
 /// The SITL fleet for `cfg`: every configured vehicle landed at its start.
 pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfig {
-    let starts = crate::report::level1::start_positions(cfg);
+    let starts = crate::planner::start_positions(cfg);
     let cell_m = cfg.grid.cell_m;
     let scatter = opts.scatter_cells.abs();
     let mut rng = {

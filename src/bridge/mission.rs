@@ -10,15 +10,20 @@
 //! stop NAV_WAYPOINT at the rest point, and covering the samples within the
 //! acceptance radius of it), and a final NAV_LAND at the terminal.
 //!
-//! Pure: depends on [`crate::geo`], [`crate::hierarchy::sample`] and
-//! [`crate::mission`]; no I/O.
+//! Missions are built from a [`CertifiedPlan`] only ([`FlightSamples::of`]):
+//! an uncertified plan cannot be flown.
+//!
+//! Pure: depends on [`crate::geo`], [`crate::hierarchy::sample`],
+//! [`crate::planner`] (the certified plan) and [`crate::mission`]; no I/O.
 
+use crate::config::Config;
 use crate::geo::{Enu, LocalFrame};
-use crate::hierarchy::sample::EnuSample;
+use crate::hierarchy::sample::{self, EnuSample, SampleError};
 use crate::mission::{
     CMD_DO_CHANGE_SPEED, CMD_NAV_LAND, CMD_NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT, Mission,
     MissionItem,
 };
+use crate::planner::CertifiedPlan;
 
 /// MAV_CMD_NAV_LOITER_TIME.
 pub const CMD_NAV_LOITER_TIME: u16 = 19;
@@ -98,12 +103,71 @@ fn slow_near_rests(samples: &[EnuSample], radius_m: f64) -> Vec<Option<[f64; 2]>
     out
 }
 
+/// A certified plan sampled for Level 0: each planned vehicle's timed
+/// points, every vehicle's mission checked to follow its spline within ε.
+/// Only made from a [`CertifiedPlan`].
+#[derive(Debug, Clone)]
+pub struct FlightSamples {
+    vehicles: Vec<(u8, Vec<EnuSample>)>,
+}
+
+impl FlightSamples {
+    /// Samples every spline of `plan` (`spline.samples_per_step`) and
+    /// checks that its mission under `policy` follows it within ε; the
+    /// inner error names the first vehicle whose mission does not.
+    pub fn of(
+        plan: &CertifiedPlan,
+        cfg: &Config,
+        frame: &LocalFrame,
+        policy: MissionPolicy,
+    ) -> Result<Result<FlightSamples, MissionDeviation>, SampleError> {
+        let tol_m = cfg.safety.epsilon_cells * cfg.grid.cell_m;
+        let mut vehicles = Vec::new();
+        for (sysid, spline) in plan.splines() {
+            let samples = sample::sample(
+                spline,
+                cfg.spline.samples_per_step,
+                cfg.grid.cell_m,
+                cfg.grid.step_s,
+            )?;
+            let sysid = sysid as u8;
+            let m = mission_from_samples(&samples, frame, policy, None);
+            if let Err(e) = check_follows(sysid, &m, &samples, frame, tol_m) {
+                return Ok(Err(e));
+            }
+            vehicles.push((sysid, samples));
+        }
+        Ok(Ok(FlightSamples { vehicles }))
+    }
+
+    /// The vehicles, in the plan's order.
+    pub fn sysids(&self) -> Vec<u8> {
+        self.vehicles.iter().map(|v| v.0).collect()
+    }
+
+    /// Every vehicle's mission, waiting for `start_utc_ms` if given.
+    pub fn missions(
+        &self,
+        frame: &LocalFrame,
+        policy: MissionPolicy,
+        start_utc_ms: Option<u64>,
+    ) -> Vec<(u8, Mission)> {
+        self.vehicles
+            .iter()
+            .map(|(sysid, samples)| {
+                let m = mission_from_samples(samples, frame, policy, start_utc_ms);
+                (*sysid, m)
+            })
+            .collect()
+    }
+}
+
 /// The mission of one vehicle from its samples: to the first sample (the
 /// plan's start) and hold there, wait for the shared start `start_utc_ms`
 /// (a whole UTC second) if one is given, then fly the samples. Without a
 /// start (setpoint mode, where the bridge is the clock) it is the on-board
 /// record of the plan and the fallback flown from any of its items.
-pub fn mission_from_samples(
+pub(crate) fn mission_from_samples(
     samples: &[EnuSample],
     frame: &LocalFrame,
     policy: MissionPolicy,

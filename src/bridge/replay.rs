@@ -46,7 +46,7 @@ use crate::link::Msg;
 use crate::link::endpoint::{self, EndpointSpec};
 use crate::link::fleet::Fleet;
 use crate::link::tlog::{SkipReason, TimeRepair, TlogError, TlogEvent, TlogReader, TlogRecord};
-use crate::report::level1::StartState;
+use crate::planner::StartState;
 
 /// What replay cannot do with a log.
 #[derive(Debug, thiserror::Error)]

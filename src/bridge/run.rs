@@ -13,16 +13,17 @@ use crate::config::Config;
 use crate::config::Level0Mode;
 use crate::exit::{self, Coded};
 use crate::geo::LocalFrame;
-use crate::hierarchy::discrete::{self, DiscretePlan, P2Report};
+use crate::hierarchy::discrete::{self, DiscretePlan};
 use crate::hierarchy::grid::TERMINAL;
-use crate::hierarchy::sample;
 use crate::hierarchy::spline::{FleetPlan, Problem};
+use crate::hierarchy::start::Measured;
 use crate::link::command::{ModeFamily, arm, mission_start, takeoff};
 use crate::link::readiness::{self, Needs};
 use crate::link::{Hub, HubError, MissionError, Streams, UploadOptions};
 use crate::mission::Mission;
+use crate::planner::{self, CertifiedPlan, Outcome, PlannerError, Planning, Refusal};
 
-use super::mission::{MissionPolicy, mission_from_samples};
+use super::mission::{FlightSamples, MissionPolicy};
 use super::monitor::{self, FlightResult};
 use super::report::RunReport;
 use super::sync::{self, UtcFix};
@@ -77,6 +78,9 @@ pub enum BridgeError {
     Level1(#[from] crate::hierarchy::spline::FleetError),
     #[error(transparent)]
     Start(#[from] crate::hierarchy::start::StartError),
+    /// The pipeline made no plan at all from the snapshot.
+    #[error("{0}; nothing uploaded")]
+    Refused(crate::planner::Refusal),
     #[error(transparent)]
     Sample(#[from] crate::hierarchy::sample::SampleError),
     #[error("{what}: {reason}")]
@@ -95,10 +99,11 @@ impl Coded for BridgeError {
             BridgeError::Upload { source, .. } => source.exit_code(),
             BridgeError::Command { source, .. } => source.exit_code(),
             BridgeError::Hub(e) => e.exit_code(),
-            BridgeError::Plan(e) => e.exit_code(),
-            BridgeError::Level1(e) => e.exit_code(),
-            BridgeError::Start(e) => e.exit_code(),
-            BridgeError::Sample(e) => e.exit_code(),
+            BridgeError::Plan(e) => exit::of_plan(e),
+            BridgeError::Level1(e) => exit::of_fleet(e),
+            BridgeError::Start(e) => exit::of_start(e),
+            BridgeError::Refused(r) => exit::of_refusal(r),
+            BridgeError::Sample(_) => exit::BAD_INPUT,
             BridgeError::Write { .. } => exit::FAILURE,
         }
     }
@@ -173,10 +178,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     let cfg = &cfg;
 
     let Uploaded {
-        plan,
-        p2,
-        problems,
-        level1,
+        certified,
         jobs,
         start_utc_ms,
         start: start_json,
@@ -193,11 +195,9 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     let flying = sysids_of(&jobs);
     // Subscribed before the start: the monitor sees every sample from plan time 0.
     let inbound = hub.subscribe();
-    let splines: Vec<(u8, crate::hierarchy::spline::Spline)> = plan
-        .paths
-        .iter()
-        .zip(&level1.solutions)
-        .map(|(p, s)| (p.sysid as u8, s.spline.clone()))
+    let splines: Vec<(u8, &crate::hierarchy::spline::Spline)> = certified
+        .splines()
+        .map(|(sysid, s)| (sysid as u8, s))
         .collect();
     let (starts, stream) = match (cfg.level0.mode, start_utc_ms) {
         (Level0Mode::Mission, Some(t)) => {
@@ -213,7 +213,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         }
         _ => {
             let stream =
-                super::setpoints::start(hub, &clocks, &streams, cfg, &frame, &splines, &jobs)
+                super::setpoints::start(hub, &clocks, &streams, cfg, &frame, &certified, &jobs)
                     .await?;
             (stream.starts.clone(), Some(stream))
         }
@@ -223,8 +223,8 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         inbound,
         cfg,
         &frame,
-        &plan,
-        &level1,
+        certified.plan(),
+        certified.fleet_plan(),
         &starts,
         &clocks,
         stream.as_ref(),
@@ -237,11 +237,12 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         stream.stop().await;
     }
     let code = flight.exit_code();
+    let level1 = certified.planning().level1().cloned();
     let mut report = RunReport::new(
         cfg,
-        &plan,
-        &p2,
-        Some(&(problems.clone(), level1.clone())),
+        certified.plan(),
+        certified.p2(),
+        level1.as_ref(),
         Some(&flight),
         None,
     );
@@ -249,8 +250,8 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     let outcome = RunOutcome {
         code,
         report,
-        plan,
-        level1: Some((problems, level1)),
+        plan: certified.plan().clone(),
+        level1,
         flight: Some(flight),
     };
     if let Some(l) = &opts.live {
@@ -272,10 +273,8 @@ pub enum Planned {
 #[derive(Debug, Clone)]
 pub struct Uploaded {
     pub snap: Vec<Snapshot>,
-    pub plan: DiscretePlan,
-    pub p2: P2Report,
-    pub problems: Vec<Problem>,
-    pub level1: FleetPlan,
+    /// The plan flown: certified by the pipeline.
+    pub certified: CertifiedPlan,
     /// Per vehicle, the mission it accepted.
     pub jobs: Vec<(u8, Mission)>,
     /// The shared start T the missions wait for (UTC, ms), in mission mode.
@@ -299,31 +298,35 @@ pub async fn plan_and_upload(
 ) -> Result<Planned, BridgeError> {
     let snap = snapshot(hub, sysids, frame, cfg)?;
     // From where the vehicles really are (offsets, velocities, crowded
-    // cells): Level 2, the settle phase and Level 1 in the core.
-    let measured: Vec<crate::hierarchy::start::Measured> = snap
+    // cells): the one pipeline, as `plan` runs it.
+    let measured: Vec<Measured> = snap
         .iter()
-        .map(|s| crate::hierarchy::start::Measured {
+        .map(|s| Measured {
             sysid: u32::from(s.sysid),
             pos_cells: s.pos_cells,
             vel_cells_per_step: s.vel_cells,
         })
         .collect();
-    let start = crate::hierarchy::start::plan_from_states(
-        &measured,
-        &crate::report::level1::start_params(cfg, cfg.plan.policy),
-    )?;
-    let plan = start.plan.clone();
-    let start_json = crate::report::level1::start_json(cfg, &start);
-    let p2 = discrete::p2(&plan);
+    let outcome = match planner::plan(cfg, cfg.plan.policy, &measured) {
+        Ok(o) => o,
+        Err(PlannerError::Start(e)) => return Err(e.into()),
+        Err(PlannerError::Refused(r)) => return Err(BridgeError::Refused(r)),
+    };
+    let planning = outcome.planning();
+    let plan = &planning.start.plan;
+    let p2 = &planning.p2;
+    let start_json = crate::report::level1::start_json(cfg, &planning.start);
     if let Some(l) = &opts.live {
-        l.plan(cfg, &plan, start.level1.as_ref().map(|x| &x.1));
+        l.plan(cfg, plan, planning.start.level1.as_ref().map(|x| &x.1));
         l.phase("uploading", Some("uploading"));
     }
     if opts.progress {
-        eprint!("{}", crate::cli::plan::render(&plan, &p2));
+        eprint!("{}", crate::cli::plan::render(plan, p2));
     }
-    let stop = |code: u8, level1: Option<(Vec<Problem>, FleetPlan)>, why: String| {
-        let mut report = RunReport::new(cfg, &plan, &p2, level1.as_ref(), None, Some(why));
+    let stop = |code: u8, planning: &Planning, level1: bool, why: String| {
+        let level1 = planning.start.level1.clone().filter(|_| level1);
+        let plan = &planning.start.plan;
+        let mut report = RunReport::new(cfg, plan, &planning.p2, level1.as_ref(), None, Some(why));
         report.plan.start = Some(start_json.clone());
         Planned::Stopped(Box::new(RunOutcome {
             code,
@@ -333,87 +336,40 @@ pub async fn plan_and_upload(
             flight: None,
         }))
     };
-    if !p2.violations.is_empty() {
-        return Ok(stop(exit::UNSAFE, None, p2.verdict()));
-    }
-    if !plan.unplanned.is_empty() {
-        let why = format!(
-            "blocked under policy {}: {}; nothing uploaded",
-            plan.policy,
-            plan.blocked
-                .iter()
-                .map(|b| b.to_string())
-                .collect::<Vec<_>>()
-                .join("; ")
-        );
-        return Ok(stop(exit::BLOCKED, None, why));
-    }
-    if plan.paths.is_empty() {
-        return Ok(stop(
-            exit::OK,
-            None,
-            "every vehicle is docked already".into(),
-        ));
-    }
-
-    // Level 1 and P1 (solve_fleet certifies P1 or fails with exit 4).
-    let Some((problems, level1)) = start.level1.clone() else {
-        return Ok(stop(exit::FAILURE, None, "no Level 1 plan".into()));
+    let certified = match outcome {
+        Outcome::Certified(c) => c,
+        Outcome::Docked(planning) => {
+            let why = "every vehicle is docked already".to_string();
+            return Ok(stop(exit::OK, &planning, false, why));
+        }
+        Outcome::Refused { planning, refusal } => {
+            // The report keeps Level 1 when it was certified but the
+            // vehicles cannot fly it; P2's verdict is its own line.
+            let (level1, why) = match &refusal {
+                Refusal::Unsafe { why, .. } if !planning.p2.violations.is_empty() => {
+                    (false, why.clone())
+                }
+                Refusal::Blocked { .. } => (false, format!("{refusal}; nothing uploaded")),
+                _ => (true, format!("{refusal}; nothing uploaded")),
+            };
+            return Ok(stop(exit::of_refusal(&refusal), &planning, level1, why));
+        }
     };
-    if !level1.p1.holds() {
-        let why = format!(
-            "P1 fails: {}; nothing uploaded",
-            level1
-                .p1
-                .violations
-                .iter()
-                .map(|v| v.to_string())
-                .collect::<Vec<_>>()
-                .join("; ")
-        );
-        return Ok(stop(exit::UNSAFE, Some((problems, level1)), why));
-    }
-    // The vehicles' limits: a plan they cannot follow is not uploaded.
-    if let Err(e) = crate::report::level1::check_capability(cfg, &plan, &level1) {
-        let why = format!("{e}; nothing uploaded");
-        return Ok(stop(e.exit_code(), Some((problems, level1)), why));
-    }
 
     // Level 0: missions, sampled now; they get the shared start below.
     let policy = MissionPolicy {
         alt_rel_m: cfg.mission.alt_m,
         accept_radius_m: cfg.mission.accept_radius_m,
     };
-    let mut sampled: Vec<(u8, Vec<sample::EnuSample>)> = Vec::new();
-    for (path, sol) in plan.paths.iter().zip(&level1.solutions) {
-        let samples = sample::sample(
-            &sol.spline,
-            cfg.spline.samples_per_step,
-            cfg.grid.cell_m,
-            cfg.grid.step_s,
-        )?;
-        // Every mission follows its spline within ε before it is sent.
-        let m = mission_from_samples(&samples, frame, policy, None);
-        let tol_m = cfg.safety.epsilon_cells * cfg.grid.cell_m;
-        if let Err(e) = super::mission::check_follows(path.sysid as u8, &m, &samples, frame, tol_m)
-        {
+    let sampled = match FlightSamples::of(&certified, cfg, frame, policy)? {
+        Ok(s) => s,
+        Err(e) => {
             let why = format!("{e}; nothing uploaded");
-            return Ok(stop(e.exit_code(), Some((problems, level1)), why));
+            return Ok(stop(e.exit_code(), certified.planning(), true, why));
         }
-        sampled.push((path.sysid as u8, samples));
-    }
-    let build = |start_utc_ms: Option<u64>| -> Vec<(u8, Mission)> {
-        sampled
-            .iter()
-            .map(|(sysid, samples)| {
-                (
-                    *sysid,
-                    mission_from_samples(samples, frame, policy, start_utc_ms),
-                )
-            })
-            .collect()
     };
-    let flying: Vec<u8> = sampled.iter().map(|j| j.0).collect();
+    let build = |start_utc_ms: Option<u64>| sampled.missions(frame, policy, start_utc_ms);
+    let flying: Vec<u8> = sampled.sysids();
     let start_utc_ms = match cfg.level0.mode {
         Level0Mode::Mission => {
             Some(upload_and_take_off(hub, clocks, &flying, &build, &snap, cfg, opts).await?)
@@ -438,10 +394,7 @@ pub async fn plan_and_upload(
     }
     Ok(Planned::Uploaded(Box::new(Uploaded {
         snap,
-        plan,
-        p2,
-        problems,
-        level1,
+        certified,
         jobs,
         start_utc_ms,
         start: start_json,

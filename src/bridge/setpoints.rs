@@ -31,6 +31,7 @@ use crate::link::setpoint::{SetpointNed, TYPE_MASK_PVA, local_ned};
 use crate::link::transfer::home_is_item_zero;
 use crate::link::{Hub, Ids, Streams};
 use crate::mission::{CMD_NAV_LAND, CMD_NAV_WAYPOINT, Mission};
+use crate::planner::CertifiedPlan;
 
 use super::monitor::Clocks;
 use super::run::{BridgeError, Start};
@@ -244,7 +245,8 @@ fn modes(f: ModeFamily) -> (&'static str, &'static str) {
     }
 }
 
-/// Starts the stream for `vehicles` (sysid, spline, uploaded mission): holds them at their
+/// Starts the stream for the certified plan's vehicles (with their uploaded
+/// missions; only a [`CertifiedPlan`] is streamed): holds them at their
 /// start points, switches them to the setpoint mode, fixes plan time 0 a
 /// moment later on every vehicle's clock and returns. A vehicle that
 /// refuses the mode stops the start: every vehicle is then told to hold.
@@ -254,12 +256,13 @@ pub async fn start(
     streams: &Streams,
     cfg: &Config,
     plan_frame: &LocalFrame,
-    vehicles: &[(u8, Spline)],
+    plan: &CertifiedPlan,
     missions: &[(u8, Mission)],
 ) -> Result<SetpointFlight, BridgeError> {
+    let vehicles: Vec<(u8, &Spline)> = plan.splines().map(|(s, sp)| (s as u8, sp)).collect();
+    let vehicles = vehicles.as_slice();
     let mut targets = Vec::new();
-    for (sysid, spline) in vehicles {
-        let sysid = *sysid;
+    for &(sysid, spline) in vehicles {
         let v = hub.vehicle(sysid).ok_or(BridgeError::Vehicle {
             sysid,
             what: "not heard".into(),
@@ -325,7 +328,7 @@ pub async fn start(
                 missions
                     .iter()
                     .find(|m| m.0 == *s)
-                    .map(|m| (*s, m.1.clone(), spline.clone()))
+                    .map(|m| (*s, m.1.clone(), (*spline).clone()))
             })
             .collect(),
         plan: *plan_frame,

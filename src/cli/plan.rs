@@ -1,6 +1,6 @@
 //! `mavdock plan`: load the config (and scenario), run Level 2, print the
 //! plan per level with the P2 verdict, optionally write the JSON report.
-//! Thin: all logic lives in `config`, `hierarchy::discrete` and `report`.
+//! Thin: the planning is [`crate::planner`]'s, the rendering `report`'s.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -12,7 +12,7 @@ use clap::Args;
 use crate::config::Config;
 use crate::exit;
 use crate::hierarchy::discrete::{self, DiscretePlan, P2Report, Policy};
-use crate::report::level1::StartState;
+use crate::planner::{self, Outcome, Refusal, StartState};
 
 #[derive(Debug, Args)]
 pub struct PlanArgs {
@@ -44,7 +44,7 @@ pub enum PolicyArg {
 pub fn run(args: PlanArgs) -> anyhow::Result<u8> {
     let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
     let fleet = cfg.fleet()?;
-    let starts = crate::report::level1::starts_at_rest(&cfg);
+    let starts = planner::starts_at_rest(&cfg);
     let out = Outputs {
         json: args.json.as_deref(),
         svg: args.svg.as_deref(),
@@ -69,7 +69,7 @@ pub struct Outputs<'a> {
 }
 
 /// `plan`'s work on any fleet (the configured one, or one rebuilt from a
-/// tlog by `replay`): Level 2 and P2, Level 1 from `starts` and P1, the
+/// tlog by `replay`): the pipeline ([`crate::planner::plan`]), the
 /// print-out, the JSON and the SVG; returns the exit code.
 pub fn plan_fleet(
     cfg: &Config,
@@ -95,17 +95,15 @@ pub fn plan_fleet_to(
     starts: &HashMap<u32, StartState>,
     out: Outputs<'_>,
 ) -> anyhow::Result<u8> {
-    let measured = crate::report::level1::measured(fleet, starts);
-    let sp = crate::hierarchy::start::plan_from_states(
-        &measured,
-        &crate::report::level1::start_params(cfg, policy),
-    )?;
+    let measured = planner::measured(fleet, starts);
+    let outcome = planner::plan(cfg, policy, &measured)?;
+    let planning = outcome.planning();
+    let sp = &planning.start;
     let plan = &sp.plan;
-    let report = discrete::p2_for_fleet(plan, &sp.fleet);
-    write!(text, "{}", crate::report::level1::render_starts(cfg, &sp))?;
-    write!(text, "{}", render(plan, &report))?;
-    // Level 1 only on a plan that satisfies P2; a plan that cannot meet
-    // rho + 2 eps is an error (exit 4) and nothing is written.
+    let report = &planning.p2;
+    write!(text, "{}", crate::report::level1::render_starts(cfg, sp))?;
+    write!(text, "{}", render(plan, report))?;
+    // Level 1 only on a plan that satisfies P2.
     let level1 = if report.violations.is_empty() {
         sp.level1.as_ref()
     } else {
@@ -127,29 +125,30 @@ pub fn plan_fleet_to(
                 &mut w,
                 cfg,
                 plan,
-                &report,
+                report,
                 level1.map(|(_, fleet)| fleet),
-                crate::report::level1::start_json(cfg, &sp),
+                crate::report::level1::start_json(cfg, sp),
             )?;
             w.write_all(b"\n")?;
             w.flush()
         };
         write().with_context(|| format!("cannot write {}", out.display()))?;
     }
-    // A plan the vehicles cannot fly is written (to be looked at) but is
-    // an error: exit 4, as `run` refuses to upload it.
-    if level1.is_some()
-        && let Some(e) = sp.capability.clone()
-    {
-        return Err(e.into());
+    match outcome {
+        Outcome::Certified(_) | Outcome::Docked(_) => Ok(exit::OK),
+        // The print-out says why: its P2 verdict, its blocked levels.
+        Outcome::Refused { planning, refusal } if !planning.p2.violations.is_empty() => {
+            Ok(exit::of_refusal(&refusal))
+        }
+        Outcome::Refused {
+            refusal: refusal @ Refusal::Blocked { .. },
+            ..
+        } => Ok(exit::of_refusal(&refusal)),
+        // A plan the vehicles cannot fly (or that fails P1) is written, to
+        // be looked at, but is an error (exit 4), as `run` refuses to
+        // upload it.
+        Outcome::Refused { refusal, .. } => Err(refusal.into()),
     }
-    Ok(if !report.violations.is_empty() {
-        exit::UNSAFE
-    } else if !report.unplanned.is_empty() {
-        exit::BLOCKED
-    } else {
-        exit::OK
-    })
 }
 
 /// The human-readable plan: per level, each vehicle's cells and holds; the

@@ -100,7 +100,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<u8> {
         );
         return Ok(exit::OK);
     }
-    let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
+    let cfg = Config::load_without_fleet(args.config.as_deref(), args.scenario.as_deref())?;
     if args.verify {
         return match &args.plan {
             Some(file) => {

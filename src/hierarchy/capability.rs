@@ -10,7 +10,6 @@
 //! written or uploaded. Depends on [`super::spline`] only.
 
 use super::spline::Spline;
-use crate::exit::{self, Coded};
 
 /// What the vehicles can fly: horizontal ground speed and acceleration.
 /// The defaults are a modest multirotor (ArduCopter-class, and
@@ -117,14 +116,6 @@ pub struct CapabilityError {
     pub excesses: Vec<Excess>,
 }
 
-impl Coded for CapabilityError {
-    fn exit_code(&self) -> u8 {
-        // A plan was made but cannot be flown as planned: like a plan
-        // failing P1, it is never uploaded.
-        exit::UNSAFE
-    }
-}
-
 /// Every demand against `limits`; all excesses, in the order of `demands`.
 pub fn check(demands: &[Demand], limits: &Limits) -> Result<(), CapabilityError> {
     let mut excesses = Vec::new();
@@ -203,7 +194,6 @@ mod tests {
             ),
             "{text}"
         );
-        assert_eq!(e.exit_code(), exit::UNSAFE);
         // A speed limit below 7.5 m/s is a second excess of the same vehicle.
         let e = check(
             &[fast],

@@ -6,7 +6,6 @@
 //! Pure; depends on [`super::spline`] only.
 
 use super::spline::Spline;
-use crate::exit::{self, Coded};
 
 /// One sample: where the vehicle should be at `t_s`, and the speed of the
 /// straight leg from the previous sample (0 for the first), which flies the
@@ -31,12 +30,6 @@ pub enum SampleError {
     CellM(f64),
     #[error("grid.step_s must be > 0 and finite, got {0}")]
     StepS(f64),
-}
-
-impl Coded for SampleError {
-    fn exit_code(&self) -> u8 {
-        exit::BAD_INPUT
-    }
 }
 
 /// The most samples per step: a mission item every 1/64 step is already

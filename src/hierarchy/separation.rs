@@ -32,13 +32,12 @@
 //! convex program; the cuts make the old closest approach infeasible, so the
 //! violation cannot recur at the same time. What is NOT guaranteed is that
 //! the loop succeeds: if the cuts make a vehicle infeasible or the rounds run
-//! out, the fleet is refused (exit code 4) and nothing goes downstream.
+//! out, the fleet is refused as unsafe and nothing goes downstream.
 
 use rayon::prelude::*;
 
 use super::spline::poly;
 use super::spline::{Cut, Spline};
-use crate::exit::{self, Coded};
 
 /// The closest approach of two vehicles over continuous time.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -558,12 +557,6 @@ pub enum P1Violation {
         distance: f64,
         required: f64,
     },
-}
-
-impl Coded for P1Violation {
-    fn exit_code(&self) -> u8 {
-        exit::UNSAFE
-    }
 }
 
 /// The result of checking P1 on a fleet.

@@ -63,7 +63,6 @@ use super::separation::{self, P1Report};
 use super::spline::{
     FleetError, FleetPlan, Params, Piece, Problem, Spline, SplineError, poly, solve_fleet,
 };
-use crate::exit::{self, Coded};
 
 /// Braking for the rest point uses this fraction of the acceleration limit,
 /// leaving the rest for the settle move and for tracking.
@@ -304,19 +303,6 @@ pub enum StartError {
     },
     #[error("the settle phase cannot be certified within {max_steps} steps: {why}")]
     Settle { max_steps: u32, why: String },
-}
-
-impl Coded for StartError {
-    fn exit_code(&self) -> u8 {
-        match self {
-            StartError::Plan(e) => e.exit_code(),
-            StartError::NotFinite { .. } | StartError::OutOfRange { .. } => exit::BAD_INPUT,
-            StartError::Level1 { source, .. } => source.exit_code(),
-            StartError::Crowded { .. } | StartError::Settle { .. } | StartError::Closing { .. } => {
-                exit::UNSAFE
-            }
-        }
-    }
 }
 
 /// Z in cell units.

@@ -1,60 +1,18 @@
-//! The Level 1 part of `plan`: from the configured fleet and its discrete
-//! plan to splines, P1, the print-out, the JSON fields and the picture.
-//! Depends on config, hierarchy and report::plan; no I/O but what callers ask.
+//! The Level 1 part of `plan`'s output: the start-state lines, the
+//! splines, P1 and the limits in the print-out, and the Level 1 and start
+//! fields of the JSON documents. Renders what [`crate::planner`] made.
+//! Depends on config, hierarchy, planner and report::plan; no I/O but what
+//! callers ask.
 
-use std::collections::HashMap;
-
-use crate::config::{Config, Position};
-use crate::geo::LocalFrame;
-use crate::hierarchy::capability::{self, CapabilityError, Demand, Excess};
+use crate::config::Config;
+use crate::hierarchy::capability::{self, Demand, Excess};
 use crate::hierarchy::discrete::DiscretePlan;
 use crate::hierarchy::grid::Cell;
 use crate::hierarchy::separation::PairMin;
-use crate::hierarchy::spline::{FleetError, FleetPlan, Params, Piece, Problem, solve_fleet};
-use crate::hierarchy::start::{Measured, StartParams, StartPlan};
+use crate::hierarchy::spline::{FleetPlan, Piece};
+use crate::hierarchy::start::StartPlan;
+use crate::planner::demands;
 use crate::report::plan::{Level1Fields, PlanJson, Streamed};
-
-/// Level 1 parameters from the config.
-pub fn params(cfg: &Config) -> Params {
-    Params {
-        tau: cfg.spline.tau,
-        epsilon: cfg.safety.epsilon_cells,
-        end: cfg.spline.end,
-        ramp_steps: cfg.spline.ramp_steps(cfg.grid.step_s),
-    }
-}
-
-/// The start-state planner's parameters from the config.
-pub fn start_params(cfg: &Config, policy: crate::hierarchy::discrete::Policy) -> StartParams {
-    StartParams {
-        policy,
-        level1: params(cfg),
-        rho_cells: cfg.safety.rho_cells,
-        limits: cfg.limits,
-        cell_m: cfg.grid.cell_m,
-        step_s: cfg.grid.step_s,
-    }
-}
-
-/// The measured fleet for [`crate::hierarchy::start::plan_from_states`]:
-/// each vehicle's state from `starts`, or at rest on its cell centre.
-pub fn measured(
-    fleet: &[crate::hierarchy::discrete::Vehicle],
-    starts: &HashMap<u32, StartState>,
-) -> Vec<Measured> {
-    fleet
-        .iter()
-        .map(|v| {
-            starts
-                .get(&v.sysid)
-                .map_or(Measured::at_centre(*v), |s| Measured {
-                    sysid: v.sysid,
-                    pos_cells: s.pos_cells,
-                    vel_cells_per_step: s.vel_cells_per_step,
-                })
-        })
-        .collect()
-}
 
 /// The start-state lines of the print-out: hazards, the settle phase and
 /// who settles why.
@@ -91,83 +49,6 @@ pub fn render_starts(cfg: &Config, sp: &StartPlan) -> String {
         }
     }
     s
-}
-
-/// Each vehicle's configured start position in cells (not just its cell):
-/// positions given in metres or degrees keep their offset inside the cell.
-pub fn start_positions(cfg: &Config) -> HashMap<u32, [f64; 2]> {
-    let frame = LocalFrame::new(cfg.terminal.geo()).ok();
-    let cell_m = cfg.grid.cell_m;
-    cfg.vehicles
-        .iter()
-        .filter_map(|v| {
-            let p = match v.position()? {
-                Position::Cell(c) => c.centre(),
-                Position::EnuM([e, n]) => [e / cell_m, n / cell_m],
-                Position::Geo { lat_deg, lon_deg } => {
-                    let [e, n] = frame.as_ref()?.horizontal_enu_m(lat_deg, lon_deg);
-                    [e / cell_m, n / cell_m]
-                }
-            };
-            Some((u32::from(v.sysid), p))
-        })
-        .collect()
-}
-
-/// A vehicle's state at plan time 0, in cells and cells per step.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StartState {
-    pub pos_cells: [f64; 2],
-    pub vel_cells_per_step: [f64; 2],
-}
-
-/// The configured start positions, at rest.
-pub fn starts_at_rest(cfg: &Config) -> HashMap<u32, StartState> {
-    start_positions(cfg)
-        .into_iter()
-        .map(|(sysid, pos_cells)| {
-            (
-                sysid,
-                StartState {
-                    pos_cells,
-                    vel_cells_per_step: [0.0, 0.0],
-                },
-            )
-        })
-        .collect()
-}
-
-/// One Level 1 problem per planned vehicle, in the plan's order: waypoints
-/// are the discrete path's cell centres, the start from `starts` (a vehicle
-/// missing there starts at rest at its first cell's centre).
-pub fn problems(plan: &DiscretePlan, starts: &HashMap<u32, StartState>) -> Vec<Problem> {
-    plan.paths
-        .iter()
-        .map(|path| {
-            let waypoints: Vec<[f64; 2]> = path.cells().map(|c| c.centre()).collect();
-            let (p0, v0) = starts
-                .get(&path.sysid)
-                .map_or((waypoints[0], [0.0, 0.0]), |s| {
-                    (s.pos_cells, s.vel_cells_per_step)
-                });
-            Problem { waypoints, p0, v0 }
-        })
-        .collect()
-}
-
-/// Plans Level 1 for the discrete plan from the given start states; `None`
-/// if nothing is to be planned.
-pub fn plan_level1(
-    cfg: &Config,
-    plan: &DiscretePlan,
-    starts: &HashMap<u32, StartState>,
-) -> Result<Option<(Vec<Problem>, FleetPlan)>, FleetError> {
-    if plan.paths.is_empty() {
-        return Ok(None);
-    }
-    let problems = problems(plan, starts);
-    let fleet = solve_fleet(&problems, &params(cfg), cfg.safety.rho_cells)?;
-    Ok(Some((problems, fleet)))
 }
 
 /// Per-vehicle Level 1 fields of the JSON report.
@@ -305,26 +186,6 @@ fn vehicle_fields(fleet: &FleetPlan, i: usize, cell_m: f64, step_s: f64) -> Leve
         max_accel_mps2: d.accel_mps2,
         pieces: s.spline.pieces.clone(),
     }
-}
-
-/// What every planned vehicle's spline asks of it on the configured grid,
-/// in the plan's order.
-pub fn demands(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> Vec<Demand> {
-    plan.paths
-        .iter()
-        .zip(&fleet.solutions)
-        .map(|(p, s)| Demand::of(p.sysid, &s.spline, cfg.grid.cell_m, cfg.grid.step_s))
-        .collect()
-}
-
-/// The plan against `[limits]`: every vehicle within them, or which ask
-/// more (exit 4; nothing is to be uploaded).
-pub fn check_capability(
-    cfg: &Config,
-    plan: &DiscretePlan,
-    fleet: &FleetPlan,
-) -> Result<(), CapabilityError> {
-    capability::check(&demands(cfg, plan, fleet), &cfg.limits)
 }
 
 /// One line: the largest demands against `[limits]`.
@@ -483,8 +344,11 @@ mod tests {
     use super::*;
     use crate::config::SCENARIOS;
     use crate::hierarchy::discrete::{self, Policy, fleets};
+    use crate::hierarchy::spline::solve_fleet;
     use crate::hierarchy::spline::{Method, solve};
+    use crate::planner::{StartState, measured, params, problems, start_params, starts_at_rest};
     use rand::{RngExt, SeedableRng};
+    use std::collections::HashMap;
 
     /// Vehicles, how many of them the certified fast path takes when solved
     /// alone (no separation cuts, which always go to clarabel), how many

@@ -171,15 +171,6 @@ pub enum PlanError {
     },
 }
 
-impl crate::exit::Coded for PlanError {
-    fn exit_code(&self) -> u8 {
-        match self {
-            PlanError::SolverDisagreement { .. } => crate::exit::FAILURE,
-            _ => crate::exit::BAD_INPUT,
-        }
-    }
-}
-
 /// Rejects what no plan can be made for: an empty fleet, duplicate sysids,
 /// two vehicles in one cell, coordinates off the grid.
 pub fn validate_fleet(fleet: &[Vehicle]) -> Result<(), PlanError> {

@@ -5,7 +5,6 @@
 use rayon::prelude::*;
 
 use super::{Constraints, Params, Problem, Solution, SplineError, solve_with};
-use crate::exit::{self, Coded};
 use crate::hierarchy::separation::{
     self, P1Report, P1Violation, Separation, p1_radius, separating_cuts,
 };
@@ -47,16 +46,6 @@ pub enum FleetError {
     },
     #[error("the Level 1 plan fails P1: {}", .0.iter().map(|v| v.to_string()).collect::<Vec<_>>().join("; "))]
     Unsafe(Vec<P1Violation>),
-}
-
-impl Coded for FleetError {
-    fn exit_code(&self) -> u8 {
-        match self {
-            FleetError::Spline(e) => e.exit_code(),
-            FleetError::BadRho(_) => exit::BAD_INPUT,
-            _ => exit::UNSAFE,
-        }
-    }
 }
 
 const MAX_SEPARATION_ROUNDS: usize = 40;

@@ -2,7 +2,7 @@
 //! the optimum), their evaluation, and the per-vehicle convex solve.
 //!
 //! Everything here is dimensionless: one cell = 1, one step = 1, the terminal
-//! at the origin. Pure: depends on clarabel, rayon and [`crate::exit`] only (no
+//! at the origin. Pure: depends on clarabel and rayon only (no
 //! tokio, sockets, clock or files).
 //!
 //! A path is a list of cubic Hermite [`Piece`]s, contiguous in time. The
@@ -49,8 +49,6 @@ pub use fleet::{FleetError, FleetPlan, solve_fleet};
 
 pub use solve::{Constraints, Cut, KnotBound, solve, solve_conic, solve_with};
 pub use unconstrained::solve_unconstrained;
-
-use crate::exit::{self, Coded};
 
 /// One cubic Hermite piece on [t0, t1]: end positions and velocities in
 /// cells and cells/step.
@@ -430,15 +428,6 @@ pub enum SplineError {
         status: String,
         context: String,
     },
-}
-
-impl Coded for SplineError {
-    fn exit_code(&self) -> u8 {
-        match self {
-            SplineError::BadInput { .. } => exit::BAD_INPUT,
-            SplineError::Infeasible { .. } | SplineError::Solver { .. } => exit::UNSAFE,
-        }
-    }
 }
 
 #[cfg(test)]

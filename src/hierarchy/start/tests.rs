@@ -325,7 +325,6 @@ fn a_crowded_cell_without_free_neighbours_is_refused_with_sysids_and_distances()
                 s.contains("[1, 2]") && s.contains("(2, 2)") && s.contains("1-2 0.300"),
                 "{s}"
             );
-            assert_eq!(e.exit_code(), exit::UNSAFE);
         }
         other => panic!("{other:?}"),
     }
