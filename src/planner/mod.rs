@@ -177,3 +177,69 @@ fn refuse_start(e: StartError) -> PlannerError {
         e => PlannerError::Start(e),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn configured(cfg: &Config) -> Vec<Measured> {
+        measured(&cfg.fleet().unwrap(), &starts_at_rest(cfg))
+    }
+
+    /// The default fleet is certified; its splines are the plan's vehicles.
+    #[test]
+    fn the_default_fleet_is_certified() {
+        let cfg = Config::load(None, None).unwrap();
+        let Outcome::Certified(c) = plan(&cfg, cfg.plan.policy, &configured(&cfg)).unwrap() else {
+            panic!("not certified")
+        };
+        let sysids: Vec<u32> = c.splines().map(|(s, _)| s).collect();
+        assert_eq!(sysids.len(), cfg.vehicles.len());
+        assert!(c.p2().ok() && c.fleet_plan().p1.holds());
+    }
+
+    /// A blocked level under `refuse` is a refusal naming the unplanned
+    /// vehicles; limits the plan exceeds are another.
+    #[test]
+    fn blocked_and_beyond_limits_are_refusals_with_sysids() {
+        let cfg = Config::load(None, Some("fig1a-quadrant")).unwrap();
+        match plan(&cfg, Policy::Refuse, &configured(&cfg)).unwrap() {
+            Outcome::Refused {
+                planning,
+                refusal: Refusal::Blocked { sysids, .. },
+            } => {
+                let unplanned: Vec<u32> =
+                    planning.plan().unplanned.iter().map(|v| v.sysid).collect();
+                assert!(!sysids.is_empty());
+                assert_eq!(sysids, unplanned);
+            }
+            other => panic!("{other:?}"),
+        }
+        let mut slow = Config::load(None, None).unwrap();
+        slow.limits.max_speed_mps = 1.0;
+        match plan(&slow, slow.plan.policy, &configured(&slow)).unwrap() {
+            Outcome::Refused {
+                refusal: r @ Refusal::BeyondLimits { .. },
+                ..
+            } => assert!(!r.sysids().is_empty()),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// `plan` printed a Level 1 failure of one vehicle, sysid 42, as
+    /// "vehicle 0: infeasible ..." (its position in the planning order).
+    #[test]
+    fn a_level1_refusal_names_the_sysid_not_the_position() {
+        let e = StartError::Level1 {
+            sysids: vec![42],
+            source: FleetError::Spline(SplineError::Infeasible {
+                vehicle: 0,
+                reason: "no monotone spline".into(),
+            }),
+        };
+        assert!(e.to_string().contains("vehicle 0: infeasible"));
+        let t = refuse_start(e).to_string();
+        assert!(t.contains("vehicle 42: infeasible"), "{t}");
+        assert!(!t.contains("vehicle 0"), "{t}");
+    }
+}
