@@ -5,7 +5,7 @@
 //! are in [`super::certify`]. Pure; depends on [`super::energy`] and the
 //! banded Cholesky of [`crate::hierarchy::spline::unconstrained`].
 
-use super::energy::{in_domain, ramp_energy, transfer};
+use super::energy::{in_domain, ramp_energy, transfer, transfer_value};
 use super::{DECREMENT_REL, NEWTON_ITERS, SNAP_DELTA, SNAP_U, SNAP_U_CLOSING};
 use crate::hierarchy::spline::unconstrained::{BAND, Banded};
 
@@ -33,6 +33,10 @@ pub(super) struct Axis<'a> {
     /// p − 1 into the docked end ([`ramp_energy`]); never both on one
     /// interval.
     pub(super) ramps: Ramps,
+    /// F and its full gradient (∂/∂y, ∂/∂u) at the point where
+    /// [`Axis::newton`] last converged, for the multipliers (taken by
+    /// [`Axis::certify_or_release`]; nothing moves in between).
+    pub(super) converged_at: Option<(f64, Vec<f64>, Vec<f64>)>,
 }
 
 /// One axis's acceleration ramps, in steps (0: none).
@@ -149,11 +153,17 @@ impl Axis<'_> {
         Map { y, u, n }
     }
 
-    /// F, and its gradient in the full (y, u) coordinates.
+    /// F at (y, u) (no derivatives: [`transfer_value`] off the ramps).
     pub(super) fn value(&self, y: &[f64], u: &[f64]) -> Option<f64> {
+        let p = self.p();
         let mut f = 0.0;
-        for k in 0..self.p() {
-            f += self.energy(k, y[k + 1] - y[k], u[k], u[k + 1])?.0;
+        for k in 0..p {
+            let (delta, ua, ub) = (y[k + 1] - y[k], u[k], u[k + 1]);
+            f += if self.ramps.of(k, p).is_some() {
+                self.energy(k, delta, ua, ub)?.0
+            } else {
+                transfer_value(delta, ua, ub)?
+            };
         }
         for k in 0..=self.p() {
             f += self.tau * (y[k] - self.eta[k]).powi(2);
@@ -220,9 +230,18 @@ impl Axis<'_> {
         Some((f, gy, gu, h, g))
     }
 
-    pub(super) fn apply(&self, map: &Map, d: &[f64], alpha: f64) -> (Vec<f64>, Vec<f64>) {
-        let mut y = self.y.clone();
-        let mut u = self.u.clone();
+    /// The point a step of `alpha` along the reduced direction `d` reaches,
+    /// into `y` and `u` (buffers reused across the line search's trials).
+    pub(super) fn apply(
+        &self,
+        map: &Map,
+        d: &[f64],
+        alpha: f64,
+        y: &mut Vec<f64>,
+        u: &mut Vec<f64>,
+    ) {
+        y.clone_from(&self.y);
+        u.clone_from(&self.u);
         for k in 0..y.len() {
             if let Some(i) = map.y[k] {
                 y[k] += alpha * d[i];
@@ -231,7 +250,6 @@ impl Axis<'_> {
                 u[k] += alpha * d[i];
             }
         }
-        (y, u)
     }
 
     /// Newton on the current active face, which grows as variables reach
@@ -243,10 +261,15 @@ impl Axis<'_> {
     /// converged (decrement below [`DECREMENT_REL`]·F on the final face).
     pub(super) fn newton(&mut self) -> Option<bool> {
         let p = self.p();
+        self.converged_at = None;
         let mut map = self.map();
+        // Trial points of the line search and the bounds a step landed on.
+        let (mut y, mut u) = (Vec::new(), Vec::new());
+        let mut landed: Vec<Release> = Vec::new();
         for _ in 0..NEWTON_ITERS {
-            let (f, _, _, h, g) = self.assemble(&map)?;
+            let (f, gy, gu, h, g) = self.assemble(&map)?;
             if map.n == 0 {
+                self.converged_at = Some((f, gy, gu));
                 return Some(true);
             }
             let neg: Vec<f64> = g.iter().map(|x| -x).collect();
@@ -261,6 +284,7 @@ impl Axis<'_> {
                 return None;
             }
             if dec <= DECREMENT_REL * f.max(1e-12) {
+                self.converged_at = Some((f, gy, gu));
                 return Some(true);
             }
             let dy = |k: usize| map.y[k].map_or(0.0, |i| d[i]);
@@ -302,10 +326,10 @@ impl Axis<'_> {
             // Short of the wall: E* is finite but steep there.
             let mut alpha = if wall <= land { 0.5 * wall } else { land };
             let mut moved = false;
-            let mut landed: Vec<Release> = Vec::new();
+            landed.clear();
             for _ in 0..60 {
                 let clamp = alpha == land && land < 1.0;
-                let (mut y, mut u) = self.apply(&map, &d, alpha);
+                self.apply(&map, &d, alpha, &mut y, &mut u);
                 landed.clear();
                 if clamp {
                     // Land exactly on the blocking bound(s): whatever crossed
@@ -360,8 +384,8 @@ impl Axis<'_> {
                 if let Some(ft) = self.value(&y, &u)
                     && ft <= f - 1e-4 * alpha * dec
                 {
-                    self.y = y;
-                    self.u = u;
+                    std::mem::swap(&mut self.y, &mut y);
+                    std::mem::swap(&mut self.u, &mut u);
                     moved = true;
                     break;
                 }

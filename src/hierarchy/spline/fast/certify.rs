@@ -9,8 +9,15 @@ impl Axis<'_> {
     /// Checks the multipliers of the active bounds; frees the wrong ones.
     /// Returns true if the point is optimal.
     pub(super) fn certify_or_release(&mut self, measured_u0: bool, bulk: bool) -> Option<bool> {
-        let map = self.map();
-        let (f, gy, gu, _, _) = self.assemble(&map)?;
+        // F and its gradient where Newton converged (nothing moved since);
+        // else assembled here.
+        let (f, gy, gu) = match self.converged_at.take() {
+            Some(at) => at,
+            None => {
+                let (f, gy, gu, _, _) = self.assemble(&self.map())?;
+                (f, gy, gu)
+            }
+        };
         let tol = 1e-7 * (1.0 + f.abs());
         let p = self.p();
         // `bulk`: every bound with a wrong-sign multiplier is released;

@@ -57,6 +57,24 @@ pub(super) fn transfer(delta: f64, ua: f64, ub: f64) -> Option<(f64, [f64; 3], [
     }
 }
 
+/// E*(Δ, ua, ub) alone, as [`transfer`] computes it (the same operations,
+/// so the same value to the bit): the line search's trials need no
+/// derivatives.
+pub(super) fn transfer_value(delta: f64, ua: f64, ub: f64) -> Option<f64> {
+    if !in_domain(delta, ua, ub) {
+        return None;
+    }
+    if 3.0 * delta >= ua + ub - (ua * ub).sqrt() {
+        let m = delta - 0.5 * (ua + ub);
+        let e = ub - ua;
+        Some(12.0 * m * m + e * e)
+    } else {
+        let c = 4.0 / 9.0;
+        let s = ua * ua.sqrt() + ub * ub.sqrt();
+        Some(c * s * s / delta)
+    }
+}
+
 /// The least ∫ẍ² on a unit interval of an axis that ramps: from velocity
 /// u0 with zero acceleration, one cubic x = u0·τ + cτ³ on [0, r], then one
 /// cubic on [r, 1] to displacement Δ and end velocity v, the two joined

@@ -191,6 +191,7 @@ fn solve_axis(
         at_bound: vec![0; p + 1],
         corners: Vec::new(),
         ramps,
+        converged_at: None,
     };
     axis.join_rests();
     axis.value(&axis.y, &axis.u)?;
@@ -311,8 +312,12 @@ pub(super) fn solve(
         }
     }
     let mut pieces = Vec::with_capacity(2 * p);
+    // Breakpoints of one interval (its ends, ramps, rest windows), reused.
+    let mut times: Vec<f64> = Vec::with_capacity(6);
+    let mut kept: Vec<f64> = Vec::with_capacity(6);
     for k in 0..p {
-        let mut times = vec![k as f64, k as f64 + 1.0];
+        times.clear();
+        times.extend([k as f64, k as f64 + 1.0]);
         for a in 0..2 {
             if dir[a] == 0.0 {
                 continue;
@@ -325,8 +330,8 @@ pub(super) fn solve(
             }
         }
         times.sort_by(f64::total_cmp);
-        let mut kept: Vec<f64> = Vec::with_capacity(times.len());
-        for t in times {
+        kept.clear();
+        for &t in &times {
             if kept.last().is_none_or(|&l| t - l > 1e-9) {
                 kept.push(t);
             }

@@ -294,6 +294,45 @@ fn transfer_is_c1_at_the_branch_switch() {
 }
 
 #[test]
+fn transfer_value_is_transfer_to_the_bit() {
+    // The line search compares values from `transfer_value` with F from
+    // `transfer`: they must be the same numbers, on both branches, at the
+    // boundary of the domain and outside it.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut branches = [0usize; 3];
+    for i in 0..20_000 {
+        let mut pick = |zero: bool| {
+            if zero && rng.random_range(0..6) == 0 {
+                0.0
+            } else {
+                rng.random_range(-0.1..2.0f64).max(0.0)
+            }
+        };
+        let (delta, ua, ub) = (pick(true), pick(true), pick(true));
+        let (delta, ua, ub) = if i % 97 == 0 {
+            (-delta, ua, ub)
+        } else {
+            (delta, ua, ub)
+        };
+        let full = transfer(delta, ua, ub).map(|t| t.0);
+        let value = transfer_value(delta, ua, ub);
+        assert_eq!(
+            value.map(f64::to_bits),
+            full.map(f64::to_bits),
+            "({delta}, {ua}, {ub})"
+        );
+        let branch = match full {
+            None => 0,
+            Some(_) if 3.0 * delta >= ua + ub - (ua * ub).sqrt() => 1,
+            Some(_) => 2,
+        };
+        branches[branch] += 1;
+    }
+    assert!(branches.iter().all(|&n| n > 100), "{branches:?}");
+}
+
+#[test]
 fn transfer_gradient_matches_differences() {
     for (d, va, vb) in [(0.2, 1.0, 0.5), (0.9, 0.3, 1.1), (0.05, 0.4, 0.0)] {
         let (_, g, h) = transfer(d, va, vb).unwrap();
