@@ -30,38 +30,48 @@ impl Banded {
     }
 
     /// Solves H z = b in place (Cholesky on the band); None if not positive.
+    /// Row i of the factor is worked on in a local copy, with the rows it
+    /// reads already final; the operations (and their order) are those of
+    /// the textbook loop, so the result is the same to the bit.
     pub(super) fn solve(mut self, mut b: Vec<f64>) -> Option<Vec<f64>> {
         let n = self.n;
+        let a = &mut self.a;
         for i in 0..n {
-            for d in (0..=BAND.min(i)).rev() {
+            let mut row = a[i];
+            let first = i.saturating_sub(BAND);
+            for d in (1..=BAND.min(i)).rev() {
                 let j = i - d;
-                let mut s = self.a[i][d];
-                for k in j.saturating_sub(BAND).max(i.saturating_sub(BAND))..j {
-                    s -= self.a[i][i - k] * self.a[j][j - k];
+                let rj = &a[j];
+                let mut s = row[d];
+                // Columns first..j of rows i and j.
+                for k in first..j {
+                    s -= row[i - k] * rj[j - k];
                 }
-                if d == 0 {
-                    if s <= 0.0 {
-                        return None;
-                    }
-                    self.a[i][0] = s.sqrt();
-                } else {
-                    self.a[i][d] = s / self.a[j][0];
-                }
+                row[d] = s / rj[0];
             }
+            let mut s = row[0];
+            for k in first..i {
+                s -= row[i - k] * row[i - k];
+            }
+            if s <= 0.0 {
+                return None;
+            }
+            row[0] = s.sqrt();
+            a[i] = row;
         }
         for i in 0..n {
             let mut s = b[i];
             for k in i.saturating_sub(BAND)..i {
-                s -= self.a[i][i - k] * b[k];
+                s -= a[i][i - k] * b[k];
             }
-            b[i] = s / self.a[i][0];
+            b[i] = s / a[i][0];
         }
         for i in (0..n).rev() {
             let mut s = b[i];
             for k in (i + 1)..n.min(i + BAND + 1) {
-                s -= self.a[k][k - i] * b[k];
+                s -= a[k][k - i] * b[k];
             }
-            b[i] = s / self.a[i][0];
+            b[i] = s / a[i][0];
         }
         Some(b)
     }
@@ -163,6 +173,67 @@ mod tests {
                     tau * ((p[0] - w[k][0]).powi(2) + (p[1] - w[k][1]).powi(2))
                 })
                 .sum::<f64>()
+    }
+
+    #[test]
+    fn banded_cholesky_solves_random_banded_systems() {
+        // Against Gaussian elimination on the dense matrix (an independent
+        // method), on random diagonally dominant band matrices; and a
+        // matrix that is not positive definite is refused.
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for n in [1usize, 2, 3, 4, 5, 9, 40] {
+            let mut dense = vec![vec![0.0f64; n]; n];
+            let mut h = Banded::new(n);
+            for i in 0..n {
+                for j in i.saturating_sub(BAND)..=i {
+                    let v = if i == j {
+                        8.0 + rng.random_range(0.0..1.0)
+                    } else {
+                        rng.random_range(-1.0..1.0)
+                    };
+                    dense[i][j] = v;
+                    dense[j][i] = v;
+                    h.add(i, j, v);
+                }
+            }
+            let b: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let z = h.solve(b.clone()).unwrap();
+            // Dense elimination with partial pivoting.
+            let mut m: Vec<Vec<f64>> = (0..n)
+                .map(|i| dense[i].iter().copied().chain([b[i]]).collect())
+                .collect();
+            for c in 0..n {
+                let piv = (c..n)
+                    .max_by(|&x, &y| m[x][c].abs().total_cmp(&m[y][c].abs()))
+                    .unwrap();
+                m.swap(c, piv);
+                for r in c + 1..n {
+                    let f = m[r][c] / m[c][c];
+                    for k in c..=n {
+                        m[r][k] -= f * m[c][k];
+                    }
+                }
+            }
+            let mut x = vec![0.0; n];
+            for r in (0..n).rev() {
+                let s: f64 = (r + 1..n).map(|k| m[r][k] * x[k]).sum();
+                x[r] = (m[r][n] - s) / m[r][r];
+            }
+            for i in 0..n {
+                assert!(
+                    (z[i] - x[i]).abs() < 1e-12,
+                    "n {n}, {i}: {} vs {}",
+                    z[i],
+                    x[i]
+                );
+            }
+        }
+        let mut indefinite = Banded::new(2);
+        indefinite.add(0, 0, 1.0);
+        indefinite.add(1, 0, 2.0);
+        indefinite.add(1, 1, 1.0);
+        assert!(indefinite.solve(vec![1.0, 1.0]).is_none());
     }
 
     #[test]
