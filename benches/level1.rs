@@ -86,18 +86,33 @@ fn ramped() -> Params {
 fn one_vehicle(c: &mut Criterion) {
     let mut g = c.benchmark_group("one_vehicle");
     g.sample_size(20);
-    for n in [10usize, 25, 50, 100] {
+    // 1,000 and 5,000 waypoints: the long held paths of the 10,000-vehicle
+    // fleets (the cost per waypoint must not grow); clarabel and the ramped
+    // program only up to 100.
+    for n in [10usize, 25, 50, 100, 1000, 5000] {
         let problem = path(n, n as u64);
         let fast = solve(0, &problem, &params()).unwrap();
-        let conic = solve_conic(0, &problem, &params(), &Constraints::default()).unwrap();
         eprintln!(
-            "{n} waypoints: default path {:?}, objective {:.9}; clarabel alone {:.9} ({} refinements)",
-            fast.method, fast.objective, conic.objective, conic.refinements
+            "{n} waypoints: default path {:?}, objective {:.9}",
+            fast.method, fast.objective
         );
         assert_eq!(fast.method, Method::Certified);
         g.bench_with_input(BenchmarkId::new("exact_monotone", n), &problem, |b, p| {
             b.iter(|| solve(0, p, &params()).unwrap())
         });
+        g.bench_with_input(
+            BenchmarkId::new("unconstrained_banded", n),
+            &problem,
+            |b, p| b.iter(|| solve_unconstrained(p, &params()).unwrap()),
+        );
+        if n > 100 {
+            continue;
+        }
+        let conic = solve_conic(0, &problem, &params(), &Constraints::default()).unwrap();
+        eprintln!(
+            "{n} waypoints: clarabel alone {:.9} ({} refinements)",
+            conic.objective, conic.refinements
+        );
         g.bench_with_input(BenchmarkId::new("exact_conic", n), &problem, |b, p| {
             b.iter(|| solve_conic(0, p, &params(), &Constraints::default()).unwrap())
         });
@@ -113,11 +128,6 @@ fn one_vehicle(c: &mut Criterion) {
         g.bench_with_input(BenchmarkId::new("exact_ramped", n), &problem, |b, p| {
             b.iter(|| solve(0, p, &ramped()).unwrap())
         });
-        g.bench_with_input(
-            BenchmarkId::new("unconstrained_banded", n),
-            &problem,
-            |b, p| b.iter(|| solve_unconstrained(p, &params()).unwrap()),
-        );
     }
     g.finish();
 }
