@@ -264,7 +264,7 @@ pub(super) fn solve(
     let p = w.len() - 1;
     let dock = end == EndCondition::Dock;
     let mut states: [(Vec<f64>, Vec<f64>); 2] = Default::default();
-    // The same ramps as the conic program's (`solve.rs`): from the start
+    // The same ramps as the conic program's (`solve/program.rs`): from the start
     // on every axis that moves, into the docked end.
     let ramps: [Ramps; 2] = std::array::from_fn(|a| Ramps {
         start: if dir[a] != 0.0 { ramp_steps } else { 0.0 },

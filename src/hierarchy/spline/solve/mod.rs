@@ -52,7 +52,7 @@
 //! piecewise-linear interpolation (`Builder::off`; a solve that fails so
 //! is retried in absolute cells, which long holds from the start need).
 //!
-//! Measured (fast.rs's tests `clarabel_alone_reaches_the_certified_optimum_*`):
+//! Measured (fast/tests.rs: `clarabel_alone_reaches_the_certified_optimum_*`):
 //! on the 9 staircases that certify and the 19 seeded random 2-D paths that
 //! do (τ 5 to 5000) this reaches the certified optimum to 1e-6 relative
 //! (1e-8 but one at 6e-8; before, up to 2.9e-5 and 0.6 % on the staircases,
@@ -66,7 +66,7 @@
 //! its interval's start and its own (and between its end and the
 //! interval's), and an extrapolation that overshoots is not a stall: on
 //! those 856 clarabel alone is now within 8e-8 of the certified optimum
-//! (the three worst are fast.rs's
+//! (the three worst are fast/tests.rs's
 //! `clarabel_alone_reaches_the_certified_optimum_from_a_decelerating_start`).
 //! It stays the fallback all the same: the
 //! refinement is a measurement, not a certificate: a round that fails even with the
