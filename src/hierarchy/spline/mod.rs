@@ -249,14 +249,26 @@ impl Spline {
     }
 
     /// The exact maximum of |ṗ| (cells/step) and where it occurs.
+    ///
+    /// A piece whose velocity cannot beat the best so far is skipped: ṗ
+    /// on a piece is a quadratic Bézier curve, inside the hull of its three
+    /// control points, so their largest norm bounds |ṗ| there. The skip
+    /// needs that bound to be below the best by a relative 1e-9, far more
+    /// than the rounding of the exact search (whose terms are all of the
+    /// control points' size), so the result is the one without skipping.
     pub fn max_speed(&self) -> (f64, f64) {
         let mut best = (self.start_time(), 0.0);
         for piece in &self.pieces {
+            let h = piece.t1 - piece.t0;
             let [cx, cy] = [piece.coeffs(0), piece.coeffs(1)];
+            let bound = velocity_hull(&cx, &cy, h);
+            if bound * (1.0 + 1e-9) < best.1 {
+                continue;
+            }
             let vx = [cx[1], 2.0 * cx[2], 3.0 * cx[3]];
             let vy = [cy[1], 2.0 * cy[2], 3.0 * cy[3]];
             let sq = poly::add(&poly::mul(&vx, &vx), &poly::mul(&vy, &vy));
-            let (tau, v2) = poly::max_on(&sq, 0.0, piece.t1 - piece.t0);
+            let (tau, v2) = poly::max_on(&sq, 0.0, h);
             if v2 > best.1 {
                 best = (piece.t0 + tau, v2);
             }
@@ -270,13 +282,9 @@ impl Spline {
         let mut best = (self.start_time(), 0.0f64);
         for piece in &self.pieces {
             let h = piece.t1 - piece.t0;
+            let c = [piece.coeffs(0), piece.coeffs(1)];
             for (tau, t) in [(0.0, piece.t0), (h, piece.t1)] {
-                let a: Vec<f64> = (0..2)
-                    .map(|ax| {
-                        let c = piece.coeffs(ax);
-                        2.0 * c[2] + 6.0 * tau * c[3]
-                    })
-                    .collect();
+                let a = c.map(|c| 2.0 * c[2] + 6.0 * tau * c[3]);
                 let n = a[0].hypot(a[1]);
                 if n > best.1 {
                     best = (t, n);
@@ -285,6 +293,22 @@ impl Spline {
         }
         best
     }
+}
+
+/// The largest squared norm of the Bézier control points of the velocity
+/// (c1 + 2 c2 τ + 3 c3 τ² per axis, τ in [0, h]): a bound on |ṗ|² there.
+fn velocity_hull(cx: &[f64; 4], cy: &[f64; 4], h: f64) -> f64 {
+    let control = |c: &[f64; 4]| {
+        [
+            c[1],
+            c[1] + c[2] * h,
+            c[1] + h * (2.0 * c[2] + 3.0 * c[3] * h),
+        ]
+    };
+    let (bx, by) = (control(cx), control(cy));
+    (0..3)
+        .map(|k| bx[k] * bx[k] + by[k] * by[k])
+        .fold(0.0, f64::max)
 }
 
 /// What happens at the last knot t_p.
@@ -500,6 +524,79 @@ mod tests {
         assert!((below - above).abs() < 1e-6 * above, "{below} {above}");
         let (t1, t2) = rest_durations(delta, va, vb);
         assert!((t1 + t2 - h).abs() < 1e-9, "rest fits exactly: {t1} + {t2}");
+    }
+
+    /// `Spline::max_speed` without skipping pieces.
+    fn max_speed_plain(s: &Spline) -> (f64, f64) {
+        let mut best = (s.start_time(), 0.0);
+        for piece in &s.pieces {
+            let [cx, cy] = [piece.coeffs(0), piece.coeffs(1)];
+            let vx = [cx[1], 2.0 * cx[2], 3.0 * cx[3]];
+            let vy = [cy[1], 2.0 * cy[2], 3.0 * cy[3]];
+            let sq = poly::add(&poly::mul(&vx, &vx), &poly::mul(&vy, &vy));
+            let (tau, v2) = poly::max_on(&sq, 0.0, piece.t1 - piece.t0);
+            if v2 > best.1 {
+                best = (piece.t0 + tau, v2);
+            }
+        }
+        (best.0, best.1.max(0.0).sqrt())
+    }
+
+    #[test]
+    fn max_speed_skips_only_pieces_that_cannot_win() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut skipped = 0;
+        for case in 0..2_000 {
+            // Long near-constant runs (most pieces skipped) and wild ones,
+            // pieces of a step or much shorter.
+            let wild = case % 3 == 0;
+            let mut t = 0.0;
+            let mut p = [rng.random_range(-50.0..50.0), rng.random_range(-50.0..50.0)];
+            let mut v = [1.0, 0.0];
+            let pieces: Vec<Piece> = (0..rng.random_range(1..40))
+                .map(|_| {
+                    let h = if rng.random_range(0..4) == 0 {
+                        rng.random_range(1e-3..0.3)
+                    } else {
+                        1.0
+                    };
+                    let jitter = if wild { 1.0 } else { 1e-6 };
+                    let v1 = [
+                        1.0 + jitter * rng.random_range(-1.0..1.0),
+                        jitter * rng.random_range(-1.0..1.0),
+                    ];
+                    let p1 = [
+                        p[0] + h * (v[0] + v1[0]) / 2.0,
+                        p[1] + h * (v[1] + v1[1]) / 2.0,
+                    ];
+                    let piece = Piece {
+                        t0: t,
+                        t1: t + h,
+                        p0: p,
+                        v0: v,
+                        p1,
+                        v1,
+                    };
+                    (t, p, v) = (t + h, p1, v1);
+                    piece
+                })
+                .collect();
+            let s = Spline { pieces };
+            let got = s.max_speed();
+            assert_eq!(got, max_speed_plain(&s), "case {case}");
+            let best2 = got.1 * got.1;
+            skipped += s
+                .pieces
+                .iter()
+                .filter(|pc| {
+                    let h = pc.t1 - pc.t0;
+                    velocity_hull(&pc.coeffs(0), &pc.coeffs(1), h) * (1.0 + 1e-9) < best2
+                })
+                .count();
+        }
+        // The skip is taken, not only allowed.
+        assert!(skipped > 10_000, "{skipped}");
     }
 
     #[test]
