@@ -424,14 +424,12 @@ pub fn write_plan_json(
             }
         })
     };
-    serde_json::to_writer(
-        w,
-        &Streamed {
-            head: &head,
-            paths: &plan.paths,
-            level1,
-        },
-    )
+    Streamed {
+        head: &head,
+        paths: &plan.paths,
+        level1,
+    }
+    .write_to(w)
 }
 
 /// The Level 1 lines of the `plan` print-out.

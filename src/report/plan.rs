@@ -211,16 +211,83 @@ struct Vehicles<'a, 'f, F> {
 
 impl<'a, F: Fn(usize) -> Option<Level1Fields<'a>>> Serialize for Vehicles<'a, '_, F> {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_seq(self.paths.iter().enumerate().map(|(i, p)| VehicleRef {
-            sysid: p.sysid,
-            start_cell: p.start,
-            level: p.start.level(),
-            cells: Cells(p),
-            holds: p.holds(),
-            hold_steps: HoldSteps(p),
-            dock_step: p.dock_step(),
-            level1: (self.level1)(i),
-        }))
+        s.collect_seq((0..self.paths.len()).map(|i| vehicle_ref(self.paths, self.level1, i)))
+    }
+}
+
+/// Vehicle `i`'s entry.
+fn vehicle_ref<'a, F: Fn(usize) -> Option<Level1Fields<'a>>>(
+    paths: &'a [VehiclePath],
+    level1: &F,
+    i: usize,
+) -> VehicleRef<'a> {
+    let p = &paths[i];
+    VehicleRef {
+        sysid: p.sysid,
+        start_cell: p.start,
+        level: p.start.level(),
+        cells: Cells(p),
+        holds: p.holds(),
+        hold_steps: HoldSteps(p),
+        dock_step: p.dock_step(),
+        level1: level1(i),
+    }
+}
+
+/// Vehicles serialised at once, in parallel, by [`Streamed::write_to`]:
+/// a bound on the bytes held (a vehicle of a 10,000 fleet is up to half a
+/// megabyte).
+const VEHICLES_PER_BATCH: usize = 64;
+
+impl<'a, F: Fn(usize) -> Option<Level1Fields<'a>> + Sync> Streamed<'a, F> {
+    /// Writes the document to `w` as `serde_json::to_writer` writes it
+    /// (compact, the same bytes), the vehicles serialised in parallel a
+    /// batch at a time and written in order.
+    pub fn write_to(&self, w: &mut impl std::io::Write) -> serde_json::Result<()> {
+        use rayon::prelude::*;
+        fn raw(w: &mut impl std::io::Write, b: &[u8]) -> serde_json::Result<()> {
+            w.write_all(b).map_err(serde_json::Error::io)
+        }
+        let h = self.head;
+        raw(w, b"{\"feasible\":")?;
+        serde_json::to_writer(&mut *w, &h.feasible)?;
+        raw(w, b",\"policy\":")?;
+        serde_json::to_writer(&mut *w, &h.policy)?;
+        raw(w, b",\"blocked\":")?;
+        serde_json::to_writer(&mut *w, &h.blocked)?;
+        raw(w, b",\"vehicles\":[")?;
+        let n = self.paths.len();
+        for from in (0..n).step_by(VEHICLES_PER_BATCH) {
+            let batch: Vec<Vec<u8>> = (from..(from + VEHICLES_PER_BATCH).min(n))
+                .into_par_iter()
+                .map(|i| serde_json::to_vec(&vehicle_ref(self.paths, &self.level1, i)))
+                .collect::<serde_json::Result<_>>()?;
+            for (k, bytes) in batch.iter().enumerate() {
+                if from + k > 0 {
+                    raw(w, b",")?;
+                }
+                raw(w, bytes)?;
+            }
+        }
+        raw(w, b"],\"docked\":")?;
+        serde_json::to_writer(&mut *w, &h.docked)?;
+        raw(w, b",\"unplanned\":")?;
+        serde_json::to_writer(&mut *w, &h.unplanned)?;
+        raw(w, b",\"p2\":")?;
+        serde_json::to_writer(&mut *w, &h.p2)?;
+        raw(w, b",\"step_s\":")?;
+        serde_json::to_writer(&mut *w, &h.step_s)?;
+        raw(w, b",\"cell_m\":")?;
+        serde_json::to_writer(&mut *w, &h.cell_m)?;
+        if let Some(sep) = &h.separation {
+            raw(w, b",\"separation\":")?;
+            serde_json::to_writer(&mut *w, sep)?;
+        }
+        if let Some(start) = &h.start {
+            raw(w, b",\"start\":")?;
+            serde_json::to_writer(&mut *w, start)?;
+        }
+        raw(w, b"}")
     }
 }
 
@@ -259,5 +326,61 @@ impl Serialize for HoldSteps<'_> {
             let held = if r.is_hold() { r.len } else { 0 };
             from + 1..=from + held
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hierarchy::discrete::{self, Policy, fleets};
+    use crate::hierarchy::spline::Piece;
+
+    #[test]
+    fn parallel_writer_writes_what_serde_json_writes() {
+        // More vehicles than a batch, with and without Level 1 fields and
+        // the optional fields, so batch boundaries and separators are met.
+        let vehicles = fleets::random_fleet(3, 3 * VEHICLES_PER_BATCH + 5, 14);
+        let plan = discrete::plan(&vehicles, Policy::Hold).unwrap();
+        let p2 = discrete::p2_for_fleet(&plan, &vehicles);
+        let piece = Piece {
+            t0: 0.0,
+            t1: 0.5,
+            p0: [-1.25, 3.0],
+            v0: [0.1, -0.0],
+            p1: [1e-17, 2.0],
+            v1: [0.0, 1.0 / 3.0],
+        };
+        let pieces = vec![piece; 3];
+        for with_level1 in [false, true] {
+            let mut head = PlanJson::without_vehicles(&plan, &p2, 5.0, 1.5);
+            if with_level1 {
+                head.separation = Some(crate::report::level1::SeparationJson {
+                    min_separation_cells: 0.75,
+                    pair: [3, 9],
+                    t_steps: 2.5,
+                    required_cells: 0.4,
+                    separation_rounds: 1,
+                });
+            }
+            let level1 = |i: usize| {
+                (with_level1 && i % 3 != 1).then(|| Level1Fields {
+                    objective: i as f64 / 7.0,
+                    max_speed_mps: 2.0,
+                    max_accel_mps2: 0.1 * i as f64,
+                    pieces: &pieces[..i % 4],
+                })
+            };
+            let streamed = Streamed {
+                head: &head,
+                paths: &plan.paths,
+                level1,
+            };
+            let mut written = Vec::new();
+            streamed.write_to(&mut written).unwrap();
+            assert_eq!(
+                String::from_utf8(written).unwrap(),
+                serde_json::to_string(&streamed).unwrap()
+            );
+        }
     }
 }
