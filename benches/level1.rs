@@ -171,7 +171,7 @@ fn fleet_end_to_end(c: &mut Criterion) {
 /// the disk). Fleets as Level 2's bench (a): `assumption_fleet(1, n, n / 2)`,
 /// every level feasible, paths up to n / 2 steps. n = 2,500 by default;
 /// with `PLAN_10K=1` also n = 10,000 (25 million steps in all; one run
-/// takes minutes: see the README for the measured figures).
+/// takes tens of seconds: docs/performance.md, Fleets, has the figures).
 fn plan_e2e(c: &mut Criterion) {
     use mavdock::cli::plan::{Outputs, plan_fleet_to};
     let cfg = mavdock::config::Config::load(None, None).unwrap();

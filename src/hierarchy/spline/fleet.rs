@@ -119,7 +119,7 @@ pub fn solve_fleet(
             .filter(|&i| touched[i])
             .map(|i| {
                 solve_with(i, &problems[i], params, &extra[i])
-                    .map(|s| (i, s))
+                    .map(|s| (i, compact(s)))
                     .map_err(|source| FleetError::CutInfeasible { vehicle: i, source })
             })
             .collect::<Result<_, _>>()?;
@@ -157,7 +157,15 @@ fn solve_all(
         .map(|&i| (i, solve_with(i, &problems[i], params, &extra[i])))
         .collect();
     solved.sort_by_key(|(i, _)| *i);
-    solved.into_iter().map(|(_, r)| r).collect()
+    solved.into_iter().map(|(_, r)| r.map(compact)).collect()
+}
+
+/// The solution with its pieces' spare capacity freed: the solver reserves
+/// room for two pieces per step, and the fleet holds every path until its
+/// plan is written (at 10,000 vehicles, gigabytes).
+fn compact(mut s: Solution) -> Solution {
+    s.spline.pieces.shrink_to_fit();
+    s
 }
 
 #[cfg(test)]
