@@ -167,11 +167,11 @@ fn vehicle_violations(v: usize, w: &[[f64; 2]], s: &Spline, epsilon: f64) -> Vec
         }
     }
     let start = s.position(0.0);
-    for axis in 0..2 {
-        let d = if start[axis].abs() < 1e-12 {
+    for (axis, &at_start) in start.iter().enumerate() {
+        let d = if at_start.abs() < 1e-12 {
             0.0
         } else {
-            -start[axis].signum()
+            -at_start.signum()
         };
         for piece in &s.pieces {
             let (t, vmin) = if d == 0.0 {
