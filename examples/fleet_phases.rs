@@ -1,12 +1,15 @@
 //! Where a fleet's end-to-end time goes, phase by phase (a profiling aid,
 //! not a benchmark: speed claims live in benches/level1.rs). The fleet is
-//! the bench's: `fleets::random_fleet(7, N, R)` under `hold`. It also checks
-//! that the shared separation gives what the stand-alone checks give.
+//! the bench's: `fleets::random_fleet(7, N, R)` under `hold`, or with
+//! `assumption N` plan_e2e's `fleets::assumption_fleet(1, N, N / 2)` under
+//! `refuse`. It also checks that the shared separation gives what the
+//! stand-alone checks give.
 //!
 //!     cargo run --release --example fleet_phases -- 1000 60
+//!     cargo run --release --example fleet_phases -- assumption 2500
 //!     SEPARATION_ONLY=1 cargo run --release --example fleet_phases -- 1000 60
 //!
-//! (the second repeats only the separation and P1, for a profiler).
+//! (the last repeats only the separation and P1, for a profiler).
 
 use std::time::Instant;
 
@@ -26,10 +29,13 @@ fn cpu_s() -> f64 {
 }
 
 fn main() {
-    let args: Vec<usize> = std::env::args()
-        .skip(1)
-        .map(|a| a.parse().unwrap())
-        .collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    // `assumption N`: plan_e2e's fleet (Level 2's bench (a), refuse).
+    let assumption = args.first().is_some_and(|a| a == "assumption");
+    if assumption {
+        args.remove(0);
+    }
+    let args: Vec<usize> = args.iter().map(|a| a.parse().unwrap()).collect();
     let (n, radius) = (
         args.first().copied().unwrap_or(1000),
         args.get(1).copied().unwrap_or(60),
@@ -40,10 +46,17 @@ fn main() {
         end: EndCondition::Dock,
         ramp_steps: 0.0,
     };
-    let vehicles = fleets::random_fleet(7, n, radius as u32);
+    let (vehicles, policy) = if assumption {
+        (
+            fleets::assumption_fleet(1, n, (n / 2).max(1) as u32),
+            Policy::Refuse,
+        )
+    } else {
+        (fleets::random_fleet(7, n, radius as u32), Policy::Hold)
+    };
     for rep in 0..3 {
         let t = Instant::now();
-        let plan = discrete::plan(&vehicles, Policy::Hold).unwrap();
+        let plan = discrete::plan(&vehicles, policy).unwrap();
         let t_l2 = t.elapsed();
         let problems: Vec<Problem> = plan
             .paths
