@@ -203,6 +203,9 @@ fn reconstruct(
 /// that quadrant reads 64 cells of a row of its box in one word. A cell on
 /// an axis lies in two quadrants and is set in both (the terminal is never
 /// reserved). Cells beyond are in a hash set.
+///
+/// The same pairs are also kept per cell as a bitset over steps (its
+/// timeline), which the start-hold fallback reads 64 steps at a time.
 struct Reservations {
     radius: usize,
     /// Words per quadrant row (radius + 1 bits).
@@ -210,9 +213,30 @@ struct Reservations {
     /// Per step: 4 quadrants × (radius + 1) rows × `row_words`.
     dense: Vec<u64>,
     sparse: HashSet<(u32, Cell)>,
+    /// Per reserved cell: bit k of word k / 64 is set when it is taken at
+    /// step k.
+    timelines: HashMap<Cell, Vec<u64>>,
     /// Last step with any reservation.
     horizon: u32,
 }
+
+/// Bits `from..from + 64` of a timeline (bit b = step from + b; zero past
+/// its end).
+fn timeline_word(t: &[u64], from: u32) -> u64 {
+    let (w, b) = ((from / 64) as usize, from % 64);
+    let lo = t.get(w).map_or(0, |x| x >> b);
+    let hi = if b == 0 {
+        0
+    } else {
+        t.get(w + 1).map_or(0, |x| x << (64 - b))
+    };
+    lo | hi
+}
+
+/// The largest radius kept dense: 4 × 257 rows × 5 words = 41 KB per step
+/// (a random fleet within radius 200 holding for 2,700 steps: 69 MB). Beyond
+/// it the hash set costs one lookup per cell and step.
+const DENSE_MAX_RADIUS: u32 = 256;
 
 /// The index of the closed quadrant (sx, sy); a zero sign counts as +.
 fn quadrant(sx: i32, sy: i32) -> usize {
@@ -221,13 +245,26 @@ fn quadrant(sx: i32, sy: i32) -> usize {
 
 impl Reservations {
     fn new(radius: u32) -> Self {
-        let radius = radius.min(128) as usize;
+        let radius = radius.min(DENSE_MAX_RADIUS) as usize;
         Reservations {
             radius,
             row_words: (radius + 1).div_ceil(64),
             dense: Vec::new(),
             sparse: HashSet::new(),
+            timelines: HashMap::new(),
             horizon: 0,
+        }
+    }
+
+    /// Marks `c` taken at steps `from..=to` in its timeline.
+    fn mark_timeline(&mut self, c: Cell, from: u32, to: u32) {
+        let t = self.timelines.entry(c).or_default();
+        let need = (to / 64) as usize + 1;
+        if t.len() < need {
+            t.resize(need, 0);
+        }
+        for k in from..=to {
+            t[(k / 64) as usize] |= 1 << (k % 64);
         }
     }
 
@@ -288,7 +325,52 @@ impl Reservations {
         taken
     }
 
+    /// For a box of `w` × `hgt` cells in quadrant (sx, sy) that lies within
+    /// the dense radius: `Some(None)` when nothing is reserved at `step`,
+    /// else `Some(rows)` with row j's words at `j * row_words`. `None` when
+    /// the box reaches beyond the dense radius (ask [`Self::taken_word`]).
+    fn quadrant_rows(
+        &self,
+        step: u32,
+        (sx, sy): (i32, i32),
+        w: usize,
+        hgt: usize,
+    ) -> Option<Option<&[u64]>> {
+        if w > self.radius + 1 || hgt > self.radius + 1 {
+            return None;
+        }
+        if step > self.horizon {
+            return Some(None);
+        }
+        let len = (self.radius + 1) * self.row_words;
+        let at = (step as usize * 4 + quadrant(sx, sy)) * len;
+        Some(self.dense.get(at..at + len))
+    }
+
     fn reserve_path(&mut self, p: &VehiclePath) {
+        // Timelines: one span of steps per cell the path stays in.
+        let (mut c, mut from, mut k) = (p.start, 0u32, 0u32);
+        for r in &p.runs {
+            if c == TERMINAL {
+                break;
+            }
+            if r.is_hold() {
+                k += r.len;
+                continue;
+            }
+            for _ in 0..r.len {
+                self.mark_timeline(c, from, k);
+                c = Cell::new(c.x + i32::from(r.dx), c.y + i32::from(r.dy));
+                k += 1;
+                from = k;
+                if c == TERMINAL {
+                    break;
+                }
+            }
+        }
+        if c != TERMINAL {
+            self.mark_timeline(c, from, k);
+        }
         for (k, c) in p.cells().enumerate() {
             if c == TERMINAL {
                 break;
@@ -380,22 +462,53 @@ pub fn prioritized(fleet: &[Vehicle]) -> Vec<VehiclePath> {
     out
 }
 
-/// The two-leg path with the fewest start holds that is free.
+/// The two-leg path with the fewest start holds that is free (the first
+/// free one in `SemiAxis::ALL` order at that count).
+///
+/// A candidate with h start holds is the start cell at steps 0..=h (never
+/// reserved: lower levels never enter it, a same level's paths never touch
+/// it), then the axis's k-th move cell at step h + k. So 64 values of h are
+/// tried at once: h0 + b is ruled out for an axis when bit b of some move
+/// cell's timeline from step h0 + k is set. Checking each h cell by cell
+/// instead cost a vehicle holding h steps O(h × level) lookups.
 fn start_holds(v: Vehicle, res: &Reservations) -> VehiclePath {
-    let axes: Vec<SemiAxis> = SemiAxis::ALL
+    let moves: Vec<(SemiAxis, Vec<(u32, &[u64])>)> = SemiAxis::ALL
         .into_iter()
         .filter(|&a| v.cell.can_reach(a))
+        .map(|a| {
+            let cells = two_leg(v.sysid, v.cell, a, 0)
+                .cells()
+                .enumerate()
+                .skip(1)
+                .filter_map(|(k, c)| res.timelines.get(&c).map(|t| (k as u32, t.as_slice())))
+                .collect();
+            (a, cells)
+        })
         .collect();
-    let mut h = 0;
+    debug_assert!(!res.timelines.contains_key(&v.cell), "start {v:?} reserved");
+    let mut h0 = 0u32;
     loop {
-        for &a in &axes {
-            let p = two_leg(v.sysid, v.cell, a, h);
-            if res.path_is_free(&p) {
-                return p;
-            }
+        let free: Vec<u64> = moves
+            .iter()
+            .map(|(_, cells)| {
+                !cells
+                    .iter()
+                    .fold(0, |taken, &(k, t)| taken | timeline_word(t, h0 + k))
+            })
+            .collect();
+        let any = free.iter().fold(0, |a, f| a | f);
+        if any != 0 {
+            let b = any.trailing_zeros();
+            let (a, _) = moves
+                .iter()
+                .zip(&free)
+                .find(|(_, f)| *f >> b & 1 == 1)
+                .expect("some axis is free at b")
+                .0;
+            return two_leg(v.sysid, v.cell, *a, h0 + b);
         }
         // Past the horizon every path is free, so this ends.
-        h += 1;
+        h0 += 64;
     }
 }
 
@@ -449,6 +562,10 @@ impl Bfs {
             let cur = &before[t];
             let nxt = &mut after[0];
             let mut any = 0u64;
+            // A box inside the dense radius reads its quadrant's rows
+            // directly; one beyond it asks `taken_word`, which also looks
+            // in the hash set.
+            let dense = res.quadrant_rows(t as u32 + 1, signs, w, hgt);
             for j in 0..hgt {
                 let row = j * words;
                 for k in 0..words {
@@ -459,9 +576,16 @@ impl Bfs {
                         0
                     };
                     let outer_y = if j + 1 < hgt { cur[row + words + k] } else { 0 };
-                    let word = (here | here >> 1 | carry | outer_y)
-                        & mask(k)
-                        & !res.taken_word(t as u32 + 1, signs, j, k, bits(k));
+                    let reach = (here | here >> 1 | carry | outer_y) & mask(k);
+                    // Nothing reaches these cells: skip reading what is
+                    // taken there (most rows of a long wait).
+                    let taken = match dense {
+                        _ if reach == 0 => 0,
+                        Some(None) => 0,
+                        Some(Some(rows)) => rows[j * res.row_words + k],
+                        None => res.taken_word(t as u32 + 1, signs, j, k, bits(k)),
+                    };
+                    let word = reach & !taken;
                     nxt[row + k] = word;
                     any |= word;
                 }
@@ -490,9 +614,9 @@ impl Bfs {
         while self.layers.len() <= t {
             self.layers.push(Vec::new());
         }
-        if self.layers[t].len() != size {
-            self.layers[t] = vec![0; size];
-        }
+        // Every word of a layer past the first is overwritten before it is
+        // read, so the buffer only needs the size (reused, not reallocated).
+        self.layers[t].resize(size, 0);
     }
 }
 
@@ -820,6 +944,19 @@ mod tests {
                 }),
         );
         cases.push(mixed);
+        // Boxes too large for the BFS (the start-hold fallback), and a
+        // cluster beyond the dense radius mixed with near traffic.
+        cases.push(cluster(6, 60, 6, Cell::new(150, 150)));
+        let mut far = fleets::random_fleet(8, 150, 10);
+        far.extend(
+            cluster(9, 80, 6, Cell::new(-300, 4))
+                .into_iter()
+                .map(|v| Vehicle {
+                    sysid: v.sysid + 1000,
+                    ..v
+                }),
+        );
+        cases.push(far);
         let mut holds = 0;
         for (k, fleet) in cases.iter().enumerate() {
             let got = prioritized(fleet);
