@@ -10,7 +10,13 @@
 //! runs on every plan) on the plans of (a), (b) and (c), against planning
 //! them in the same run.
 //!
+//! With `HOLD_10K=1`, also (e) the 10,000-vehicle random fleet within
+//! radius 200 under `hold` (issue 17; ~11 M hold steps, last dock step
+//! 2,505): planning it (which runs P2) and P2 alone, 10 samples each.
+//!
 //! Run: cargo bench -p mavdock --bench level2
+//!      HOLD_10K=1 cargo bench -p mavdock --bench level2 -- '_e_|e_10k'
+//! (the filter skips the 1,000 fleet's longer groups)
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -79,6 +85,25 @@ fn level2(c: &mut Criterion) {
     g.bench_function("c_1k_random_radius_60_hold", |bch| {
         bch.iter(|| plan(black_box(&h), Policy::Hold).unwrap())
     });
+    if std::env::var_os("HOLD_10K").is_some() {
+        let e = fleets::random_fleet(7, 10_000, 200);
+        let pe = plan(&e, Policy::Hold).unwrap();
+        let re = p2_for_fleet(&pe, &e);
+        assert!(re.ok() && pe.paths.len() == 10_000);
+        eprintln!(
+            "fleet (e): {} hold steps (lower bound {}), last dock step {}",
+            re.total_holds,
+            mavdock::hierarchy::discrete::hold::holds_lower_bound(&e),
+            pe.horizon()
+        );
+        g.measurement_time(Duration::from_secs(30));
+        g.bench_function("p2_e_10k_random_radius_200_hold", |bch| {
+            bch.iter(|| assert!(p2_for_fleet(black_box(&pe), &e).ok()))
+        });
+        g.bench_function("e_10k_random_radius_200_hold", |bch| {
+            bch.iter(|| plan(black_box(&e), Policy::Hold).unwrap())
+        });
+    }
     g.finish();
 }
 

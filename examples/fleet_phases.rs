@@ -7,10 +7,18 @@
 //!     SEPARATION_ONLY=1 cargo run --release --example fleet_phases -- 1000 60
 //!
 //! (the second repeats only the separation and P1, for a profiler).
+//!
+//! The 10,000-vehicle fleet (issue 17), one repetition, without the
+//! stand-alone separation checks (they triple that phase):
+//!
+//!     REPS=1 NO_COMPARE=1 cargo run --release --example fleet_phases -- 10000 200
+//!
+//! Each phase prints wall and CPU seconds (CPU: all threads; the solves and
+//! the separation run on rayon).
 
 use std::time::Instant;
 
-use mavdock::hierarchy::discrete::{self, Policy, fleets};
+use mavdock::hierarchy::discrete::{self, Policy, fleets, p2_for_fleet};
 use mavdock::hierarchy::separation::{Separation, check_p1, check_p1_with, close_pairs, p1_radius};
 use mavdock::hierarchy::spline::{Constraints, EndCondition, Params, Problem, solve_with};
 use rayon::prelude::*;
@@ -41,22 +49,38 @@ fn main() {
         ramp_steps: 0.0,
     };
     let vehicles = fleets::random_fleet(7, n, radius as u32);
-    for rep in 0..3 {
-        let t = Instant::now();
+    let reps: usize = std::env::var("REPS").map_or(3, |r| r.parse().unwrap());
+    let compare = std::env::var_os("NO_COMPARE").is_none();
+    for rep in 0..reps {
+        let (t, c) = (Instant::now(), cpu_s());
         let plan = discrete::plan(&vehicles, Policy::Hold).unwrap();
-        let t_l2 = t.elapsed();
+        let (t_l2, c_l2) = (t.elapsed(), cpu_s() - c);
+        // P2 alone (`plan` above already ran it once, inside Level 2).
+        let (t, c) = (Instant::now(), cpu_s());
+        let r2 = p2_for_fleet(&plan, &vehicles);
+        let (t_p2, c_p2) = (t.elapsed(), cpu_s() - c);
+        assert!(r2.ok());
+        let (t, c) = (Instant::now(), cpu_s());
         let problems: Vec<Problem> = plan
             .paths
             .iter()
             .map(|p| Problem::at_rest(p.cells().map(|c| c.centre()).collect()))
             .collect();
-        let t = Instant::now();
+        let (t_prob, c_prob) = (t.elapsed(), cpu_s() - c);
+        let (t, c) = (Instant::now(), cpu_s());
         let sols: Vec<_> = problems
             .par_iter()
             .enumerate()
             .map(|(i, p)| solve_with(i, p, &params, &Constraints::default()).unwrap())
             .collect();
-        let t_solve = t.elapsed();
+        let (t_solve, c_solve) = (t.elapsed(), cpu_s() - c);
+        eprintln!(
+            "rep {rep}: level2 (incl. P2) {t_l2:?} wall {c_l2:.2} s CPU; P2 alone {t_p2:?} wall \
+             {c_p2:.2} s CPU ({} holds, last dock step {}); waypoints {t_prob:?} wall \
+             {c_prob:.2} s CPU; solves {t_solve:?} wall {c_solve:.2} s CPU",
+            r2.total_holds,
+            plan.horizon()
+        );
         let splines: Vec<_> = sols.iter().map(|s| &s.spline).collect();
         let waypoints0: Vec<&[[f64; 2]]> =
             problems.iter().map(|p| p.waypoints.as_slice()).collect();
@@ -96,11 +120,21 @@ fn main() {
         }
         let waypoints: Vec<&[[f64; 2]]> = problems.iter().map(|p| p.waypoints.as_slice()).collect();
         // Separation as solve_fleet does it: once, shared by the close pairs and P1.
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), cpu_s());
         let sep = Separation::new(&splines, 0.4, p1_radius(0.1, 0.2));
         let close = sep.close_pairs().to_vec();
         let p1 = check_p1_with(&waypoints, &splines, 0.1, 0.2, &sep);
-        let t_shared = t.elapsed();
+        let (t_shared, c_shared) = (t.elapsed(), cpu_s() - c);
+        let steps: usize = problems.iter().map(|p| p.waypoints.len() - 1).sum();
+        if !compare {
+            eprintln!(
+                "rep {rep}: n {n} r {radius} steps {steps}: separation shared {t_shared:?} wall \
+                 {c_shared:.2} s CPU ({} close, P1 holds {})",
+                close.len(),
+                p1.holds()
+            );
+            continue;
+        }
         // The two stand-alone checks, each computing its own.
         let t = Instant::now();
         let close2 = close_pairs(&splines, 0.4);
@@ -121,7 +155,6 @@ fn main() {
         );
         assert_eq!(close, close2);
         assert_eq!(p1, p1b);
-        let steps: usize = problems.iter().map(|p| p.waypoints.len() - 1).sum();
         eprintln!(
             "rep {rep}: n {n} r {radius} steps {steps}: level2 {t_l2:?} solves {t_solve:?} separation shared {t_shared:?} (alone: close_pairs {t_close:?} ({} close), check_p1 {t_p1:?}; P1 holds {})",
             close.len(),
