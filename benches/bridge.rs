@@ -56,7 +56,7 @@ struct Setup {
 /// `feasible-100`'s first `n` vehicles, with the hub on loopback.
 fn config(n: usize) -> Config {
     let mut cfg = Config::load(None, Some("feasible-100")).unwrap();
-    cfg.vehicles.retain(|v| usize::from(v.sysid) <= n);
+    cfg.vehicles.retain(|v| v.sysid as usize <= n);
     assert_eq!(cfg.vehicles.len(), n);
     cfg.link = LinkSettings {
         endpoints: vec!["udpin:127.0.0.1:0".into()],
@@ -74,7 +74,7 @@ fn setup(n: usize) -> Setup {
         .build()
         .unwrap();
     let cfg = config(n);
-    let sysids: Vec<u8> = cfg.vehicles.iter().map(|v| v.sysid).collect();
+    let sysids: Vec<u8> = cfg.mavlink_sysids("the bridge bench").unwrap();
     let (hub, clocks, fleet) = rt.block_on(async {
         let hub = Hub::open(cfg.link.clone()).await.unwrap();
         let clocks = Clocks::spawn(&hub);
@@ -83,7 +83,7 @@ fn setup(n: usize) -> Setup {
             speedup: 1.0,
             ..DemoOptions::default()
         };
-        let mut fc = sitl_config(&cfg, &opts);
+        let mut fc = sitl_config(&cfg, &opts).unwrap();
         fc.gcs = hub.local_addr(0);
         let fleet = Fleet::start(fc).await.unwrap();
         // Ready as for `run`: a HEARTBEAT and a GPS position (not 0, 0).

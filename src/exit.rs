@@ -60,6 +60,7 @@ fn coded(cause: &(dyn std::error::Error + 'static)) -> Option<u8> {
         crate::hierarchy::sample::SampleError => |_| BAD_INPUT,
         crate::hierarchy::start::StartError => of_start,
         crate::planner::Refusal => of_refusal,
+        crate::planner::WideSysid => |_| BAD_INPUT,
         crate::planner::PlannerError => of_planner,
     );
     // Add each other module's error type here.

@@ -224,12 +224,17 @@ impl Frames {
 }
 
 /// The config: any text parses or fails with an error, and a valid
-/// config's fleet maps.
+/// config's fleet maps (and its ids narrow to sysids or are refused).
 pub fn config(data: &[u8]) -> u64 {
     use crate::config::{Config, ConfigError};
     let text = String::from_utf8_lossy(data);
     match Config::from_toml(&text, "fuzz") {
-        Ok(cfg) => key((0u8, cfg.vehicles.len(), cfg.fleet().is_ok())),
+        Ok(cfg) => key((
+            0u8,
+            cfg.vehicles.len(),
+            cfg.fleet().is_ok(),
+            cfg.mavlink_sysids("run").is_ok(),
+        )),
         Err(ConfigError::Syntax { source, .. }) => key((1u8, kind(source.message()))),
         Err(ConfigError::Schema { message, .. }) => key((2u8, kind(&message))),
         Err(ConfigError::Invalid { field, .. }) => key((3u8, kind(&field))),

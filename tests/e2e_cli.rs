@@ -155,7 +155,7 @@ fn run_discover_plans_the_heard_fleet_and_it_docks_on_plan_by_ground_truth() {
         "the SITL fleet",
     )
     .unwrap();
-    let sitl = mavdock::bridge::demo::sitl_config(&fleet_cfg, &e2e_common::opts());
+    let sitl = mavdock::bridge::demo::sitl_config(&fleet_cfg, &e2e_common::opts()).unwrap();
     assert!(sitl.gcs.is_none(), "vehicles answer whoever writes to them");
     // The SITL runs on this runtime's threads while the CLI runs below.
     let rt = tokio::runtime::Runtime::new().unwrap();

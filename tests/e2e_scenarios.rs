@@ -116,7 +116,9 @@ fn a_sluggish_autopilot_gets_speed_corrections_and_still_docks_on_plan() {
     // 0.6 s lag instead of the fleet's 0.3 s: a disturbance the plan does
     // not model. Its error passes 0.45 ε, so the monitor corrects its speed
     // (measured with corrections off: it passes ε, 0.103 cells, and is held).
-    let mut sluggish = mavdock::bridge::demo::sitl_config(&cfg, &opts()).limits;
+    let mut sluggish = mavdock::bridge::demo::sitl_config(&cfg, &opts())
+        .unwrap()
+        .limits;
     sluggish.velocity_tau_s = 0.6;
     let d = fly(
         &cfg,
@@ -153,7 +155,9 @@ fn a_vehicle_past_epsilon_is_held_with_its_dependents_and_nobody_collides() {
     // asks up to 1.7 (the SITL's simple model, where `Limits` is the
     // autopilot's). It cannot keep to its spline, passes ε, and must be
     // held (BRAKE) before it can break the guarantee; the run ends blocked.
-    let mut weak = mavdock::bridge::demo::sitl_config(&cfg, &opts()).limits;
+    let mut weak = mavdock::bridge::demo::sitl_config(&cfg, &opts())
+        .unwrap()
+        .limits;
     weak.max_accel_mps2 = 0.3;
     let d = fly(
         &cfg,

@@ -410,3 +410,68 @@ fn a_plan_beyond_the_vehicle_limits_is_exit_4_naming_vehicle_demand_and_limit() 
     assert_eq!(code, 0, "{stdout}");
     assert!(stdout.contains("within them"), "{stdout}");
 }
+
+/// `n` (a multiple of 4) vehicles with ids 1..=n, four per level on the
+/// four semi-axes (levels 1..=n/4): distinct cells, and per level two in a
+/// closed quadrant, three in two adjacent ones, four in all, so Assumption
+/// 3.1 holds and the fleet docks without holds.
+fn axes_fleet_toml(n: u32) -> String {
+    let mut text = String::new();
+    for id in 1..=n {
+        let d = (id - 1) / 4 + 1;
+        let d = i64::from(d);
+        let [x, y] = [[d, 0], [0, d], [-d, 0], [0, -d]][((id - 1) % 4) as usize];
+        text += &format!("[[vehicle]]\nsysid = {id}\ncell = [{x}, {y}]\n");
+    }
+    text
+}
+
+/// Offline planning takes identities wider than a MAVLink sysid: 300
+/// vehicles, ids 1..=300, are planned and named in the JSON.
+#[test]
+fn plan_takes_a_fleet_beyond_255_ids() {
+    let dir = TempDir::new("wide");
+    let fleet = dir.join("wide-300.toml");
+    std::fs::write(&fleet, axes_fleet_toml(300)).unwrap();
+    let out = dir.join("wide.json");
+    let (code, stdout, stderr) = mavdock(&[
+        "plan",
+        "--scenario",
+        fleet.to_str().unwrap(),
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    let j = read_json(&out);
+    let mut ids: Vec<u32> = j.vehicles.iter().map(|v| v.sysid).collect();
+    ids.sort_unstable();
+    assert_eq!(ids, (1..=300).collect::<Vec<u32>>());
+    assert_eq!(j.p2.total_holds, 0);
+    check_json_paths(&j);
+}
+
+/// `run` and `demo` talk MAVLink to the configured fleet: an id beyond a
+/// sysid is refused up front (exit 2, naming the entry), before any link,
+/// server or output directory; no vehicle is needed.
+#[test]
+fn live_commands_refuse_an_id_beyond_a_sysid_before_any_link() {
+    let dir = TempDir::new("wide-live");
+    let fleet = dir.join("wide-300.toml");
+    std::fs::write(&fleet, axes_fleet_toml(300)).unwrap();
+    let demo_out = dir.join("demo-out");
+    for (cmd, extra) in [
+        ("run", vec![]),
+        ("demo", vec!["--out", demo_out.to_str().unwrap()]),
+    ] {
+        let mut args = vec![cmd, "--scenario", fleet.to_str().unwrap()];
+        args.extend(extra);
+        let (code, stdout, stderr) = mavdock(&args);
+        assert_eq!(code, 2, "{cmd}: {stdout}{stderr}");
+        let want = format!(
+            "vehicle[255].sysid 256 is beyond a MAVLink system id (1..=255): `{cmd}` talks MAVLink; `plan` accepts it"
+        );
+        assert!(stderr.contains(&want), "{cmd}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{cmd}: {stderr}");
+    }
+    assert!(!demo_out.exists(), "demo wrote nothing before refusing");
+}

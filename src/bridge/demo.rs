@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use crate::config::Config;
+use crate::config::{Config, ConfigError};
 use crate::link::{Hub, LinkSettings};
 
 use super::run::{BridgeError, RunOptions, RunOutcome, run};
@@ -110,7 +110,12 @@ impl Default for DemoOptions {
 }
 
 /// The SITL fleet for `cfg`: every configured vehicle landed at its start.
-pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfig {
+/// The SITL speaks MAVLink, so an identity beyond a sysid is refused.
+pub fn sitl_config(
+    cfg: &Config,
+    opts: &DemoOptions,
+) -> Result<mavdock_sitl::FleetConfig, ConfigError> {
+    let sysids = cfg.mavlink_sysids("demo")?;
     let starts = crate::planner::start_positions(cfg);
     let cell_m = cfg.grid.cell_m;
     let scatter = opts.scatter_cells.abs();
@@ -121,18 +126,16 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
     let vehicles = cfg
         .vehicles
         .iter()
-        .map(|v| {
-            let mut p = starts
-                .get(&u32::from(v.sysid))
-                .copied()
-                .unwrap_or([0.0, 0.0]);
+        .zip(sysids)
+        .map(|(v, sysid)| {
+            let mut p = starts.get(&v.sysid).copied().unwrap_or([0.0, 0.0]);
             if scatter > 0.0 {
                 use rand::RngExt;
                 for x in &mut p {
                     *x += rng.random_range(-scatter..=scatter);
                 }
             }
-            mavdock_sitl::VehicleConfig::at_enu(v.sysid, p[0] * cell_m, p[1] * cell_m)
+            mavdock_sitl::VehicleConfig::at_enu(sysid, p[0] * cell_m, p[1] * cell_m)
         })
         .collect();
     let mut fc = mavdock_sitl::FleetConfig {
@@ -175,7 +178,7 @@ pub fn sitl_config(cfg: &Config, opts: &DemoOptions) -> mavdock_sitl::FleetConfi
             .find(|(s, _)| *s == v.sysid)
             .map(|(_, l)| *l);
     }
-    fc
+    Ok(fc)
 }
 
 /// Everything a demo produced.
@@ -192,6 +195,8 @@ pub async fn demo(
     run_opts: &RunOptions,
     tlog: Option<&std::path::Path>,
 ) -> Result<DemoRun, BridgeError> {
+    // Before any socket is opened: the SITL and the link speak MAVLink.
+    cfg.mavlink_sysids("demo")?;
     let mut cfg = cfg.clone();
     cfg.link = LinkSettings {
         endpoints: vec!["udpin:127.0.0.1:0".into()],
@@ -219,7 +224,7 @@ pub async fn demo(
         hub.record_tlog(p)?;
     }
     let _forward = crate::link::forward::start(&hub, &opts.forward).await?;
-    let mut fc = sitl_config(&cfg, opts);
+    let mut fc = sitl_config(&cfg, opts)?;
     fc.gcs = hub.local_addr(0);
     let fleet = mavdock_sitl::Fleet::start(fc)
         .await

@@ -18,12 +18,14 @@
 
 use crate::config::Config;
 use crate::geo::{Enu, LocalFrame};
-use crate::hierarchy::sample::{self, EnuSample, SampleError};
+use crate::hierarchy::sample::{self, EnuSample};
 use crate::mission::{
     CMD_DO_CHANGE_SPEED, CMD_NAV_LAND, CMD_NAV_WAYPOINT, FRAME_GLOBAL_RELATIVE_ALT, Mission,
     MissionItem,
 };
 use crate::planner::CertifiedPlan;
+
+use super::BridgeError;
 
 /// MAV_CMD_NAV_LOITER_TIME.
 pub const CMD_NAV_LOITER_TIME: u16 = 19;
@@ -114,23 +116,23 @@ pub struct FlightSamples {
 impl FlightSamples {
     /// Samples every spline of `plan` (`spline.samples_per_step`) and
     /// checks that its mission under `policy` follows it within ε; the
-    /// inner error names the first vehicle whose mission does not.
+    /// inner error names the first vehicle whose mission does not. A plan
+    /// naming an identity wider than a MAVLink sysid is refused.
     pub fn of(
         plan: &CertifiedPlan,
         cfg: &Config,
         frame: &LocalFrame,
         policy: MissionPolicy,
-    ) -> Result<Result<FlightSamples, MissionDeviation>, SampleError> {
+    ) -> Result<Result<FlightSamples, MissionDeviation>, BridgeError> {
         let tol_m = cfg.safety.epsilon_cells * cfg.grid.cell_m;
         let mut vehicles = Vec::new();
-        for (sysid, spline) in plan.splines() {
+        for (sysid, spline) in plan.mavlink_splines()? {
             let samples = sample::sample(
                 spline,
                 cfg.spline.samples_per_step,
                 cfg.grid.cell_m,
                 cfg.grid.step_s,
             )?;
-            let sysid = sysid as u8;
             let m = mission_from_samples(&samples, frame, policy, None);
             if let Err(e) = check_follows(sysid, &m, &samples, frame, tol_m) {
                 return Ok(Err(e));

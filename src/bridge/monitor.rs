@@ -273,7 +273,9 @@ pub async fn monitor(
         .iter()
         .zip(&level1.solutions)
         .map(|(path, sol)| Watch {
-            sysid: path.sysid as u8,
+            // The bridge plans only the u8 sysids it heard (`run` refuses a
+            // wider configured identity up front), so this never fails.
+            sysid: u8::try_from(path.sysid).expect("a live plan's ids are MAVLink sysids"),
             path,
             spline: &sol.spline,
             t0_ms: starts

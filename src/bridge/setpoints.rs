@@ -259,7 +259,7 @@ pub async fn start(
     plan: &CertifiedPlan,
     missions: &[(u8, Mission)],
 ) -> Result<SetpointFlight, BridgeError> {
-    let vehicles: Vec<(u8, &Spline)> = plan.splines().map(|(s, sp)| (s as u8, sp)).collect();
+    let vehicles: Vec<(u8, &Spline)> = plan.mavlink_splines()?;
     let vehicles = vehicles.as_slice();
     let mut targets = Vec::new();
     for &(sysid, spline) in vehicles {

@@ -47,6 +47,8 @@ pub struct DemoArgs {
 
 pub fn run(args: DemoArgs) -> anyhow::Result<u8> {
     let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
+    // Refused before any socket, server or file: `demo` talks MAVLink.
+    cfg.mavlink_sysids("demo")?;
     let opts = DemoOptions {
         speedup: args.speedup,
         wind_mps: args.wind,

@@ -36,6 +36,8 @@ pub struct RunArgs {
 
 pub fn run(args: RunArgs) -> anyhow::Result<u8> {
     let cfg = Config::load(args.config.as_deref(), args.scenario.as_deref())?;
+    // Refused before any socket, server or file: `run` talks MAVLink.
+    cfg.mavlink_sysids("run")?;
     if cfg.link.endpoints.is_empty() {
         Err(super::InputError(
             "run needs at least one [link] endpoints entry (udpin:HOST:PORT, udpout:..., tcpout:..., serial:...)".into(),

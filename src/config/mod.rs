@@ -15,6 +15,7 @@
 //! [`crate::hierarchy::capability::Limits`] struct; reads files only in
 //! [`Config::load`] / [`read_scenario`].
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
@@ -381,13 +382,15 @@ impl Level0Section {
     }
 }
 
-/// One `[[vehicle]]`: a MAVLink system id and exactly one position.
+/// One `[[vehicle]]`: an identity and exactly one position.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleEntry {
-    /// MAVLink system id, 1..=255, unique in the fleet.
+    /// The vehicle's identity, >= 1, unique in the fleet. Offline planning
+    /// takes any u32; a command that talks MAVLink to the configured fleet
+    /// needs a MAVLink system id, 1..=255 ([`Config::mavlink_sysids`]).
     #[serde(deserialize_with = "de_sysid")]
-    pub sysid: u8,
+    pub sysid: u32,
     /// Start cell `[x, y]` (cells east, north of the terminal cell).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cell: Option<Cell>,
@@ -399,13 +402,17 @@ pub struct VehicleEntry {
     pub geo: Option<[f64; 2]>,
 }
 
-fn de_sysid<'de, D: Deserializer<'de>>(d: D) -> Result<u8, D::Error> {
+fn de_sysid<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
     let v = i64::deserialize(d)?;
-    u8::try_from(v)
+    u32::try_from(v)
         .ok()
         .filter(|&s| s >= 1)
-        .ok_or_else(|| D::Error::custom(format!("sysid must be in 1..=255, got {v}")))
+        .ok_or_else(|| D::Error::custom(format!("sysid must be in 1..={}, got {v}", u32::MAX)))
 }
+
+/// The widest MAVLink system id: a live link addresses vehicles by a u8,
+/// 0 being the broadcast address.
+pub const MAX_MAVLINK_SYSID: u32 = 255;
 
 /// Where a vehicle starts, as configured.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -680,16 +687,16 @@ impl Config {
                 "list is empty: add at least one [[vehicle]]",
             ));
         }
-        let mut seen: [Option<usize>; 256] = [None; 256];
+        // Identities are u32: a map, not a table indexed by the id.
+        let mut seen: HashMap<u32, usize> = HashMap::with_capacity(self.vehicles.len());
         for (i, v) in self.vehicles.iter().enumerate() {
             let field = format!("vehicle[{i}]");
-            if let Some(j) = seen[v.sysid as usize] {
+            if let Some(j) = seen.insert(v.sysid, i) {
                 return Err(invalid(
                     format!("{field}.sysid"),
                     format!("{} is already used by vehicle[{j}]", v.sysid),
                 ));
             }
-            seen[v.sysid as usize] = Some(i);
             let given = [v.cell.is_some(), v.enu_m.is_some(), v.geo.is_some()];
             if given.iter().filter(|&&g| g).count() != 1 {
                 return Err(invalid(
@@ -788,9 +795,35 @@ impl Config {
                     }
                 };
                 Ok(Vehicle {
-                    sysid: u32::from(v.sysid),
+                    sysid: v.sysid,
                     cell,
                 })
+            })
+            .collect()
+    }
+
+    /// The configured fleet's MAVLink system ids, in the config's order, for
+    /// `command`, which talks MAVLink to that fleet: an identity beyond
+    /// 1..=255 is refused (naming its entry), never truncated. Offline
+    /// planning (`plan`) takes any identity and does not call this.
+    pub fn mavlink_sysids(&self, command: &str) -> Result<Vec<u8>, ConfigError> {
+        self.vehicles
+            .iter()
+            .enumerate()
+            .map(|(i, v)| {
+                u8::try_from(v.sysid)
+                    .ok()
+                    .filter(|&s| s >= 1)
+                    .ok_or_else(|| {
+                        invalid(
+                            format!("vehicle[{i}].sysid"),
+                            format!(
+                                "{} is beyond a MAVLink system id (1..={MAX_MAVLINK_SYSID}): \
+                                 `{command}` talks MAVLink; `plan` accepts it",
+                                v.sysid
+                            ),
+                        )
+                    })
             })
             .collect()
     }

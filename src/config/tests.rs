@@ -103,8 +103,13 @@ fn validation_names_the_field() {
     assert!(e.contains("got 0"), "{e}");
     let e = err("[[vehicle]]\nsysid = 3\ncell = [1, 0]\n[[vehicle]]\nsysid = 3\ncell = [2, 0]");
     assert_eq!(e, "vehicle[1].sysid 3 is already used by vehicle[0]");
-    let e = err("[[vehicle]]\nsysid = 300\ncell = [1, 0]");
-    assert!(e.contains("sysid must be in 1..=255, got 300"), "{e}");
+    let e = err("[[vehicle]]\nsysid = 4294967296\ncell = [1, 0]");
+    assert!(
+        e.contains("sysid must be in 1..=4294967295, got 4294967296"),
+        "{e}"
+    );
+    let e = err("[[vehicle]]\nsysid = -1\ncell = [1, 0]");
+    assert!(e.contains("got -1"), "{e}");
     let e = err("[[vehicle]]\nsysid = 0\ncell = [1, 0]");
     assert!(e.contains("got 0"), "{e}");
     let e = err("[[vehicle]]\nsysid = 4\nenu_m = [nan, 1.0]");
@@ -309,4 +314,34 @@ fn feasible_100_scenario_is_the_seeded_fleet() {
     let expect = assumption_fleet(2026, 100, 50);
     assert_eq!(expect.len(), 100);
     assert_eq!(c.fleet().unwrap(), expect);
+}
+
+/// Identities are u32 (offline planning takes any); duplicates are found
+/// among wide ids too, naming both entries; only a command that talks
+/// MAVLink to the fleet needs them in 1..=255, and says which entry is not.
+#[test]
+fn wide_ids_are_unique_and_refused_only_by_live_commands() {
+    let c = with(
+        "[[vehicle]]\nsysid = 300\ncell = [1, 0]\n[[vehicle]]\nsysid = 4294967295\ncell = [2, 0]",
+    )
+    .unwrap();
+    let ids: Vec<u32> = c.fleet().unwrap().iter().map(|v| v.sysid).collect();
+    assert_eq!(ids, [300, u32::MAX]);
+    // 70000 and 70000 - 65536 = 4464 would share a u16 slot, 256 and 0 a u8
+    // one: only equal ids clash.
+    let text = "[[vehicle]]\nsysid = 70000\ncell = [1, 0]\n[[vehicle]]\nsysid = 4464\ncell = [2, 0]\n\
+                [[vehicle]]\nsysid = 256\ncell = [3, 0]\n[[vehicle]]\nsysid = 70000\ncell = [4, 0]";
+    assert_eq!(
+        err(text),
+        "vehicle[3].sysid 70000 is already used by vehicle[0]"
+    );
+    let e = c.mavlink_sysids("run").unwrap_err().to_string();
+    assert_eq!(
+        e,
+        "vehicle[0].sysid 300 is beyond a MAVLink system id (1..=255): `run` talks MAVLink; `plan` accepts it"
+    );
+    let narrow =
+        with("[[vehicle]]\nsysid = 255\ncell = [1, 0]\n[[vehicle]]\nsysid = 1\ncell = [2, 0]")
+            .unwrap();
+    assert_eq!(narrow.mavlink_sysids("demo").unwrap(), [255, 1]);
 }

@@ -94,4 +94,28 @@ impl CertifiedPlan {
             .zip(&self.fleet_plan().solutions)
             .map(|(p, s)| (p.sysid, &s.spline))
     }
+
+    /// [`Self::splines`] with each identity as a MAVLink system id, for a
+    /// live link: an offline plan may name identities wider than a u8,
+    /// which no link can address (the first such is the error).
+    pub fn mavlink_splines(&self) -> Result<Vec<(u8, &Spline)>, WideSysid> {
+        self.splines()
+            .map(|(id, s)| {
+                u8::try_from(id)
+                    .ok()
+                    .filter(|&sysid| sysid >= 1)
+                    .map(|sysid| (sysid, s))
+                    .ok_or(WideSysid { id })
+            })
+            .collect()
+    }
+}
+
+/// A planned identity that is no MAVLink system id (1..=255).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "vehicle {id} is beyond a MAVLink system id (1..=255): a plan for it can be made, not flown"
+)]
+pub struct WideSysid {
+    pub id: u32,
 }

@@ -21,7 +21,7 @@ mod params;
 mod refusal;
 mod state;
 
-pub use certified::{CertifiedPlan, Planning};
+pub use certified::{CertifiedPlan, Planning, WideSysid};
 pub use level1::{plan_level1, problems};
 pub use params::{demands, params, start_params};
 pub use refusal::{Refusal, level1_text, p1_text};
@@ -196,6 +196,33 @@ mod tests {
         let sysids: Vec<u32> = c.splines().map(|(s, _)| s).collect();
         assert_eq!(sysids.len(), cfg.vehicles.len());
         assert!(c.p2().ok() && c.fleet_plan().p1.holds());
+    }
+
+    /// An identity wider than a sysid is planned and certified offline; only
+    /// the MAVLink view of the plan refuses it, naming it.
+    #[test]
+    fn a_wide_id_is_certified_but_has_no_mavlink_view() {
+        let mut cfg = Config::load(None, None).unwrap();
+        let narrow = cfg.clone();
+        cfg.vehicles[0].sysid = 300;
+        let Outcome::Certified(c) = plan(&cfg, cfg.plan.policy, &configured(&cfg)).unwrap() else {
+            panic!("not certified")
+        };
+        assert!(c.splines().any(|(s, _)| s == 300));
+        assert_eq!(c.mavlink_splines().unwrap_err(), WideSysid { id: 300 });
+        let Outcome::Certified(c) =
+            plan(&narrow, narrow.plan.policy, &configured(&narrow)).unwrap()
+        else {
+            panic!("not certified")
+        };
+        let wide: Vec<u32> = c.splines().map(|(s, _)| s).collect();
+        let live: Vec<u32> = c
+            .mavlink_splines()
+            .unwrap()
+            .iter()
+            .map(|(s, _)| u32::from(*s))
+            .collect();
+        assert_eq!(live, wide);
     }
 
     /// A blocked level under `refuse` is a refusal naming the unplanned

@@ -34,7 +34,7 @@ pub fn start_positions(cfg: &Config) -> HashMap<u32, [f64; 2]> {
                     [e / cell_m, n / cell_m]
                 }
             };
-            Some((u32::from(v.sysid), p))
+            Some((v.sysid, p))
         })
         .collect()
 }

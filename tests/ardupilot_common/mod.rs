@@ -197,7 +197,7 @@ pub fn fly(bin: &Path, cfg: &Config, instance0: u32, extra_params: &str) -> RunO
             let Some((name, value)) = line.split_once(' ') else {
                 continue;
             };
-            let sysid = cfg.vehicles[0].sysid;
+            let sysid = cfg.mavlink_sysids("fly").unwrap()[0];
             hub.wait_for_vehicle(sysid, Duration::from_secs(30))
                 .await
                 .unwrap();

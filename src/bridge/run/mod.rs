@@ -93,6 +93,12 @@ pub enum BridgeError {
     Sample(#[from] crate::hierarchy::sample::SampleError),
     #[error("{what}: {reason}")]
     Write { what: String, reason: String },
+    /// The config does not fit a live run (an identity beyond a sysid).
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// A plan names an identity no link can address.
+    #[error(transparent)]
+    WideSysid(#[from] crate::planner::WideSysid),
 }
 
 impl Coded for BridgeError {
@@ -113,6 +119,8 @@ impl Coded for BridgeError {
             BridgeError::Refused(r) => exit::of_refusal(r),
             BridgeError::Sample(_) => exit::BAD_INPUT,
             BridgeError::Write { .. } => exit::FAILURE,
+            BridgeError::Config(e) => e.exit_code(),
+            BridgeError::WideSysid(_) => exit::BAD_INPUT,
         }
     }
 }
@@ -152,6 +160,10 @@ pub struct Snapshot {
 
 /// Runs the whole flight against the fleet behind `hub`.
 pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcome, BridgeError> {
+    // An identity beyond a sysid is refused before anything is sent, never
+    // truncated (even with `--discover`, the config names a fleet the link
+    // could not address).
+    let wanted: Vec<u8> = cfg.mavlink_sysids("run")?;
     let frame = LocalFrame::new(cfg.terminal.geo()).map_err(|e| BridgeError::Vehicle {
         sysid: 0,
         what: format!("terminal: {e}"),
@@ -165,7 +177,6 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     // Ask every vehicle for its streams from its first HEARTBEAT on
     // (ArduPilot sends nothing else until asked), and keep them flowing.
     let streams = hub.keep_streams();
-    let wanted: Vec<u8> = cfg.vehicles.iter().map(|v| v.sysid).collect();
     let needs = Needs {
         utc_clock: cfg.level0.mode == Level0Mode::Mission,
         origin: cfg.level0.mode == Level0Mode::Setpoints,
@@ -203,10 +214,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
     let flying = sysids_of(&jobs);
     // Subscribed before the start: the monitor sees every sample from plan time 0.
     let inbound = hub.subscribe();
-    let splines: Vec<(u8, &crate::hierarchy::spline::Spline)> = certified
-        .splines()
-        .map(|(sysid, s)| (sysid as u8, s))
-        .collect();
+    let splines = certified.mavlink_splines()?;
     let (starts, stream) = match (cfg.level0.mode, start_utc_ms) {
         (Level0Mode::Mission, Some(t)) => {
             let mut starts = start_all(hub, &clocks, &flying, t, cfg).await?;
