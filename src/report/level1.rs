@@ -299,15 +299,17 @@ pub fn render(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> String {
     let (cell_m, step_s) = (cfg.grid.cell_m, cfg.grid.step_s);
     let mut s = String::from("level 1 (monotone smoothing splines):\n");
     for (i, path) in plan.paths.iter().enumerate() {
-        let f = vehicle_fields(fleet, i, cell_m, step_s);
+        // The line needs the piece count only: no copy of the pieces.
+        let sol = &fleet.solutions[i];
+        let d = Demand::of(0, &sol.spline, cell_m, step_s);
         let _ = writeln!(
             s,
             "  vehicle {} objective {:.4}, max speed {:.2} m/s, max accel {:.2} m/s², {} pieces",
             path.sysid,
-            f.objective,
-            f.max_speed_mps,
-            f.max_accel_mps2,
-            f.pieces.len()
+            sol.objective,
+            d.speed_mps,
+            d.accel_mps2,
+            sol.spline.pieces.len()
         );
     }
     let required = cfg.safety.rho_cells + 2.0 * cfg.safety.epsilon_cells;
