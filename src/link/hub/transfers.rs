@@ -91,6 +91,26 @@ impl_machine!(
 );
 
 impl Hub {
+    /// The vehicle a mission transfer talks to, once heard: its autopilot
+    /// (which decides the home item) and its ids.
+    async fn mission_peer(
+        &self,
+        system_id: u8,
+        wait: Duration,
+    ) -> Result<(MavAutopilot, Ids), MissionError> {
+        let vehicle = self.wait_for_vehicle(system_id, wait).await.map_err(|_| {
+            MissionError::UnknownVehicle {
+                system_id,
+                signing: self.signing_note(),
+            }
+        })?;
+        let autopilot = vehicle
+            .heartbeat
+            .map(|h| h.autopilot)
+            .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
+        Ok((autopilot, Ids::new(system_id, vehicle.component_id)))
+    }
+
     /// Runs one state machine to completion against `system_id` and hands
     /// it back.
     ///
@@ -186,18 +206,9 @@ impl Hub {
         options: UploadOptions,
         progress: Option<&watch::Sender<Progress>>,
     ) -> Result<UploadReport, MissionError> {
-        let vehicle = self
-            .wait_for_vehicle(system_id, crate::timing::secs(options.wait_vehicle_s))
-            .await
-            .map_err(|_| MissionError::UnknownVehicle {
-                system_id,
-                signing: self.signing_note(),
-            })?;
-        let autopilot = vehicle
-            .heartbeat
-            .map(|h| h.autopilot)
-            .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
-        let target = Ids::new(system_id, vehicle.component_id);
+        let (autopilot, target) = self
+            .mission_peer(system_id, crate::timing::secs(options.wait_vehicle_s))
+            .await?;
         let stored = with_home(&mission.items, autopilot, mission.home);
         // ArduPilot stores its own home as item 0: compare the rest.
         let skip =
@@ -424,18 +435,7 @@ impl Hub {
         wait_vehicle: Duration,
         progress: Option<&watch::Sender<Progress>>,
     ) -> Result<(Mission, TransferStats), MissionError> {
-        let vehicle = self
-            .wait_for_vehicle(system_id, wait_vehicle)
-            .await
-            .map_err(|_| MissionError::UnknownVehicle {
-                system_id,
-                signing: self.signing_note(),
-            })?;
-        let autopilot = vehicle
-            .heartbeat
-            .map(|h| h.autopilot)
-            .unwrap_or(MavAutopilot::MAV_AUTOPILOT_GENERIC);
-        let target = Ids::new(system_id, vehicle.component_id);
+        let (autopilot, target) = self.mission_peer(system_id, wait_vehicle).await?;
         let t = Instant::now();
         let (items, mut stats) = self
             .download_raw(
