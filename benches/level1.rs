@@ -182,6 +182,8 @@ fn fleet_end_to_end(c: &mut Criterion) {
 /// every level feasible, paths up to n / 2 steps. n = 2,500 by default;
 /// with `PLAN_10K=1` also n = 10,000 (25 million steps in all; one run
 /// takes tens of seconds: docs/performance.md, Fleets, has the figures).
+/// Also the random fleet under `hold` (`random_fleet(7, n, radius)`):
+/// 2,500 within radius 100, with `HOLD_10K=1` also 10,000 within 200.
 fn plan_e2e(c: &mut Criterion) {
     use mavdock::cli::plan::{Outputs, plan_fleet_to};
     let cfg = mavdock::config::Config::load(None, None).unwrap();
@@ -205,6 +207,22 @@ fn plan_e2e(c: &mut Criterion) {
         };
         assert_eq!(run(), mavdock::exit::OK);
         g.bench_function(BenchmarkId::new("assumption_refuse", n), |b| b.iter(&run));
+    }
+    // The random fleet under `hold` at the density of issue 17's 10,000
+    // vehicles within radius 200 (about 12 % of the cells): 2,500 within
+    // radius 100 by default, with `HOLD_10K=1` also the 10,000 themselves.
+    let mut holds = vec![(2_500usize, 100u32)];
+    if std::env::var_os("HOLD_10K").is_some() {
+        holds.push((10_000, 200));
+    }
+    for (n, radius) in holds {
+        let fleet = fleets::random_fleet(7, n, radius);
+        let run = || {
+            let mut text = std::io::sink();
+            plan_fleet_to(&mut text, &cfg, Policy::Hold, &fleet, &starts, out).unwrap()
+        };
+        assert_eq!(run(), mavdock::exit::OK);
+        g.bench_function(BenchmarkId::new("random_hold", n), |b| b.iter(&run));
     }
     g.finish();
 }
