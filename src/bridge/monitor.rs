@@ -25,7 +25,7 @@ use crate::exit;
 use crate::geo::LocalFrame;
 use crate::hierarchy::discrete::{DiscretePlan, VehiclePath};
 use crate::hierarchy::flight::{P0Params, P0Report, Track, TrackPoint, p0_abandoned, z_cells};
-use crate::hierarchy::spline::{FleetPlan, Spline};
+use crate::hierarchy::spline::Spline;
 use crate::link::command::change_speed;
 use crate::link::{Hub, Inbound, Msg};
 
@@ -243,15 +243,17 @@ fn passes_near(spline: &Spline, t: f64, p: [f64; 2], r: f64) -> bool {
 }
 
 /// Follows the flight until every vehicle is docked, held or lost, or the
-/// vehicle-time budget after the last dock step runs out.
+/// vehicle-time budget after the last dock step runs out. `splines` are
+/// the plan's vehicles by MAVLink sysid, in the plan's order
+/// ([`crate::planner::CertifiedPlan::mavlink_splines`]).
 #[allow(clippy::too_many_arguments)]
-pub async fn monitor(
+pub async fn monitor<'a>(
     hub: &Hub,
     mut inbound: broadcast::Receiver<Inbound>,
     cfg: &Config,
     frame: &LocalFrame,
-    plan: &DiscretePlan,
-    level1: &FleetPlan,
+    plan: &'a DiscretePlan,
+    splines: &[(u8, &'a Spline)],
     starts: &[Start],
     clocks: &Clocks,
     stream: Option<&super::setpoints::SetpointFlight>,
@@ -268,16 +270,23 @@ pub async fn monitor(
     let hold_err = cfg.mission.hold_error_cells.unwrap_or(eps);
     // One mission leg (a sample interval), capped at a quarter step.
     let reaim_steps = (1.0 / f64::from(cfg.spline.samples_per_step.max(1))).min(0.25);
+    debug_assert!(
+        plan.paths.len() == splines.len()
+            && plan
+                .paths
+                .iter()
+                .zip(splines)
+                .all(|(path, (id, _))| u32::from(*id) == path.sysid),
+        "the splines are the plan's, in its order"
+    );
     let mut w: Vec<Watch> = plan
         .paths
         .iter()
-        .zip(&level1.solutions)
-        .map(|(path, sol)| Watch {
-            // The bridge plans only the u8 sysids it heard (`run` refuses a
-            // wider configured identity up front), so this never fails.
-            sysid: u8::try_from(path.sysid).expect("a live plan's ids are MAVLink sysids"),
+        .zip(splines)
+        .map(|(path, &(sysid, spline))| Watch {
+            sysid,
             path,
-            spline: &sol.spline,
+            spline,
             t0_ms: starts
                 .iter()
                 .find(|s| u32::from(s.sysid) == path.sysid)

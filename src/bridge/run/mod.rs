@@ -240,7 +240,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         cfg,
         &frame,
         certified.plan(),
-        certified.fleet_plan(),
+        &splines,
         &starts,
         &clocks,
         stream.as_ref(),
