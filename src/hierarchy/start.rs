@@ -354,11 +354,17 @@ pub fn toward_offsets(cell: Cell, p: [f64; 2]) -> [f64; 2] {
 /// row/column must have toward-terminal offsets whose squares sum to ≤ r².
 /// On a miss, the first such knot.
 pub fn fits(cells: &[Cell], p: [f64; 2], r: f64) -> Result<(), usize> {
-    let Some(&c0) = cells.first() else {
+    fits_cells(cells.iter().copied(), p, r)
+}
+
+/// [`fits`] on the cells as they come (a path's run-length cells, without
+/// collecting them: the answer is usually known a few knots in).
+fn fits_cells(mut cells: impl Iterator<Item = Cell>, p: [f64; 2], r: f64) -> Result<(), usize> {
+    let Some(c0) = cells.next() else {
         return Ok(());
     };
     let d = toward_offsets(c0, p);
-    for (k, c) in cells.iter().enumerate().skip(1) {
+    for (k, c) in cells.enumerate().map(|(k, c)| (k + 1, c)) {
         let mut sum = 0.0;
         if c.x == c0.x {
             sum += d[0] * d[0];

@@ -27,28 +27,33 @@ pub(super) fn level2(
         .enumerate()
         .map(|(i, s)| (s.measured.sysid, i))
         .collect();
-    let misfit = |starts: &[Start], path: &VehiclePath| {
-        let s = &starts[index[&path.sysid]];
-        s.settle.is_none() && fits(&path.cells().collect::<Vec<_>>(), s.rest_cells, r).is_err()
-    };
+    // Per path, once: a vehicle not settling whose path does not fit its
+    // offset.
+    let misfits: Vec<bool> = plan
+        .paths
+        .iter()
+        .map(|path| {
+            let s = &starts[index[&path.sysid]];
+            s.settle.is_none() && fits_cells(path.cells(), s.rest_cells, r).is_err()
+        })
+        .collect();
     let mut levels: BTreeSet<u32> = plan
         .paths
         .iter()
-        .filter(|path| misfit(starts, path))
-        .map(|path| path.start.level())
+        .zip(&misfits)
+        .filter(|(_, misfit)| **misfit)
+        .map(|(path, _)| path.start.level())
         .collect();
     if plan.hold_method.is_some() {
         // Holds interleave the levels: the misfits settle to their centres,
         // from which any path fits.
-        for path in &plan.paths {
-            if misfit(starts, path) {
-                let s = &mut starts[index[&path.sysid]];
-                s.settle = Some(SettleReason::Level2 {
-                    level: path.start.level(),
-                    offset_cells: signed_offset(s),
-                    forced_axis: forced_axis(s, r).unwrap_or(0),
-                });
-            }
+        for (path, _) in plan.paths.iter().zip(&misfits).filter(|(_, m)| **m) {
+            let s = &mut starts[index[&path.sysid]];
+            s.settle = Some(SettleReason::Level2 {
+                level: path.start.level(),
+                offset_cells: signed_offset(s),
+                forced_axis: forced_axis(s, r).unwrap_or(0),
+            });
         }
         levels.clear();
     }
