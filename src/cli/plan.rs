@@ -11,7 +11,7 @@ use clap::Args;
 
 use crate::config::Config;
 use crate::exit;
-use crate::hierarchy::discrete::{self, DiscretePlan, P2Report, Policy};
+use crate::hierarchy::discrete::{self, Policy};
 use crate::planner::{self, Outcome, Refusal, StartState};
 
 #[derive(Debug, Args)]
@@ -102,7 +102,7 @@ pub fn plan_fleet_to(
     let plan = &sp.plan;
     let report = &planning.p2;
     write!(text, "{}", crate::report::level1::render_starts(cfg, sp))?;
-    write!(text, "{}", render(plan, report))?;
+    write!(text, "{}", crate::report::plan::render(plan, report))?;
     // Level 1 only on a plan that satisfies P2.
     let level1 = if report.violations.is_empty() {
         sp.level1.as_ref()
@@ -148,120 +148,5 @@ pub fn plan_fleet_to(
         // be looked at, but is an error (exit 4), as `run` refuses to
         // upload it.
         Outcome::Refused { refusal, .. } => Err(refusal.into()),
-    }
-}
-
-/// The human-readable plan: per level, each vehicle's cells and holds; the
-/// blocked levels; one line with the P2 verdict.
-pub fn render(plan: &DiscretePlan, p2: &P2Report) -> String {
-    use std::fmt::Write;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "policy {}: {} planned, {} docked at start, {} unplanned",
-        plan.policy,
-        plan.paths.len(),
-        plan.docked.len(),
-        plan.unplanned.len()
-    );
-    for v in &plan.docked {
-        let _ = writeln!(s, "  vehicle {} is in the terminal cell: docked", v.sysid);
-    }
-    let mut levels: Vec<u32> = plan
-        .paths
-        .iter()
-        .map(|p| p.start.level())
-        .chain(plan.unplanned.iter().map(|v| v.cell.level()))
-        .collect();
-    levels.sort_unstable();
-    levels.dedup();
-    for level in levels {
-        let _ = writeln!(s, "level {level}:");
-        for b in plan.blocked.iter().filter(|b| b.level == level) {
-            let _ = writeln!(s, "  BLOCKED {b}");
-        }
-        for p in plan.paths.iter().filter(|p| p.start.level() == level) {
-            // A cell held for n steps prints once as `(x, y)×n`.
-            let all: Vec<_> = p.cells().collect();
-            let cells: Vec<String> = all
-                .chunk_by(|a, b| a == b)
-                .map(|run| match run.len() {
-                    1 => run[0].to_string(),
-                    n => format!("{}×{n}", run[0]),
-                })
-                .collect();
-            let holds = match p.holds() {
-                0 => String::new(),
-                h => format!(" [holds {h} at steps {}]", ranges(&p.hold_steps())),
-            };
-            let _ = writeln!(
-                s,
-                "  vehicle {} dock step {}{}: {}",
-                p.sysid,
-                p.dock_step(),
-                holds,
-                cells.join(" ")
-            );
-        }
-        for v in plan.unplanned.iter().filter(|v| v.cell.level() == level) {
-            let _ = writeln!(
-                s,
-                "  vehicle {} at {}: not planned (level blocked)",
-                v.sysid, v.cell
-            );
-        }
-    }
-    if let Some(m) = plan.hold_method {
-        let starts: Vec<discrete::Vehicle> = plan
-            .paths
-            .iter()
-            .map(|p| discrete::Vehicle {
-                sysid: p.sysid,
-                cell: p.start,
-            })
-            .collect();
-        let bound = discrete::hold::holds_lower_bound(&starts);
-        let total = plan.total_holds();
-        let how = match m {
-            discrete::HoldMethod::Exact => "the exact minimum",
-            discrete::HoldMethod::Heuristic if total == bound => {
-                "heuristic, minimal: equals the lower bound"
-            }
-            discrete::HoldMethod::Heuristic => "heuristic, not proven minimal",
-        };
-        let _ = writeln!(
-            s,
-            "holds: {total} step(s) in total ({how}; lower bound {bound}: at most 4 dock per step)"
-        );
-    }
-    let _ = writeln!(s, "{}", p2.verdict());
-    s
-}
-
-/// `1-3, 7, 9-10` for the sorted steps [1, 2, 3, 7, 9, 10].
-fn ranges(steps: &[u32]) -> String {
-    let mut parts: Vec<String> = Vec::new();
-    let mut i = 0;
-    while i < steps.len() {
-        let mut j = i;
-        while j + 1 < steps.len() && steps[j + 1] == steps[j] + 1 {
-            j += 1;
-        }
-        parts.push(if i == j {
-            steps[i].to_string()
-        } else {
-            format!("{}-{}", steps[i], steps[j])
-        });
-        i = j + 1;
-    }
-    parts.join(", ")
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn ranges_compress_runs() {
-        assert_eq!(super::ranges(&[1, 2, 3, 7, 9, 10]), "1-3, 7, 9-10");
-        assert_eq!(super::ranges(&[]), "");
     }
 }

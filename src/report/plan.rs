@@ -1,10 +1,11 @@
-//! The `plan --json` document. A plain struct so later levels can add fields
-//! (objective, pieces, min_separation_cells, ...) without touching these.
+//! The `plan --json` document (a plain struct so later levels can add
+//! fields: objective, pieces, min_separation_cells, ...) and the discrete
+//! plan's print-out ([`render`]), which `plan`, `replay` and `run` share.
 
 use serde::{Deserialize, Serialize};
 
 use crate::hierarchy::discrete::hold::holds_lower_bound;
-use crate::hierarchy::discrete::{DiscretePlan, P2Report, Vehicle, VehiclePath};
+use crate::hierarchy::discrete::{DiscretePlan, HoldMethod, P2Report, Vehicle, VehiclePath};
 use crate::hierarchy::grid::Cell;
 use crate::hierarchy::spline::Piece;
 
@@ -329,11 +330,122 @@ impl Serialize for HoldSteps<'_> {
     }
 }
 
+/// The human-readable plan (`plan`'s print-out, `run --progress`): per
+/// level, each vehicle's cells and holds; the blocked levels; one line with
+/// the P2 verdict.
+pub fn render(plan: &DiscretePlan, p2: &P2Report) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "policy {}: {} planned, {} docked at start, {} unplanned",
+        plan.policy,
+        plan.paths.len(),
+        plan.docked.len(),
+        plan.unplanned.len()
+    );
+    for v in &plan.docked {
+        let _ = writeln!(s, "  vehicle {} is in the terminal cell: docked", v.sysid);
+    }
+    let mut levels: Vec<u32> = plan
+        .paths
+        .iter()
+        .map(|p| p.start.level())
+        .chain(plan.unplanned.iter().map(|v| v.cell.level()))
+        .collect();
+    levels.sort_unstable();
+    levels.dedup();
+    for level in levels {
+        let _ = writeln!(s, "level {level}:");
+        for b in plan.blocked.iter().filter(|b| b.level == level) {
+            let _ = writeln!(s, "  BLOCKED {b}");
+        }
+        for p in plan.paths.iter().filter(|p| p.start.level() == level) {
+            // A cell held for n steps prints once as `(x, y)×n`.
+            let all: Vec<_> = p.cells().collect();
+            let cells: Vec<String> = all
+                .chunk_by(|a, b| a == b)
+                .map(|run| match run.len() {
+                    1 => run[0].to_string(),
+                    n => format!("{}×{n}", run[0]),
+                })
+                .collect();
+            let holds = match p.holds() {
+                0 => String::new(),
+                h => format!(" [holds {h} at steps {}]", ranges(&p.hold_steps())),
+            };
+            let _ = writeln!(
+                s,
+                "  vehicle {} dock step {}{}: {}",
+                p.sysid,
+                p.dock_step(),
+                holds,
+                cells.join(" ")
+            );
+        }
+        for v in plan.unplanned.iter().filter(|v| v.cell.level() == level) {
+            let _ = writeln!(
+                s,
+                "  vehicle {} at {}: not planned (level blocked)",
+                v.sysid, v.cell
+            );
+        }
+    }
+    if let Some(m) = plan.hold_method {
+        let starts: Vec<Vehicle> = plan
+            .paths
+            .iter()
+            .map(|p| Vehicle {
+                sysid: p.sysid,
+                cell: p.start,
+            })
+            .collect();
+        let bound = holds_lower_bound(&starts);
+        let total = plan.total_holds();
+        let how = match m {
+            HoldMethod::Exact => "the exact minimum",
+            HoldMethod::Heuristic if total == bound => "heuristic, minimal: equals the lower bound",
+            HoldMethod::Heuristic => "heuristic, not proven minimal",
+        };
+        let _ = writeln!(
+            s,
+            "holds: {total} step(s) in total ({how}; lower bound {bound}: at most 4 dock per step)"
+        );
+    }
+    let _ = writeln!(s, "{}", p2.verdict());
+    s
+}
+
+/// `1-3, 7, 9-10` for the sorted steps [1, 2, 3, 7, 9, 10].
+fn ranges(steps: &[u32]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < steps.len() {
+        let mut j = i;
+        while j + 1 < steps.len() && steps[j + 1] == steps[j] + 1 {
+            j += 1;
+        }
+        parts.push(if i == j {
+            steps[i].to_string()
+        } else {
+            format!("{}-{}", steps[i], steps[j])
+        });
+        i = j + 1;
+    }
+    parts.join(", ")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::hierarchy::discrete::{self, Policy, fleets};
     use crate::hierarchy::spline::Piece;
+
+    #[test]
+    fn ranges_compress_runs() {
+        assert_eq!(ranges(&[1, 2, 3, 7, 9, 10]), "1-3, 7, 9-10");
+        assert_eq!(ranges(&[]), "");
+    }
 
     #[test]
     fn parallel_writer_writes_what_serde_json_writes() {

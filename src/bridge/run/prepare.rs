@@ -78,7 +78,7 @@ pub async fn plan_and_upload(
         l.phase("uploading", Some("uploading"));
     }
     if opts.progress {
-        eprint!("{}", crate::cli::plan::render(plan, p2));
+        eprint!("{}", crate::report::plan::render(plan, p2));
     }
     let stop = |code: u8, planning: &Planning, level1: bool, why: String| {
         let level1 = planning.start.level1.clone().filter(|_| level1);
