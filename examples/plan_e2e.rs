@@ -85,7 +85,7 @@ fn write_built(
     let mut json =
         mavdock::report::plan::PlanJson::new(&sp.plan, &report, cfg.grid.cell_m, cfg.grid.step_s);
     if let Some((_, f)) = sp.level1.as_ref().filter(|_| report.violations.is_empty()) {
-        l1::add_to_json(&mut json, cfg, &sp.plan, f);
+        l1::add_to_json(&mut json, cfg, &sp.plan, f, &sp.demands);
     }
     json.start = Some(l1::start_json(cfg, &sp));
     let text = serde_json::to_string(&json).unwrap();

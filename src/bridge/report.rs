@@ -5,6 +5,7 @@
 use serde::Serialize;
 
 use crate::config::Config;
+use crate::hierarchy::capability::Demand;
 use crate::hierarchy::discrete::{DiscretePlan, P2Report};
 use crate::hierarchy::spline::{FleetPlan, Problem};
 use crate::report::plan::PlanJson;
@@ -58,12 +59,13 @@ impl RunReport {
         plan: &DiscretePlan,
         p2: &P2Report,
         level1: Option<&(Vec<Problem>, FleetPlan)>,
+        demands: &[Demand],
         flight: Option<&FlightResult>,
         stopped: Option<String>,
     ) -> Self {
         let mut json = PlanJson::new(plan, p2, cfg.grid.cell_m, cfg.grid.step_s);
         if let Some((_, fleet)) = level1 {
-            crate::report::level1::add_to_json(&mut json, cfg, plan, fleet);
+            crate::report::level1::add_to_json(&mut json, cfg, plan, fleet, demands);
         }
         let cell_m = cfg.grid.cell_m;
         let vehicles = plan

@@ -110,7 +110,8 @@ pub fn plan_fleet_to(
         None
     };
     if let Some((_, fleet)) = level1 {
-        write!(text, "{}", crate::report::level1::render(cfg, plan, fleet))?;
+        let text_l1 = crate::report::level1::render(cfg, plan, fleet, &sp.demands);
+        write!(text, "{text_l1}")?;
     }
     if let (Some(out), Some((problems, fleet))) = (out.svg, level1) {
         let waypoints: Vec<Vec<[f64; 2]>> = problems.iter().map(|p| p.waypoints.clone()).collect();
@@ -126,7 +127,7 @@ pub fn plan_fleet_to(
                 cfg,
                 plan,
                 report,
-                level1.map(|(_, fleet)| fleet),
+                level1.map(|(_, fleet)| (fleet, sp.demands.as_slice())),
                 crate::report::level1::start_json(cfg, sp),
             )?;
             w.write_all(b"\n")?;

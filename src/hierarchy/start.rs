@@ -257,6 +257,11 @@ pub struct StartPlan {
     /// certified splines, whose pieces include the settle phase; `None`
     /// when there is nothing to plan or Level 2 is blocked.
     pub level1: Option<(Vec<Problem>, FleetPlan)>,
+    /// What each certified spline (settle phase included) asks of its
+    /// vehicle on the grid, in the plan's order: computed once here, read
+    /// by the limits check, the print-out and the JSON. Empty when `level1`
+    /// is `None`.
+    pub demands: Vec<Demand>,
     /// [`p1_settled`] on the whole plan.
     pub p1: Option<SettledReport>,
     /// The splines ask more than the limits even after settling the
@@ -459,6 +464,7 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
                 settle_steps: 0,
                 hazards,
                 level1: None,
+                demands: Vec::new(),
                 p1: None,
                 capability: None,
             });
@@ -542,6 +548,8 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
                 hazards,
                 p1: None,
                 level1: Some((problems, fleet_plan)),
+                // Nobody settles: the splines checked are the final ones.
+                demands,
                 capability: capability_error,
             });
         }
@@ -560,6 +568,9 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
         let waypoints: Vec<&[[f64; 2]]> = problems.iter().map(|q| q.waypoints.as_slice()).collect();
         let splines: Vec<&Spline> = fleet_plan.solutions.iter().map(|s| &s.spline).collect();
         let sysids: Vec<u32> = plan.paths.iter().map(|p| p.sysid).collect();
+        // The settle phase changed every spline (its braking often asks
+        // the most acceleration): the demands of the final splines.
+        let demands = demands_of(&sysids, &splines, p);
         let regions: Vec<[Cell; 2]> = planned.iter().map(|s| s.region).collect();
         let report = p1_settled(&sysids, &waypoints, &splines, &regions, eps, p.rho_cells);
         if !report.holds() {
@@ -581,9 +592,19 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
             hazards,
             p1: Some(report),
             level1: Some((problems, fleet_plan)),
+            demands,
             capability: capability_error,
         });
     }
+}
+
+/// Each spline's demand on the grid of `p`, beside its sysid.
+fn demands_of(sysids: &[u32], splines: &[&Spline], p: &StartParams) -> Vec<Demand> {
+    sysids
+        .iter()
+        .zip(splines)
+        .map(|(&sysid, s)| Demand::of(sysid, s, p.cell_m, p.step_s))
+        .collect()
 }
 
 fn signed_offset(s: &Start) -> [f64; 2] {

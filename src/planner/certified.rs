@@ -9,6 +9,7 @@
 //!
 //! Depends on `hierarchy`; pure.
 
+use crate::hierarchy::capability::Demand;
 use crate::hierarchy::discrete::{DiscretePlan, P2Report};
 use crate::hierarchy::spline::{FleetPlan, Problem, Spline};
 use crate::hierarchy::start::StartPlan;
@@ -84,6 +85,12 @@ impl CertifiedPlan {
     /// The certified splines and the P1 report, in the plan's order.
     pub fn fleet_plan(&self) -> &FleetPlan {
         &self.level1().1
+    }
+
+    /// What each certified spline asks of its vehicle, in the plan's order
+    /// (computed once, by the start-state planner).
+    pub fn demands(&self) -> &[Demand] {
+        &self.planning.start.demands
     }
 
     /// Every planned vehicle's sysid and spline, in the plan's order.

@@ -23,7 +23,7 @@ mod state;
 
 pub use certified::{CertifiedPlan, Planning, WideSysid};
 pub use level1::{plan_level1, problems};
-pub use params::{demands, params, start_params};
+pub use params::{params, start_params};
 pub use refusal::{Refusal, level1_text, p1_text};
 pub use state::{StartState, measured, start_positions, starts_at_rest};
 

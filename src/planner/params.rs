@@ -1,13 +1,12 @@
-//! The config mapped onto the core's parameters: Level 1's [`Params`], the
-//! start-state planner's [`StartParams`], and what each spline asks of its
-//! vehicle on the configured grid.
+//! The config mapped onto the core's parameters: Level 1's [`Params`] and
+//! the start-state planner's [`StartParams`] (which computes what each
+//! spline asks of its vehicle, `StartPlan::demands`).
 //!
 //! Depends on `config` and `hierarchy`; pure.
 
 use crate::config::Config;
-use crate::hierarchy::capability::Demand;
-use crate::hierarchy::discrete::{DiscretePlan, Policy};
-use crate::hierarchy::spline::{FleetPlan, Params};
+use crate::hierarchy::discrete::Policy;
+use crate::hierarchy::spline::Params;
 use crate::hierarchy::start::StartParams;
 
 /// Level 1 parameters from the config.
@@ -30,14 +29,4 @@ pub fn start_params(cfg: &Config, policy: Policy) -> StartParams {
         cell_m: cfg.grid.cell_m,
         step_s: cfg.grid.step_s,
     }
-}
-
-/// What every planned vehicle's spline asks of it on the configured grid,
-/// in the plan's order.
-pub fn demands(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> Vec<Demand> {
-    plan.paths
-        .iter()
-        .zip(&fleet.solutions)
-        .map(|(p, s)| Demand::of(p.sysid, &s.spline, cfg.grid.cell_m, cfg.grid.step_s))
-        .collect()
 }

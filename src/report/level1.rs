@@ -11,7 +11,6 @@ use crate::hierarchy::grid::Cell;
 use crate::hierarchy::separation::PairMin;
 use crate::hierarchy::spline::{FleetPlan, Piece};
 use crate::hierarchy::start::StartPlan;
-use crate::planner::demands;
 use crate::report::plan::{Level1Fields, PlanJson, Streamed};
 
 /// The start-state lines of the print-out: hazards, the settle phase and
@@ -177,9 +176,11 @@ pub struct SeparationJson {
     pub separation_rounds: usize,
 }
 
-fn vehicle_fields(fleet: &FleetPlan, i: usize, cell_m: f64, step_s: f64) -> Level1VehicleJson {
+/// Vehicle `i`'s fields: `demands[i]` is what its spline asks
+/// ([`StartPlan::demands`]).
+fn vehicle_fields(fleet: &FleetPlan, demands: &[Demand], i: usize) -> Level1VehicleJson {
     let s = &fleet.solutions[i];
-    let d = Demand::of(0, &s.spline, cell_m, step_s);
+    let d = &demands[i];
     Level1VehicleJson {
         objective: s.objective,
         max_speed_mps: d.speed_mps,
@@ -189,9 +190,8 @@ fn vehicle_fields(fleet: &FleetPlan, i: usize, cell_m: f64, step_s: f64) -> Leve
 }
 
 /// One line: the largest demands against `[limits]`.
-fn render_capability(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> String {
+fn render_capability(cfg: &Config, ds: &[Demand]) -> String {
     let l = cfg.limits;
-    let ds = demands(cfg, plan, fleet);
     let top = |f: fn(&Demand) -> f64| {
         ds.iter()
             .max_by(|a, b| f(a).total_cmp(&f(b)))
@@ -199,7 +199,7 @@ fn render_capability(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> St
     };
     let (v, vs) = top(|d| d.speed_mps);
     let (a, av) = top(|d| d.accel_mps2);
-    let verdict = match capability::check(&ds, &l) {
+    let verdict = match capability::check(ds, &l) {
         Ok(()) => format!(
             "within them ({:.0} % of a limit at most)",
             100.0 * (v / l.max_speed_mps).max(a / l.max_accel_mps2)
@@ -231,9 +231,15 @@ fn pair_json(m: &PairMin, plan: &DiscretePlan, required: f64, rounds: usize) -> 
     }
 }
 
-/// Adds the Level 1 fields to a `plan --json` document.
-pub fn add_to_json(json: &mut PlanJson, cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) {
-    let (cell_m, step_s) = (cfg.grid.cell_m, cfg.grid.step_s);
+/// Adds the Level 1 fields to a `plan --json` document; `demands` are
+/// the splines' ([`StartPlan::demands`], in the plan's order).
+pub fn add_to_json(
+    json: &mut PlanJson,
+    cfg: &Config,
+    plan: &DiscretePlan,
+    fleet: &FleetPlan,
+    demands: &[Demand],
+) {
     for (i, path) in plan.paths.iter().enumerate() {
         // The document lists the plan's vehicles in the plan's order.
         let at_i = json.vehicles.get(i).is_some_and(|v| v.sysid == path.sysid);
@@ -243,7 +249,7 @@ pub fn add_to_json(json: &mut PlanJson, cfg: &Config, plan: &DiscretePlan, fleet
             json.vehicles.iter_mut().find(|v| v.sysid == path.sysid)
         };
         if let Some(v) = v {
-            v.level1 = Some(vehicle_fields(fleet, i, cell_m, step_s));
+            v.level1 = Some(vehicle_fields(fleet, demands, i));
         }
     }
     json.separation = separation_json(cfg, plan, fleet);
@@ -258,7 +264,8 @@ fn separation_json(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> Opti
 }
 
 /// Writes the `plan --json` document of `plan` (with its Level 1 fields
-/// when `fleet` is given, and `start`) to `w` vehicle by vehicle: the bytes
+/// when `level1` (the fleet plan and its [`StartPlan::demands`]) is given,
+/// and `start`) to `w` vehicle by vehicle: the bytes
 /// of `serde_json::to_string` of [`PlanJson::new`] completed by
 /// [`add_to_json`] and `start`, without building that document.
 pub fn write_plan_json(
@@ -266,17 +273,17 @@ pub fn write_plan_json(
     cfg: &Config,
     plan: &DiscretePlan,
     p2: &crate::hierarchy::discrete::P2Report,
-    fleet: Option<&FleetPlan>,
+    level1: Option<(&FleetPlan, &[Demand])>,
     start: StartJson,
 ) -> serde_json::Result<()> {
     let (cell_m, step_s) = (cfg.grid.cell_m, cfg.grid.step_s);
     let mut head = PlanJson::without_vehicles(plan, p2, cell_m, step_s);
-    head.separation = fleet.and_then(|f| separation_json(cfg, plan, f));
+    head.separation = level1.and_then(|(f, _)| separation_json(cfg, plan, f));
     head.start = Some(start);
     let level1 = |i: usize| {
-        fleet.map(|f| {
+        level1.map(|(f, ds)| {
             let s = &f.solutions[i];
-            let d = Demand::of(0, &s.spline, cell_m, step_s);
+            let d = &ds[i];
             Level1Fields {
                 objective: s.objective,
                 max_speed_mps: d.speed_mps,
@@ -293,15 +300,15 @@ pub fn write_plan_json(
     .write_to(w)
 }
 
-/// The Level 1 lines of the `plan` print-out.
-pub fn render(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> String {
+/// The Level 1 lines of the `plan` print-out; `demands` are the splines'
+/// ([`StartPlan::demands`], in the plan's order).
+pub fn render(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan, demands: &[Demand]) -> String {
     use std::fmt::Write;
-    let (cell_m, step_s) = (cfg.grid.cell_m, cfg.grid.step_s);
     let mut s = String::from("level 1 (monotone smoothing splines):\n");
     for (i, path) in plan.paths.iter().enumerate() {
         // The line needs the piece count only: no copy of the pieces.
         let sol = &fleet.solutions[i];
-        let d = Demand::of(0, &sol.spline, cell_m, step_s);
+        let d = &demands[i];
         let _ = writeln!(
             s,
             "  vehicle {} objective {:.4}, max speed {:.2} m/s, max accel {:.2} m/s², {} pieces",
@@ -335,7 +342,7 @@ pub fn render(cfg: &Config, plan: &DiscretePlan, fleet: &FleetPlan) -> String {
             );
         }
     }
-    s.push_str(&render_capability(cfg, plan, fleet));
+    s.push_str(&render_capability(cfg, demands));
     s
 }
 
@@ -434,12 +441,12 @@ mod tests {
             };
             written += 1;
             let p2 = discrete::p2_for_fleet(&sp.plan, &sp.fleet);
-            let l1 = sp.level1.as_ref().map(|(_, f)| f);
+            let l1 = sp.level1.as_ref().map(|(_, f)| (f, sp.demands.as_slice()));
             for with_level1 in [false, true] {
                 let fleet_plan = l1.filter(|_| with_level1);
                 let mut json = PlanJson::new(&sp.plan, &p2, cfg.grid.cell_m, cfg.grid.step_s);
-                if let Some(f) = fleet_plan {
-                    add_to_json(&mut json, cfg, &sp.plan, f);
+                if let Some((f, ds)) = fleet_plan {
+                    add_to_json(&mut json, cfg, &sp.plan, f, ds);
                 }
                 json.start = Some(start_json(cfg, &sp));
                 let built = serde_json::to_string(&json).unwrap();

@@ -259,6 +259,7 @@ pub async fn run(cfg: &Config, hub: &Hub, opts: &RunOptions) -> Result<RunOutcom
         certified.plan(),
         certified.p2(),
         level1.as_ref(),
+        certified.demands(),
         Some(&flight),
         None,
     );

@@ -83,7 +83,16 @@ pub async fn plan_and_upload(
     let stop = |code: u8, planning: &Planning, level1: bool, why: String| {
         let level1 = planning.start.level1.clone().filter(|_| level1);
         let plan = &planning.start.plan;
-        let mut report = RunReport::new(cfg, plan, &planning.p2, level1.as_ref(), None, Some(why));
+        let demands = &planning.start.demands;
+        let mut report = RunReport::new(
+            cfg,
+            plan,
+            &planning.p2,
+            level1.as_ref(),
+            demands,
+            None,
+            Some(why),
+        );
         report.plan.start = Some(start_json.clone());
         Planned::Stopped(Box::new(RunOutcome {
             code,

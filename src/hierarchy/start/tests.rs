@@ -76,6 +76,14 @@ fn assert_certified(sp: &StartPlan, what: &str) {
     let sysids: Vec<u32> = sp.plan.paths.iter().map(|p| p.sysid).collect();
     let waypoints: Vec<&[[f64; 2]]> = problems.iter().map(|q| q.waypoints.as_slice()).collect();
     let splines: Vec<&Spline> = fleet.solutions.iter().map(|s| &s.spline).collect();
+    // The demands carried in the plan are the final splines' (settle phase
+    // included), bit for bit, beside the right sysids.
+    let demands: Vec<Demand> = sysids
+        .iter()
+        .zip(&splines)
+        .map(|(&id, s)| Demand::of(id, s, 10.0, 4.0))
+        .collect();
+    assert_eq!(sp.demands, demands, "{what}");
     let regions: Vec<[Cell; 2]> = sysids
         .iter()
         .map(|&s| sp.start(s).unwrap().region)
@@ -105,6 +113,7 @@ fn assert_certified(sp: &StartPlan, what: &str) {
 #[test]
 fn every_scattered_default_fleet_plans() {
     let mut settled = 0;
+    let mut braking_peaks = 0;
     let mut refused = Vec::new();
     for (k, spread) in [0.10, 0.25, 0.45].into_iter().enumerate() {
         for seed in 0..30u64 {
@@ -115,6 +124,14 @@ fn every_scattered_default_fleet_plans() {
                     Ok(sp) => {
                         assert_certified(&sp, &what);
                         settled += usize::from(sp.settle_steps > 0);
+                        // Braking from the measured velocity often asks the
+                        // most acceleration, which the docking part's
+                        // demand misses.
+                        braking_peaks += sp
+                            .demands
+                            .iter()
+                            .filter(|d| d.speed_at_s < 0.0 || d.accel_at_s < 0.0)
+                            .count();
                     }
                     Err(StartError::Closing {
                         sysids,
@@ -150,10 +167,13 @@ fn every_scattered_default_fleet_plans() {
             }
         }
     }
-    eprintln!("settled {settled} of 180; refused {refused:?}");
+    eprintln!(
+        "settled {settled} of 180 (peaks in the settle phase: {braking_peaks}); refused {refused:?}"
+    );
     // The settle phase does real work on these fleets, and almost all of
     // the moving ones plan too.
     assert!(settled > 20, "{settled} of 180 fleets settled");
+    assert!(braking_peaks > 0, "no vehicle peaked in its settle phase");
     assert!(refused.len() <= 4, "{refused:?}");
 }
 
