@@ -257,6 +257,11 @@ pub struct StartPlan {
     /// certified splines, whose pieces include the settle phase; `None`
     /// when there is nothing to plan or Level 2 is blocked.
     pub level1: Option<(Vec<Problem>, FleetPlan)>,
+    /// What each certified spline (settle phase included) asks of its
+    /// vehicle on the grid, in the plan's order: computed once here, read
+    /// by the limits check, the print-out and the JSON. Empty when `level1`
+    /// is `None`.
+    pub demands: Vec<Demand>,
     /// [`p1_settled`] on the whole plan.
     pub p1: Option<SettledReport>,
     /// The splines ask more than the limits even after settling the
@@ -354,11 +359,17 @@ pub fn toward_offsets(cell: Cell, p: [f64; 2]) -> [f64; 2] {
 /// row/column must have toward-terminal offsets whose squares sum to ≤ r².
 /// On a miss, the first such knot.
 pub fn fits(cells: &[Cell], p: [f64; 2], r: f64) -> Result<(), usize> {
-    let Some(&c0) = cells.first() else {
+    fits_cells(cells.iter().copied(), p, r)
+}
+
+/// [`fits`] on the cells as they come (a path's run-length cells, without
+/// collecting them: the answer is usually known a few knots in).
+fn fits_cells(mut cells: impl Iterator<Item = Cell>, p: [f64; 2], r: f64) -> Result<(), usize> {
+    let Some(c0) = cells.next() else {
         return Ok(());
     };
     let d = toward_offsets(c0, p);
-    for (k, c) in cells.iter().enumerate().skip(1) {
+    for (k, c) in cells.enumerate().map(|(k, c)| (k + 1, c)) {
         let mut sum = 0.0;
         if c.x == c0.x {
             sum += d[0] * d[0];
@@ -453,6 +464,7 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
                 settle_steps: 0,
                 hazards,
                 level1: None,
+                demands: Vec::new(),
                 p1: None,
                 capability: None,
             });
@@ -536,6 +548,8 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
                 hazards,
                 p1: None,
                 level1: Some((problems, fleet_plan)),
+                // Nobody settles: the splines checked are the final ones.
+                demands,
                 capability: capability_error,
             });
         }
@@ -554,6 +568,9 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
         let waypoints: Vec<&[[f64; 2]]> = problems.iter().map(|q| q.waypoints.as_slice()).collect();
         let splines: Vec<&Spline> = fleet_plan.solutions.iter().map(|s| &s.spline).collect();
         let sysids: Vec<u32> = plan.paths.iter().map(|p| p.sysid).collect();
+        // The settle phase changed every spline (its braking often asks
+        // the most acceleration): the demands of the final splines.
+        let demands = demands_of(&sysids, &splines, p);
         let regions: Vec<[Cell; 2]> = planned.iter().map(|s| s.region).collect();
         let report = p1_settled(&sysids, &waypoints, &splines, &regions, eps, p.rho_cells);
         if !report.holds() {
@@ -575,9 +592,19 @@ pub fn plan_from_states(fleet: &[Measured], p: &StartParams) -> Result<StartPlan
             hazards,
             p1: Some(report),
             level1: Some((problems, fleet_plan)),
+            demands,
             capability: capability_error,
         });
     }
+}
+
+/// Each spline's demand on the grid of `p`, beside its sysid.
+fn demands_of(sysids: &[u32], splines: &[&Spline], p: &StartParams) -> Vec<Demand> {
+    sysids
+        .iter()
+        .zip(splines)
+        .map(|(&sysid, s)| Demand::of(sysid, s, p.cell_m, p.step_s))
+        .collect()
 }
 
 fn signed_offset(s: &Start) -> [f64; 2] {
