@@ -37,6 +37,61 @@ pub(super) struct Axis<'a> {
     /// [`Axis::newton`] last converged, for the multipliers (taken by
     /// [`Axis::certify_or_release`]; nothing moves in between).
     pub(super) converged_at: Option<(f64, Vec<f64>, Vec<f64>)>,
+    /// The last [`Axis::newton`] stopped at a face minimum it reached by
+    /// an exact step ([`Strategy::exact_faces`]) without checking the
+    /// decrement: the certificate must check it before accepting.
+    pub(super) unchecked: bool,
+    pub(super) strategy: Strategy,
+    /// Rests a wrong-sign multiplier would have released at the last bulk
+    /// release, kept by [`Strategy::keep_still_rests`].
+    pub(super) withheld: Vec<bool>,
+    pub(super) stats: Stats,
+}
+
+/// What one axis's solve cost and how close to the face's minimum it
+/// stopped.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct Stats {
+    /// Banded factorisations (the cost measure of the solve).
+    pub(super) factorisations: usize,
+    /// The largest entry of the last Newton step declined as below the
+    /// decrement threshold (about the distance to the face's minimum: the
+    /// accuracy the certificate leaves in the knot states).
+    pub(super) last_step: f64,
+}
+
+/// Shortcuts of the outer loop that change the work, not the result (the
+/// certificate is the same): both on by default; off, the solve takes the
+/// longer sequence of earlier versions (the tests compare the two).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Strategy {
+    /// A face whose minimum a full Newton step reached with every interval
+    /// on E*'s Hermite branch at both ends of the step is not re-factorised
+    /// to check the decrement, unless it is the last face (see
+    /// [`Axis::newton`]).
+    pub(super) exact_faces: bool,
+    /// A bulk release leaves at rest the rested intervals both of whose end
+    /// velocities stay fixed at 0 (see [`Axis::certify_or_release`]).
+    pub(super) keep_still_rests: bool,
+    /// A Newton step of length 0 that lands on nothing (cut to nothing by
+    /// the wall of an interval about to close) ends the Newton call as a
+    /// stall at once: the state is unchanged, so every later iteration
+    /// would repeat it exactly up to [`NEWTON_ITERS`] and stall the same.
+    pub(super) stop_stalls: bool,
+}
+
+impl Strategy {
+    pub(super) const DEFAULT: Strategy = Strategy {
+        exact_faces: true,
+        keep_still_rests: true,
+        stop_stalls: true,
+    };
+    #[cfg(test)]
+    pub(super) const PLAIN: Strategy = Strategy {
+        exact_faces: false,
+        keep_still_rests: false,
+        stop_stalls: false,
+    };
 }
 
 /// One axis's acceleration ramps, in steps (0: none).
@@ -252,6 +307,16 @@ impl Axis<'_> {
         }
     }
 
+    /// Every interval off the ramps on E*'s Hermite branch at (y, u), where
+    /// E* is the unconstrained Hermite energy (a quadratic).
+    fn hermite_everywhere(&self, y: &[f64], u: &[f64]) -> bool {
+        let p = self.p();
+        (0..p).all(|k| {
+            let (delta, ua, ub) = (y[k + 1] - y[k], u[k], u[k + 1]);
+            self.ramps.of(k, p).is_some() || 3.0 * delta >= ua + ub - (ua * ub).sqrt()
+        })
+    }
+
     /// Newton on the current active face, which grows as variables reach
     /// their bounds: the step is cut at the first bound it would cross (a
     /// velocity at 0, a knot at its disc bound, an interval whose two end
@@ -259,9 +324,19 @@ impl Axis<'_> {
     /// fixes it there. An interval with a moving end velocity cannot close
     /// (E* grows like 1/Δ): there the step stops short. Returns whether it
     /// converged (decrement below [`DECREMENT_REL`]·F on the final face).
-    pub(super) fn newton(&mut self) -> Option<bool> {
+    ///
+    /// With `exact_ok`, a full step (not cut by a bound) from a point with
+    /// every interval on the Hermite branch to another such point also
+    /// counts as converged, unchecked ([`Axis::unchecked`]): the Hermite
+    /// energy Q is a quadratic with E* ≥ Q everywhere (the least energy of
+    /// monotone transfers is at least that of all transfers) and E* = Q
+    /// there, so the step's end, Q's minimum on the face, is F's. Only the
+    /// multipliers are read at such a point; the certificate re-checks the
+    /// decrement before accepting it.
+    pub(super) fn newton(&mut self, exact_ok: bool) -> Option<bool> {
         let p = self.p();
         self.converged_at = None;
+        self.unchecked = false;
         let mut map = self.map();
         // Trial points of the line search and the bounds a step landed on.
         let (mut y, mut u) = (Vec::new(), Vec::new());
@@ -276,6 +351,7 @@ impl Axis<'_> {
             // Singular: variables crowding a bound (an interval closing
             // with a velocity at 1e-11, whose rest-branch curvature blows
             // up) — the caller snaps them onto it, as after a stall.
+            self.stats.factorisations += 1;
             let Some(d) = h.solve(neg) else {
                 return Some(false);
             };
@@ -284,6 +360,7 @@ impl Axis<'_> {
                 return None;
             }
             if dec <= DECREMENT_REL * f.max(1e-12) {
+                self.stats.last_step = d.iter().fold(0.0, |m: f64, x| m.max(x.abs()));
                 self.converged_at = Some((f, gy, gu));
                 return Some(true);
             }
@@ -326,6 +403,9 @@ impl Axis<'_> {
             // Short of the wall: E* is finite but steep there.
             let mut alpha = if wall <= land { 0.5 * wall } else { land };
             let mut moved = false;
+            // Q's step: from the Hermite branch everywhere, uncut by a bound.
+            let quadratic =
+                exact_ok && land >= 1.0 && wall > 1.0 && self.hermite_everywhere(&self.y, &self.u);
             landed.clear();
             for _ in 0..60 {
                 let clamp = alpha == land && land < 1.0;
@@ -387,11 +467,17 @@ impl Axis<'_> {
                     std::mem::swap(&mut self.y, &mut y);
                     std::mem::swap(&mut self.u, &mut u);
                     moved = true;
+                    if quadratic && alpha == 1.0 && self.hermite_everywhere(&self.y, &self.u) {
+                        let (f, gy, gu, _, _) = self.assemble(&map)?;
+                        self.converged_at = Some((f, gy, gu));
+                        self.unchecked = true;
+                        return Some(true);
+                    }
                     break;
                 }
                 alpha *= 0.5;
             }
-            if !moved {
+            if !moved || (self.strategy.stop_stalls && alpha == 0.0 && landed.is_empty()) {
                 return Some(false);
             }
             if !landed.is_empty() {

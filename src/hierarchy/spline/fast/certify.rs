@@ -101,7 +101,49 @@ impl Axis<'_> {
         let Some((_, one)) = worst else {
             return Some(true);
         };
-        let chosen = if bulk { all } else { vec![one] };
+        let mut chosen = if bulk { all } else { vec![one] };
+        let withheld = std::mem::take(&mut self.withheld);
+        if bulk && self.strategy.keep_still_rests {
+            // A released rest both of whose end velocities stay fixed at 0
+            // (no velocity released at either end, which would open it)
+            // can open only by 12Δ² with Δ growing from 0; inside a long
+            // run of holds the Newton direction on the larger face closes
+            // it again at once, a zero-length step and a factorisation
+            // wasted. Keep it at rest; its multiplier is read again at the
+            // next face's minimum. If it is wrong again, the guess was
+            // wrong: release it then as the plain sequence would have, its
+            // end velocities still fixed (those are released later, from
+            // an open interval, not from the corner of F's domain).
+            let again = |l: usize| withheld.get(l).copied().unwrap_or(false);
+            let deferred: Vec<usize> = chosen
+                .iter()
+                .filter_map(|r| match r {
+                    Release::Rest(l) if again(*l) => Some(*l),
+                    _ => None,
+                })
+                .collect();
+            chosen.retain(
+                |r| !matches!(r, Release::U(k) if deferred.iter().any(|&l| *k == l || *k == l + 1)),
+            );
+            let mut freed = vec![false; p + 1];
+            for r in &chosen {
+                if let Release::U(k) = r {
+                    freed[*k] = true;
+                }
+            }
+            let still = |r: &Release| matches!(r, Release::Rest(l) if !again(*l) && !freed[*l] && !freed[*l + 1]);
+            if chosen.iter().any(|r| !still(r)) {
+                let mut kept = vec![false; p];
+                chosen.retain(|r| match r {
+                    Release::Rest(l) if still(r) => {
+                        kept[*l] = true;
+                        false
+                    }
+                    _ => true,
+                });
+                self.withheld = kept;
+            }
+        }
         for r in chosen {
             self.release(r);
         }

@@ -58,7 +58,7 @@ mod energy;
 mod tests;
 
 use super::{EndCondition, Piece, Problem, Spline};
-use axis::{Axis, Ramps};
+use axis::{Axis, Ramps, Stats, Strategy};
 use energy::{axis_state, ramp_is_monotone, ramp_state, rest_window};
 
 const NEWTON_ITERS: usize = 80;
@@ -118,7 +118,9 @@ fn start_positions(
     (ordered(&y) && bounded(&y)).then_some(y)
 }
 
-/// Solves one axis; `None` if the certificate fails.
+/// Solves one axis; `None` if the certificate fails. `stats`: what it
+/// cost.
+#[allow(clippy::too_many_arguments)]
 fn solve_axis(
     eta: &[f64],
     y0: f64,
@@ -127,6 +129,8 @@ fn solve_axis(
     dock: bool,
     half_width: Option<&[f64]>,
     ramps: Ramps,
+    strategy: Strategy,
+    stats: &mut Stats,
 ) -> Option<(Vec<f64>, Vec<f64>)> {
     let p = eta.len() - 1;
     let mut lo = vec![f64::NEG_INFINITY; p + 1];
@@ -192,7 +196,19 @@ fn solve_axis(
         corners: Vec::new(),
         ramps,
         converged_at: None,
+        unchecked: false,
+        strategy,
+        withheld: Vec::new(),
+        stats: Stats::default(),
     };
+    let solved = axis_outer_loop(&mut axis);
+    *stats = axis.stats;
+    solved
+}
+
+/// The outer loop of [`solve_axis`] from its start point.
+fn axis_outer_loop(axis: &mut Axis) -> Option<(Vec<f64>, Vec<f64>)> {
+    let p = axis.p();
     axis.join_rests();
     axis.value(&axis.y, &axis.u)?;
     if (0..=p).any(|k| !(axis.lo[k] <= axis.y[k] && axis.y[k] <= axis.hi[k])) {
@@ -204,26 +220,41 @@ fn solve_axis(
     // the most violated one, for which the direction moves it off its bound;
     // if even that makes none, the released velocity sits at a corner of the
     // domain and is stepped off it ([`Axis::leave_corners`]) before giving up.
+    //
+    // A face minimum reached by an exact step is accepted only after the
+    // decrement is checked there (`recheck`: one more Newton call, which
+    // neither counts as a round nor changes the rules above).
     let mut bulk = true;
     let mut corner_step = false;
     let mut last_f = f64::INFINITY;
+    let mut recheck = false;
     for _ in 0..OUTER_ITERS {
-        let converged = axis.newton()?;
+        let converged = axis.newton(axis.strategy.exact_faces && !recheck)?;
         if !converged {
+            recheck = false;
             if axis.snap() {
                 continue;
             }
             return None;
         }
         let f = axis.value(&axis.y, &axis.u)?;
-        let progressed = f < last_f - 1e-15 * f.abs();
-        if !progressed && !bulk && corner_step {
-            return None;
-        }
-        let use_corner = !progressed && !bulk;
-        bulk = progressed;
-        last_f = f;
+        let use_corner = if std::mem::take(&mut recheck) {
+            false
+        } else {
+            let progressed = f < last_f - 1e-15 * f.abs();
+            if !progressed && !bulk && corner_step {
+                return None;
+            }
+            let use_corner = !progressed && !bulk;
+            bulk = progressed;
+            last_f = f;
+            use_corner
+        };
         if axis.certify_or_release(true, bulk)? {
+            if axis.unchecked {
+                recheck = true;
+                continue;
+            }
             // The ramps' energy is relaxed (monotonicity unchecked): the
             // relaxed optimum is the optimum where they are strictly
             // monotone; elsewhere clarabel decides.
@@ -237,7 +268,7 @@ fn solve_axis(
                     }
                 })
             });
-            return ramps_hold.then_some((axis.y, axis.u));
+            return ramps_hold.then(|| (std::mem::take(&mut axis.y), std::mem::take(&mut axis.u)));
         }
         if use_corner {
             axis.leave_corners();
@@ -294,6 +325,8 @@ pub(super) fn solve(
             dock,
             half.as_deref(),
             ramps[a],
+            Strategy::DEFAULT,
+            &mut Stats::default(),
         )?;
         if !dock && y[p] > 0.0 {
             return None; // not reached: the bound is kept

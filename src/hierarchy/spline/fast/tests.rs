@@ -585,3 +585,200 @@ fn a_one_step_dock_with_third_step_ramps_is_the_c2_reference() {
     let cubic = solve_with(0, &problem, &plain, &Constraints::default()).unwrap();
     assert!((cubic.objective - 12.0).abs() < 1e-9, "{}", cubic.objective);
 }
+
+/// The bench's staircase (benches/level1.rs `path`).
+pub(super) fn bench_path(n: usize, seed: u64) -> Problem {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let moves = n - 1;
+    let holds = moves / 8;
+    let d = moves - holds;
+    let dx = d / 2;
+    let mut c = [-(dx as i32), -((d - dx) as i32)];
+    let mut cells = vec![c];
+    let mut hold_left = holds;
+    for step in 0..moves {
+        let left = moves - step;
+        if hold_left > 0 && rng.random_range(0..left) < hold_left && step > 0 {
+            hold_left -= 1;
+        } else if c[0] != 0 && (c[1] == 0 || rng.random_range(0..2) == 0) {
+            c[0] += 1;
+        } else {
+            c[1] += 1;
+        }
+        cells.push(c);
+    }
+    while *cells.last().unwrap() != [0, 0] {
+        let mut c = *cells.last().unwrap();
+        if c[0] != 0 {
+            c[0] += 1;
+        } else {
+            c[1] += 1;
+        }
+        cells.push(c);
+    }
+    let waypoints: Vec<[f64; 2]> = cells
+        .iter()
+        .map(|c| [f64::from(c[0]), f64::from(c[1])])
+        .collect();
+    Problem {
+        p0: waypoints[0],
+        v0: [0.0, 0.0],
+        waypoints,
+    }
+}
+
+/// Each moving axis of `problem` solved by [`solve_axis`] with `strategy`
+/// (the per-axis set-up of [`solve`]): the knot states or `None`, and what
+/// each cost.
+type AxisRun = (Option<(Vec<f64>, Vec<f64>)>, Stats);
+fn axis_runs(problem: &Problem, params: &Params, strategy: Strategy) -> Vec<AxisRun> {
+    let w = &problem.waypoints;
+    let (dir, v0, _) = crate::hierarchy::spline::clip_velocity(problem.p0, problem.v0);
+    let radius = 0.5 - params.epsilon;
+    let dock = params.end == EndCondition::Dock;
+    let mut runs = Vec::new();
+    for a in 0..2 {
+        let d = dir[a];
+        if d == 0.0 {
+            continue;
+        }
+        let ramps = Ramps {
+            start: params.ramp_steps,
+            dock: if dock { params.ramp_steps } else { 0.0 },
+        };
+        let eta: Vec<f64> = w.iter().map(|c| d * c[a]).collect();
+        let half: Option<Vec<f64>> = (dir[1 - a] == 0.0).then(|| {
+            w.iter()
+                .map(|c| (radius * radius - c[1 - a] * c[1 - a]).max(0.0).sqrt())
+                .collect()
+        });
+        let mut stats = Stats::default();
+        let solved = solve_axis(
+            &eta,
+            d * problem.p0[a],
+            d * v0[a],
+            params.tau,
+            dock,
+            half.as_deref(),
+            ramps,
+            strategy,
+            &mut stats,
+        );
+        runs.push((solved, stats));
+    }
+    runs
+}
+
+/// Totals of [`same_optimum`] over problems.
+#[derive(Default, Debug)]
+struct Agreement {
+    factorisations: [usize; 2],
+    certified: [usize; 2],
+    /// Axes certified both ways; of those, agreeing to 1e-9 in every knot
+    /// state.
+    compared: usize,
+    within_1e9: usize,
+    /// The largest difference in a knot state, and that over the sum of
+    /// the two solves' last Newton steps.
+    max_diff: f64,
+    max_diff_over_steps: f64,
+}
+
+/// The default strategy against the plain one on one problem: it certifies
+/// wherever the plain one does, at the same knot states: to 1e-9
+/// (relative to 1 + |state|), or where the certificate itself leaves more
+/// (decrement below 1e-13·F: the last Newton step, declined, about the
+/// distance to the optimum), within the two last steps together.
+fn same_optimum(label: &str, problem: &Problem, params: &Params, acc: &mut Agreement) {
+    let plain = axis_runs(problem, params, Strategy::PLAIN);
+    let tuned = axis_runs(problem, params, Strategy::DEFAULT);
+    for (a, (p, t)) in plain.iter().zip(&tuned).enumerate() {
+        acc.factorisations[0] += p.1.factorisations;
+        acc.factorisations[1] += t.1.factorisations;
+        acc.certified[0] += usize::from(p.0.is_some());
+        acc.certified[1] += usize::from(t.0.is_some());
+        let Some((py, pu)) = &p.0 else { continue };
+        let Some((ty, tu)) = &t.0 else {
+            panic!("{label} axis {a}: the plain solve certifies, the default does not");
+        };
+        acc.compared += 1;
+        let steps = p.1.last_step + t.1.last_step;
+        let mut within = true;
+        for k in 0..py.len() {
+            for (what, x, z) in [("y", py[k], ty[k]), ("u", pu[k], tu[k])] {
+                let diff = (x - z).abs();
+                within &= diff <= 1e-9 * (1.0 + x.abs());
+                acc.max_diff = acc.max_diff.max(diff);
+                if steps > 0.0 {
+                    acc.max_diff_over_steps = acc.max_diff_over_steps.max(diff / steps);
+                }
+                assert!(
+                    diff <= 1e-9 * (1.0 + x.abs()) + 2.0 * steps,
+                    "{label} axis {a}: {what}_{k} {x} (plain) vs {z} (default), last steps {steps:e}"
+                );
+            }
+        }
+        acc.within_1e9 += usize::from(within);
+    }
+}
+
+#[test]
+fn the_shortcuts_keep_the_optimum_and_the_coverage() {
+    // The bench's staircases (benches/level1.rs), and 300 random
+    // staircases with holds, τ from 5 to 5000, docked or free, with and
+    // without ramps, from rest or moving: the default strategy certifies
+    // wherever the plain one does, at the same knot states, and takes
+    // fewer factorisations in all.
+    use rand::{RngExt, SeedableRng};
+    let base = Params {
+        tau: 100.0,
+        epsilon: 0.1,
+        end: EndCondition::Dock,
+        ramp_steps: 0.0,
+    };
+    for n in [10usize, 25, 50, 100, 1000] {
+        let mut acc = Agreement::default();
+        same_optimum(
+            &format!("bench {n}"),
+            &bench_path(n, n as u64),
+            &base,
+            &mut acc,
+        );
+        let [plain, tuned] = acc.factorisations;
+        eprintln!("bench path {n} waypoints: {plain} factorisations plain, {tuned} default");
+        assert!(tuned < plain && acc.certified == [2, 2], "{acc:?}");
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+    let mut acc = Agreement::default();
+    let cases = 300;
+    for case in 0..cases {
+        let w = random_staircase(&mut rng, 1 + case as i32 % 12);
+        let mut problem = Problem::at_rest(w.clone());
+        if case % 3 == 1 {
+            // Moving at t = 0 from inside the first cell.
+            for a in 0..2 {
+                problem.p0[a] = w[0][a] + rng.random_range(-0.15..0.15);
+                problem.v0[a] = rng.random_range(-0.4..0.4);
+            }
+        }
+        let params = Params {
+            tau: [5.0, 50.0, 500.0, 5000.0][case % 4],
+            epsilon: rng.random_range(0.0..0.2),
+            end: if case % 5 == 4 {
+                EndCondition::Free
+            } else {
+                EndCondition::Dock
+            },
+            ramp_steps: if case % 7 == 3 { 0.25 } else { 0.0 },
+        };
+        same_optimum(&format!("random case {case}"), &problem, &params, &mut acc);
+    }
+    eprintln!("{cases} random paths: {acc:?}");
+    assert!(acc.factorisations[1] < acc.factorisations[0], "{acc:?}");
+    assert!(
+        acc.certified[1] >= acc.certified[0] && acc.certified[0] > cases,
+        "{acc:?}"
+    );
+    assert!(acc.within_1e9 * 10 >= acc.compared * 9, "{acc:?}");
+}
