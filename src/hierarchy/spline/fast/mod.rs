@@ -47,6 +47,15 @@
 //! cubics strictly monotone, where the relaxed optimum is the optimum. A
 //! one-step path with both ramps on its one interval goes to clarabel.
 //!
+//! Work, not result ([`axis::Strategy`], all on by default; the tests run
+//! both ways and compare): a face minimum that a full step reached from and
+//! to E*'s Hermite branch everywhere is exact (E* is at least the Hermite
+//! quadratic and equal to it there) and is not re-factorised to check the
+//! decrement unless the multipliers accept it; a bulk release keeps at rest
+//! the rests whose two end velocities stay fixed (the Newton direction
+//! would close them again at once); a zero-length step that lands on
+//! nothing ends the Newton call as the stall it is.
+//!
 //! Files: [`energy`] (one interval's closed forms), [`axis`] (the state
 //! and the Newton method on an active face), [`certify`] (the multipliers
 //! and the corner step), this one (start, the outer loop, the 2-D rebuild).
