@@ -5,7 +5,8 @@
 //! at the origin. Pure: depends on clarabel and rayon only (no
 //! tokio, sockets, clock or files).
 //!
-//! A path is a list of cubic Hermite [`Piece`]s, contiguous in time. The
+//! A path is a list of cubic Hermite [`Piece`]s, contiguous in time, of any
+//! length (the fast path emits one constant piece for a whole hold). The
 //! solver ([`solve`]) minimises
 //!
 //! ```text
@@ -49,6 +50,13 @@ pub use fleet::{FleetError, FleetPlan, solve_fleet};
 
 pub use solve::{Constraints, Cut, KnotBound, solve, solve_conic, solve_with};
 pub use unconstrained::solve_unconstrained;
+
+/// (axes the fast path solved with their long holds compressed, of which
+/// fell back to the uncompressed solve) since the process started: a
+/// profiling aid for the examples, process-wide.
+pub fn hold_compression_counts() -> (usize, usize) {
+    fast::compression_counts()
+}
 
 /// One cubic Hermite piece on [t0, t1]: end positions and velocities in
 /// cells and cells/step.

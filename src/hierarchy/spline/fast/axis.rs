@@ -5,6 +5,7 @@
 //! are in [`super::certify`]. Pure; depends on [`super::energy`] and the
 //! banded Cholesky of [`crate::hierarchy::spline::unconstrained`].
 
+use super::compress::Compressed;
 use super::energy::{in_domain, ramp_energy, transfer, transfer_value};
 use super::{DECREMENT_REL, NEWTON_ITERS, SNAP_DELTA, SNAP_U, SNAP_U_CLOSING};
 use crate::hierarchy::spline::unconstrained::{BAND, Banded};
@@ -37,6 +38,9 @@ pub(super) struct Axis<'a> {
     /// [`Axis::newton`] last converged, for the multipliers (taken by
     /// [`Axis::certify_or_release`]; nothing moves in between).
     pub(super) converged_at: Option<(f64, Vec<f64>, Vec<f64>)>,
+    /// Long holds compressed: the knots' penalty weights and the locked
+    /// rests ([`super::compress`]); `None`: every weight 1.
+    pub(super) compressed: Option<&'a Compressed>,
 }
 
 /// One axis's acceleration ramps, in steps (0: none).
@@ -166,7 +170,7 @@ impl Axis<'_> {
             };
         }
         for k in 0..=self.p() {
-            f += self.tau * (y[k] - self.eta[k]).powi(2);
+            f += self.tau * self.weight(k) * (y[k] - self.eta[k]).powi(2);
         }
         Some(f)
     }
@@ -212,10 +216,11 @@ impl Axis<'_> {
         }
         for k in 0..=p {
             let r = self.y[k] - self.eta[k];
-            f += self.tau * r * r;
-            gy[k] += 2.0 * self.tau * r;
+            let tau = self.tau * self.weight(k);
+            f += tau * r * r;
+            gy[k] += 2.0 * tau * r;
             if let Some(i) = map.y[k] {
-                h.add(i, i, 2.0 * self.tau);
+                h.add(i, i, 2.0 * tau);
             }
         }
         let mut g = vec![0.0; map.n];

@@ -26,7 +26,15 @@ impl Axis<'_> {
         // bound).
         let mut worst: Option<(f64, Release)> = None;
         let mut all: Vec<Release> = Vec::new();
+        // Wrong multipliers on a compressed hold's locked rests are left
+        // for later faces; if only they remain, the caller solves it
+        // uncompressed ([`super::compress`]).
+        let mut locked_wrong = false;
         let mut consider = |w: &mut Option<(f64, Release)>, m: f64, r: Release| {
+            if self.breaks_lock(r) {
+                locked_wrong = true;
+                return;
+            }
             all.push(r);
             if w.is_none_or(|(v, _)| m < v) {
                 *w = Some((m, r));
@@ -99,6 +107,10 @@ impl Axis<'_> {
             }
         }
         let Some((_, one)) = worst else {
+            if locked_wrong {
+                self.note_broken();
+                return None;
+            }
             return Some(true);
         };
         let chosen = if bulk { all } else { vec![one] };

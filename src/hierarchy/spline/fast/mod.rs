@@ -37,7 +37,12 @@
 //! the two axes' together. The path is then rebuilt exactly: per interval
 //! the Hermite cubic, or decelerate–rest–accelerate with the closed-form
 //! times ([`super::rest_durations`]), both axes split at the union of their
-//! breakpoints.
+//! breakpoints; a run of intervals at rest on every moving axis (a hold) is
+//! one constant piece.
+//!
+//! Long holds: each axis is solved with the middle of every long hold of
+//! the waypoints compressed to one weighted knot ([`compress`], exact), so
+//! a Newton iteration costs the moves, not the hold steps.
 //!
 //! Acceleration ramps (`super::Params::ramp_steps`): interval 0 of an axis
 //! starting at rest and interval p − 1 into the docked end are then not E*
@@ -49,16 +54,22 @@
 //!
 //! Files: [`energy`] (one interval's closed forms), [`axis`] (the state
 //! and the Newton method on an active face), [`certify`] (the multipliers
-//! and the corner step), this one (start, the outer loop, the 2-D rebuild).
+//! and the corner step), [`compress`] (the long holds), this one (start,
+//! the outer loop, the 2-D rebuild).
 
 mod axis;
 mod certify;
+mod compress;
+#[cfg(test)]
+mod compress_tests;
 mod energy;
 #[cfg(test)]
 mod tests;
 
 use super::{EndCondition, Piece, Problem, Spline};
 use axis::{Axis, Ramps};
+use compress::Compressed;
+pub(crate) use compress::counts as compression_counts;
 use energy::{axis_state, ramp_is_monotone, ramp_state, rest_window};
 
 const NEWTON_ITERS: usize = 80;
@@ -118,7 +129,40 @@ fn start_positions(
     (ordered(&y) && bounded(&y)).then_some(y)
 }
 
-/// Solves one axis; `None` if the certificate fails.
+/// Solves one axis with its long holds compressed ([`compress`]), falling
+/// back to the uncompressed solve when a compressed hold must move; `None`
+/// if the certificate fails.
+fn solve_axis_compressed(
+    eta: &[f64],
+    y0: f64,
+    u0: f64,
+    tau: f64,
+    dock: bool,
+    half_width: Option<&[f64]>,
+    ramps: Ramps,
+) -> Option<(Vec<f64>, Vec<f64>)> {
+    if let Some(c) = Compressed::of(eta, half_width, u0, compress::KEEP) {
+        let solved = solve_axis(
+            &c.eta,
+            y0,
+            u0,
+            tau,
+            dock,
+            c.half.as_deref(),
+            ramps,
+            Some(&c),
+        );
+        if !c.broken.get() {
+            return solved.map(|(y, u)| c.expand(&y, &u));
+        }
+        c.fell_back();
+    }
+    solve_axis(eta, y0, u0, tau, dock, half_width, ramps, None)
+}
+
+/// Solves one axis (`compressed`: its compressed form, whose weights and
+/// locked rests it carries); `None` if the certificate fails.
+#[allow(clippy::too_many_arguments)]
 fn solve_axis(
     eta: &[f64],
     y0: f64,
@@ -127,6 +171,7 @@ fn solve_axis(
     dock: bool,
     half_width: Option<&[f64]>,
     ramps: Ramps,
+    compressed: Option<&Compressed>,
 ) -> Option<(Vec<f64>, Vec<f64>)> {
     let p = eta.len() - 1;
     let mut lo = vec![f64::NEG_INFINITY; p + 1];
@@ -192,7 +237,11 @@ fn solve_axis(
         corners: Vec::new(),
         ramps,
         converged_at: None,
+        compressed,
     };
+    if axis.locks_broken() {
+        return None; // the leading hold let go: the caller falls back
+    }
     axis.join_rests();
     axis.value(&axis.y, &axis.u)?;
     if (0..=p).any(|k| !(axis.lo[k] <= axis.y[k] && axis.y[k] <= axis.hi[k])) {
@@ -286,7 +335,7 @@ pub(super) fn solve(
                 .map(|c| (radius * radius - c[1 - a] * c[1 - a]).max(0.0).sqrt())
                 .collect()
         });
-        let (y, u) = solve_axis(
+        let (y, u) = solve_axis_compressed(
             &eta,
             d * problem.p0[a],
             d * v0[a],
@@ -311,11 +360,40 @@ pub(super) fn solve(
             return None;
         }
     }
-    let mut pieces = Vec::with_capacity(2 * p);
+    Some(rebuild(&states, dir, ramps, true))
+}
+
+/// The exact 2-D path from both axes' knot states: per interval the Hermite
+/// cubic, or decelerate–rest–accelerate, or a ramp, both axes split at the
+/// union of their breakpoints. With `merge_rests`, a run of intervals at
+/// rest on every moving axis is one constant piece (else one per interval).
+fn rebuild(
+    states: &[(Vec<f64>, Vec<f64>); 2],
+    dir: [f64; 2],
+    ramps: [Ramps; 2],
+    merge_rests: bool,
+) -> Spline {
+    let p = states[0].0.len() - 1;
+    let mut pieces: Vec<Piece> = Vec::new();
     // Breakpoints of one interval (its ends, ramps, rest windows), reused.
     let mut times: Vec<f64> = Vec::with_capacity(6);
     let mut kept: Vec<f64> = Vec::with_capacity(6);
+    // The last piece is a rest interval's, open to extension.
+    let mut resting = false;
     for k in 0..p {
+        let rests = (0..2).all(|a| {
+            let (y, u) = (&states[a].0, &states[a].1);
+            dir[a] == 0.0 || (y[k + 1] == y[k] && u[k] == 0.0 && u[k + 1] == 0.0)
+        });
+        if merge_rests && rests {
+            if resting && let Some(last) = pieces.last_mut() {
+                last.t1 = k as f64 + 1.0;
+                continue;
+            }
+            resting = true;
+        } else {
+            resting = false;
+        }
         times.clear();
         times.extend([k as f64, k as f64 + 1.0]);
         for a in 0..2 {
@@ -380,5 +458,5 @@ pub(super) fn solve(
             });
         }
     }
-    Some(Spline { pieces })
+    Spline { pieces }
 }
