@@ -23,7 +23,9 @@ use std::time::Instant;
 
 use mavdock::hierarchy::discrete::{self, Policy, fleets, p2_for_fleet};
 use mavdock::hierarchy::separation::{Separation, check_p1, check_p1_with, close_pairs, p1_radius};
-use mavdock::hierarchy::spline::{Constraints, EndCondition, Params, Problem, solve_with};
+use mavdock::hierarchy::spline::{
+    Constraints, EndCondition, Params, Problem, hold_compression_counts, solve_with,
+};
 use rayon::prelude::*;
 
 /// CPU seconds used by this process so far (all threads): steadier than the
@@ -93,6 +95,12 @@ fn main() {
              {c_prob:.2} s CPU; solves {t_solve:?} wall {c_solve:.2} s CPU",
             r2.total_holds,
             plan.horizon()
+        );
+        let (compressed, fell_back) = hold_compression_counts();
+        eprintln!(
+            "rep {rep}: {} pieces; fast path: {compressed} axes with long holds compressed, \
+             {fell_back} of them fell back (counts since the start)",
+            sols.iter().map(|s| s.spline.pieces.len()).sum::<usize>()
         );
         let splines: Vec<_> = sols.iter().map(|s| &s.spline).collect();
         let waypoints0: Vec<&[[f64; 2]]> =
