@@ -30,7 +30,8 @@ use super::axis::{Axis, Release};
 
 /// Knots kept at each end of a compressed hold: the optimum's motion may
 /// reach this far into a hold (leaving it early, arriving late) without a
-/// fallback.
+/// fallback. Chosen on the 10,000 hold fleet (docs/performance.md): as fast
+/// as 4, faster than 16, no fallback.
 pub(super) const KEEP: usize = 8;
 
 /// Axes solved compressed, and of those how many fell back (process-wide,
