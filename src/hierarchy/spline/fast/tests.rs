@@ -662,6 +662,7 @@ fn axis_runs(problem: &Problem, params: &Params, strategy: Strategy) -> Vec<Axis
             dock,
             half.as_deref(),
             ramps,
+            None,
             strategy,
             &mut stats,
         );
