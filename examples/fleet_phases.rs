@@ -18,12 +18,19 @@
 //!
 //! Each phase prints wall and CPU seconds (CPU: all threads; the solves and
 //! the separation run on rayon).
+//!
+//! `MERGE_RESTS=1` merges each path's consecutive pieces at rest (ends and
+//! speeds within 1e-6 of the run's first point) into one constant piece
+//! before the separation, as a Level 1 that emits a rest as one piece
+//! would give it.
 
 use std::time::Instant;
 
 use mavdock::hierarchy::discrete::{self, Policy, fleets, p2_for_fleet};
 use mavdock::hierarchy::separation::{Separation, check_p1, check_p1_with, close_pairs, p1_radius};
-use mavdock::hierarchy::spline::{Constraints, EndCondition, Params, Problem, solve_with};
+use mavdock::hierarchy::spline::{
+    Constraints, EndCondition, Params, Piece, Problem, Spline, solve_with,
+};
 use rayon::prelude::*;
 
 /// CPU seconds used by this process so far (all threads): steadier than the
@@ -34,6 +41,37 @@ fn cpu_s() -> f64 {
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
     let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
     tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+/// Consecutive pieces at rest (ends and speeds within `tol` of the run's
+/// first point) as one constant piece there.
+fn merge_rests(s: &Spline, tol: f64) -> Spline {
+    let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs().max((a[1] - b[1]).abs()) <= tol;
+    let still = |p: &Piece, at: [f64; 2]| {
+        near(p.p0, at) && near(p.p1, at) && near(p.v0, [0.0; 2]) && near(p.v1, [0.0; 2])
+    };
+    let mut pieces: Vec<Piece> = Vec::new();
+    let mut run: Option<Piece> = None;
+    for p in &s.pieces {
+        match &mut run {
+            Some(r) if still(p, r.p0) => r.t1 = p.t1,
+            _ => {
+                pieces.extend(run.take());
+                if still(p, p.p0) {
+                    run = Some(Piece {
+                        p1: p.p0,
+                        v0: [0.0; 2],
+                        v1: [0.0; 2],
+                        ..*p
+                    });
+                } else {
+                    pieces.push(*p);
+                }
+            }
+        }
+    }
+    pieces.extend(run);
+    Spline { pieces }
 }
 
 fn main() {
@@ -81,12 +119,19 @@ fn main() {
             .collect();
         let (t_prob, c_prob) = (t.elapsed(), cpu_s() - c);
         let (t, c) = (Instant::now(), cpu_s());
-        let sols: Vec<_> = problems
+        let mut sols: Vec<_> = problems
             .par_iter()
             .enumerate()
             .map(|(i, p)| solve_with(i, p, &params, &Constraints::default()).unwrap())
             .collect();
         let (t_solve, c_solve) = (t.elapsed(), cpu_s() - c);
+        if std::env::var_os("MERGE_RESTS").is_some() {
+            let before: usize = sols.iter().map(|s| s.spline.pieces.len()).sum();
+            sols.par_iter_mut()
+                .for_each(|s| s.spline = merge_rests(&s.spline, 1e-6));
+            let after: usize = sols.iter().map(|s| s.spline.pieces.len()).sum();
+            eprintln!("rests merged: {before} pieces -> {after}");
+        }
         eprintln!(
             "rep {rep}: level2 (incl. P2) {t_l2:?} wall {c_l2:.2} s CPU; P2 alone {t_p2:?} wall \
              {c_p2:.2} s CPU ({} holds, last dock step {}); waypoints {t_prob:?} wall \

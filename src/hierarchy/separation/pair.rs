@@ -130,30 +130,37 @@ fn difference_apart(d: &[[f64; 4]; 2], h: f64, bound: f64) -> bool {
 /// The pair's closest approach as the plain segment-by-segment search
 /// ([`segment_pair_min`] over all common segments, first minimum in time
 /// order) gives it, whenever it is below `cap`; at or above `cap` the result
-/// may be larger or `None`. Segment pairs whose lower bound
-/// ([`difference_apart`]) is min(best so far, `cap`) + [`PRUNE_SLACK`] or
-/// more are skipped: they cannot improve on the best (a tie
-/// keeps the earlier one anyway), nor on anything below `cap`.
+/// may be larger or `None`. Only the segment pairs whose common time starts
+/// at a time `owns` accepts are searched (a window of the fleet's time),
+/// starting from `from`, the search's best over the earlier windows: the
+/// windows split the segment pairs in the search's order (their common
+/// starts never decrease along it), so window by window the search is the
+/// same as over the whole paths. Segment pairs whose lower
+/// bound ([`difference_apart`]) is min(best so far, `cap`) + [`PRUNE_SLACK`]
+/// or more are skipped: they cannot improve on the best (a tie keeps the
+/// earlier one anyway), nor on anything below `cap`.
 pub(super) fn pair_min(
-    i: usize,
-    j: usize,
-    a: &Outside,
-    b: &Outside,
+    (i, a): (usize, Outside),
+    (j, b): (usize, Outside),
     within: f64,
     cap: f64,
+    (from, owns): (Option<PairMin>, impl Fn(f64) -> bool),
 ) -> Option<PairMin> {
-    let mut best: Option<PairMin> = None;
+    let mut best = from;
     // Each path's segments are in time order and do not overlap, so the ones
     // of `b` meeting `sa` (closed intervals) are a run whose start only moves
     // forward: the same segment pairs as the full double loop, in the same order.
-    let (sb_all, mut first) = (&b.segments, 0);
-    for sa in &a.segments {
+    let (sb_all, mut first) = (b.segments, 0);
+    for sa in a.segments {
         while first < sb_all.len() && sb_all[first].t1 < sa.t0 {
             first += 1;
         }
         // `sa`'s polynomials, once it meets a `sb` its box does not clear.
         let mut ca = None;
         for sb in sb_all[first..].iter().take_while(|sb| sb.t0 <= sa.t1) {
+            if !owns(sa.t0.max(sb.t0)) {
+                continue;
+            }
             let bound = best.map_or(within, |m| m.distance.min(within));
             let Some((t0, t1)) = common(sa, sb, bound) else {
                 continue;

@@ -7,6 +7,7 @@
 //! 112 bytes per step).
 #![allow(clippy::needless_range_loop)] // per-axis loops over paired arrays
 
+use super::candidates::Buckets;
 use crate::hierarchy::spline::{Spline, poly};
 
 /// The piece index of the rest after a path's last knot (not a piece).
@@ -36,14 +37,15 @@ impl Segment {
     }
 }
 
-/// A path and its segments, in time order and not overlapping.
+/// A path and (some of) its segments, in time order and not overlapping.
+#[derive(Clone, Copy)]
 pub(super) struct Outside<'a> {
     pub spline: &'a Spline,
-    pub segments: Vec<Segment>,
+    pub segments: &'a [Segment],
 }
 
 /// Piece `piece`'s polynomials in its local time (the rest: the last point).
-fn piece_coeffs(spline: &Spline, piece: usize) -> [[f64; 4]; 2] {
+pub(super) fn piece_coeffs(spline: &Spline, piece: usize) -> [[f64; 4]; 2] {
     if piece == REST {
         let last = spline.position(spline.end_time());
         [[last[0], 0.0, 0.0, 0.0], [last[1], 0.0, 0.0, 0.0]]
@@ -64,62 +66,165 @@ pub(super) fn shift(c: &[f64; 4], s: f64) -> [f64; 4] {
 }
 
 /// The parts of a path outside the terminal cell, up to time `horizon`.
+#[cfg(test)]
 pub(super) fn outside_segments(spline: &Spline, horizon: f64) -> Vec<Segment> {
     let mut out = Vec::new();
-    let end = spline.end_time();
-    let rest = (horizon > end).then_some((end, horizon, REST));
-    let pieces = spline
-        .pieces
-        .iter()
-        .enumerate()
-        .filter(|(_, p)| p.t1 > p.t0)
-        .map(|(k, p)| (p.t0, p.t1, k))
-        .chain(rest);
-    let mut cuts = Vec::new();
-    for (t0, t1, piece) in pieces {
-        let c = piece_coeffs(spline, piece);
-        let h = t1 - t0;
-        cuts.clear();
-        cuts.extend([0.0, h]);
-        for a in 0..2 {
-            for b in [-0.5, 0.5] {
-                let mut q = c[a];
-                q[0] -= b;
-                if !clear_of_zero(&q, h) {
-                    cuts.extend(poly::roots_in(&q, 0.0, h));
-                }
-            }
-        }
-        cuts.sort_by(f64::total_cmp);
-        cuts.dedup();
-        for w in cuts.windows(2) {
-            let (ua, ub) = (w[0], w[1]);
-            if ub <= ua {
-                continue;
-            }
-            let mid = 0.5 * (ua + ub);
-            let (x, y) = (poly::eval(&c[0], mid), poly::eval(&c[1], mid));
-            if x.abs().max(y.abs()) <= 0.5 {
-                continue;
-            }
-            let cc = [shift(&c[0], ua), shift(&c[1], ua)];
-            let mut lo = [0.0; 2];
-            let mut hi = [0.0; 2];
-            for a in 0..2 {
-                lo[a] = poly::min_on(&cc[a], 0.0, ub - ua).1;
-                hi[a] = poly::max_on(&cc[a], 0.0, ub - ua).1;
-            }
-            out.push(Segment {
-                t0: t0 + ua,
-                t1: t0 + ub,
-                ua,
-                piece,
-                lo,
-                hi,
-            });
+    for k in 0..span_count(spline) {
+        if let Some((t0, t1, piece)) = span(spline, horizon, k) {
+            piece_segments(spline, t0, t1, piece, &mut out);
         }
     }
     out
+}
+
+/// How many time spans a path has up to `horizon`: its pieces, then the
+/// rest after its last knot (possibly empty).
+fn span_count(spline: &Spline) -> usize {
+    spline.pieces.len() + 1
+}
+
+/// Span `k` of a path (see [`span_count`]) as (t0, t1, piece), `None` when
+/// it is empty (a zero-length piece, or no rest before `horizon`).
+fn span(spline: &Spline, horizon: f64, k: usize) -> Option<(f64, f64, usize)> {
+    match spline.pieces.get(k) {
+        Some(p) => (p.t1 > p.t0).then_some((p.t0, p.t1, k)),
+        None => {
+            let end = spline.end_time();
+            (horizon > end).then_some((end, horizon, REST))
+        }
+    }
+}
+
+/// The segments of one path that touch the buckets `k0..k1` of `buckets`
+/// (time order), computed from the pieces there alone. `cursor` is the
+/// path's first span not wholly before the previous window: windows must
+/// come in increasing order. A segment over a window border is in both
+/// windows, the same segment (a piece's segments do not depend on the
+/// window).
+pub(super) fn window_segments(
+    spline: &Spline,
+    horizon: f64,
+    buckets: Buckets,
+    (k0, k1): (usize, usize),
+    cursor: &mut usize,
+    out: &mut Vec<Segment>,
+) {
+    out.clear();
+    let n = span_count(spline);
+    while *cursor < n && span(spline, horizon, *cursor).is_none_or(|(_, t1, _)| buckets.of(t1) < k0)
+    {
+        *cursor += 1;
+    }
+    for k in *cursor..n {
+        let Some((t0, t1, piece)) = span(spline, horizon, k) else {
+            continue;
+        };
+        if buckets.of(t0) >= k1 {
+            break;
+        }
+        let from = out.len();
+        piece_segments(spline, t0, t1, piece, out);
+        // Drop this span's segments wholly outside the window (a long piece
+        // may leave and re-enter the terminal cell).
+        let mut keep = from;
+        for s in from..out.len() {
+            let sg = out[s];
+            if buckets.of(sg.t1) >= k0 && buckets.of(sg.t0) < k1 {
+                out[keep] = sg;
+                keep += 1;
+            }
+        }
+        out.truncate(keep);
+    }
+}
+
+/// Appends the segments of one span [t0, t1] of `piece` to `out`.
+pub(super) fn piece_segments(
+    spline: &Spline,
+    t0: f64,
+    t1: f64,
+    piece: usize,
+    out: &mut Vec<Segment>,
+) {
+    let c = piece_coeffs(spline, piece);
+    if let Some(at) = constant_clear(&c) {
+        // At rest off the border: outside all the span long or never. The
+        // same bits as the general case below (whose cuts are [0, h] only,
+        // as no border polynomial can vanish).
+        if at[0].abs().max(at[1].abs()) > 0.5 {
+            out.push(Segment {
+                t0: t0 + 0.0,
+                t1: t0 + (t1 - t0),
+                ua: 0.0,
+                piece,
+                lo: at,
+                hi: at,
+            });
+        }
+        return;
+    }
+    general_segments(&c, t0, t1, piece, out);
+}
+
+/// [`piece_segments`] without the constant case: border crossings from the
+/// roots of the cubics.
+pub(super) fn general_segments(
+    c: &[[f64; 4]; 2],
+    t0: f64,
+    t1: f64,
+    piece: usize,
+    out: &mut Vec<Segment>,
+) {
+    let h = t1 - t0;
+    let mut cuts = Vec::with_capacity(8);
+    cuts.extend([0.0, h]);
+    for a in 0..2 {
+        for b in [-0.5, 0.5] {
+            let mut q = c[a];
+            q[0] -= b;
+            if !clear_of_zero(&q, h) {
+                cuts.extend(poly::roots_in(&q, 0.0, h));
+            }
+        }
+    }
+    cuts.sort_by(f64::total_cmp);
+    cuts.dedup();
+    for w in cuts.windows(2) {
+        let (ua, ub) = (w[0], w[1]);
+        if ub <= ua {
+            continue;
+        }
+        let mid = 0.5 * (ua + ub);
+        let (x, y) = (poly::eval(&c[0], mid), poly::eval(&c[1], mid));
+        if x.abs().max(y.abs()) <= 0.5 {
+            continue;
+        }
+        let cc = [shift(&c[0], ua), shift(&c[1], ua)];
+        let mut lo = [0.0; 2];
+        let mut hi = [0.0; 2];
+        for a in 0..2 {
+            lo[a] = poly::min_on(&cc[a], 0.0, ub - ua).1;
+            hi[a] = poly::max_on(&cc[a], 0.0, ub - ua).1;
+        }
+        out.push(Segment {
+            t0: t0 + ua,
+            t1: t0 + ub,
+            ua,
+            piece,
+            lo,
+            hi,
+        });
+    }
+}
+
+/// The point of a constant piece whose coordinates are neither 0 nor on
+/// the terminal cell's border (±1/2), `None` otherwise. Off those values
+/// every sum with the zero coefficients in the general case is exact and
+/// no border polynomial vanishes, so its segment is the O(1) one.
+fn constant_clear(c: &[[f64; 4]; 2]) -> Option<[f64; 2]> {
+    let still = c.iter().all(|q| q[1] == 0.0 && q[2] == 0.0 && q[3] == 0.0);
+    let clear = |x: f64| x != 0.0 && x.abs() != 0.5 && x.is_finite();
+    (still && clear(c[0][0]) && clear(c[1][0])).then_some([c[0][0], c[1][0]])
 }
 
 /// Whether the cubic `q` (power basis) certainly has no root on [0, h], so
@@ -143,4 +248,52 @@ pub(super) fn bernstein(q: &[f64; 4], h: f64) -> [f64; 4] {
         a[0] + (2.0 * a[1] + a[2]) / 3.0,
         a[0] + a[1] + a[2] + a[3],
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constant_pieces_have_the_general_segments() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let special = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            0.25,
+            0.5f64.next_up(),
+            -0.5f64.next_down(),
+        ];
+        let mut fast = 0;
+        for k in 0..20_000 {
+            let mut at = [rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)];
+            if k % 3 == 0 {
+                at[k % 2] = special[rng.random_range(0..special.len())];
+            }
+            let c = [[at[0], 0.0, 0.0, 0.0], [at[1], 0.0, 0.0, 0.0]];
+            let t0 = rng.random_range(-5.0..50.0f64);
+            let t1 = t0 + rng.random_range(0.1..40.0);
+            let (mut got, mut want) = (Vec::new(), Vec::new());
+            // The rest after the last knot takes the same path as a piece.
+            let spline = Spline {
+                pieces: vec![crate::hierarchy::spline::Piece {
+                    t0: t0 - 1.0,
+                    t1: t0,
+                    p0: at,
+                    v0: [0.0; 2],
+                    p1: at,
+                    v1: [0.0; 2],
+                }],
+            };
+            piece_segments(&spline, t0, t1, REST, &mut got);
+            general_segments(&c, t0, t1, REST, &mut want);
+            fast += usize::from(constant_clear(&c).is_some());
+            let show = |v: &[Segment]| format!("{v:?}");
+            assert_eq!(show(&got), show(&want), "{at:?} {t0} {t1}");
+        }
+        assert!(fast > 10_000, "{fast}");
+    }
 }

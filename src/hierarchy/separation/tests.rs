@@ -1,9 +1,173 @@
 //! The separation certificate against brute force, and P1.
 
+use super::candidates::{candidates_per_bucket, least_per_pair};
 use super::pair::{gap, gap_below, segment_pair_min};
-use super::segment::Outside;
+use super::segment::outside_segments;
+use super::segment::window_segments;
 use super::*;
 use crate::hierarchy::spline::Piece;
+
+/// Every path's segments outside the terminal cell, up to the fleet's
+/// horizon, all at once (the oracles' view).
+fn whole_segments(splines: &[&Spline]) -> (Vec<Vec<Segment>>, f64) {
+    let horizon = splines.iter().map(|s| s.end_time()).fold(0.0, f64::max);
+    let segs = splines
+        .iter()
+        .map(|s| outside_segments(s, horizon))
+        .collect();
+    (segs, horizon)
+}
+
+fn views<'a>(splines: &[&'a Spline], segs: &'a [Vec<Segment>]) -> Vec<Outside<'a>> {
+    splines
+        .iter()
+        .zip(segs)
+        .map(|(&spline, s)| Outside {
+            spline,
+            segments: s,
+        })
+        .collect()
+}
+
+/// [`Separation::windowed`] with `batch` and `window` buckets a window.
+fn sep(splines: &[&Spline], below: f64, within: f64, batch: usize, window: usize) -> Separation {
+    let search = Search {
+        batch,
+        window: Some(window),
+        min: true,
+    };
+    Separation::windowed(splines, below, within, search)
+}
+
+/// Consecutive pieces at rest (each end within `tol` of the run's first
+/// point, speeds within `tol`) as one constant piece there: Level 1's
+/// output with long rests, as a fleet at rest would have it.
+fn merge_rests(s: &Spline, tol: f64) -> Spline {
+    let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs().max((a[1] - b[1]).abs()) <= tol;
+    let still = |p: &Piece, at: [f64; 2]| {
+        near(p.p0, at) && near(p.p1, at) && near(p.v0, [0.0; 2]) && near(p.v1, [0.0; 2])
+    };
+    let mut pieces: Vec<Piece> = Vec::new();
+    let mut run: Option<Piece> = None;
+    for p in &s.pieces {
+        match &mut run {
+            Some(r) if still(p, r.p0) => r.t1 = p.t1,
+            _ => {
+                pieces.extend(run.take());
+                if still(p, p.p0) {
+                    run = Some(Piece {
+                        p1: p.p0,
+                        v0: [0.0; 2],
+                        v1: [0.0; 2],
+                        ..*p
+                    });
+                } else {
+                    pieces.push(*p);
+                }
+            }
+        }
+    }
+    pieces.extend(run);
+    Spline { pieces }
+}
+
+/// Vehicles that wait long at points near each other (some on the
+/// terminal cell's border or inside it) between short moves: many
+/// constant pieces over many buckets, crowded so their boxes meet.
+fn resting_splines(seed: u64, n: usize, spread: f64) -> Vec<Spline> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            let mut t = rng.random_range(-2..3) as f64;
+            let mut p = [
+                rng.random_range(-spread..spread),
+                rng.random_range(-spread..spread),
+            ];
+            if rng.random_range(0..6) == 0 {
+                p[0] = 0.5; // on the border
+            }
+            let mut pieces = Vec::new();
+            for _ in 0..rng.random_range(1..6) {
+                let rest = rng.random_range(0.5..25.0f64).round().max(1.0);
+                pieces.push(Piece {
+                    t0: t,
+                    t1: t + rest,
+                    p0: p,
+                    v0: [0.0; 2],
+                    p1: p,
+                    v1: [0.0; 2],
+                });
+                t += rest;
+                let q = [
+                    p[0] * 0.7 + rng.random_range(-0.6..0.6),
+                    p[1] * 0.7 + rng.random_range(-0.6..0.6),
+                ];
+                let h = rng.random_range(1..3) as f64;
+                pieces.push(Piece {
+                    t0: t,
+                    t1: t + h,
+                    p0: p,
+                    v0: [0.0; 2],
+                    p1: q,
+                    v1: [0.0; 2],
+                });
+                (t, p) = (t + h, q);
+            }
+            Spline { pieces }
+        })
+        .collect()
+}
+
+/// A `hold` fleet solved by Level 1, its rests merged (see [`merge_rests`]).
+fn planned_fleet(seed: u64, n: usize, radius: u32, merged: bool) -> Vec<Spline> {
+    use crate::hierarchy::discrete::{self, Policy, fleets};
+    use crate::hierarchy::spline::{EndCondition, Params, Problem, solve};
+    let params = Params {
+        tau: 100.0,
+        epsilon: 0.1,
+        end: EndCondition::Dock,
+        ramp_steps: 0.0,
+    };
+    let plan = discrete::plan(&fleets::random_fleet(seed, n, radius), Policy::Hold).unwrap();
+    plan.paths
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
+            let problem = Problem {
+                p0: w[0],
+                v0: [0.0, 0.0],
+                waypoints: w,
+            };
+            let s = solve(i, &problem, &params).unwrap().spline;
+            if merged { merge_rests(&s, 1e-6) } else { s }
+        })
+        .collect()
+}
+
+/// The windows' candidates, merged over the windows: the per-bucket sweep's.
+fn windowed_candidates(splines: &[&Spline], within: f64, width: usize) -> Vec<Candidate> {
+    let horizon = splines.iter().map(|s| s.end_time()).fold(0.0, f64::max);
+    let buckets = Buckets::up_to(horizon);
+    let mut cursors = vec![0usize; splines.len()];
+    let mut segs: Vec<Vec<Segment>> = vec![Vec::new(); splines.len()];
+    let mut all = Vec::new();
+    for k0 in (0..buckets.count()).step_by(width) {
+        let k1 = (k0 + width).min(buckets.count());
+        for ((out, at), &s) in segs.iter_mut().zip(&mut cursors).zip(splines) {
+            window_segments(s, horizon, buckets, (k0, k1), at, out);
+        }
+        all.extend(window_candidates(
+            &views(splines, &segs),
+            buckets,
+            (k0, k1),
+            within,
+        ));
+    }
+    least_per_pair(&mut all);
+    all
+}
 
 fn line(from: [f64; 2], to: [f64; 2], t0: f64, t1: f64) -> Spline {
     let v = [(to[0] - from[0]) / (t1 - t0), (to[1] - from[1]) / (t1 - t0)];
@@ -22,8 +186,8 @@ fn line(from: [f64; 2], to: [f64; 2], t0: f64, t1: f64) -> Spline {
 /// The certificate before pruning: every pair, every segment pair.
 fn brute_pair_min(i: usize, j: usize, a: &Outside, b: &Outside, within: f64) -> Option<PairMin> {
     let mut best: Option<PairMin> = None;
-    for sa in &a.segments {
-        for sb in &b.segments {
+    for sa in a.segments {
+        for sb in b.segments {
             let bound = best.map_or(within, |m| m.distance.min(within));
             if let Some(m) = segment_pair_min((i, a.spline), sa, (j, b.spline), sb, bound)
                 && best.is_none_or(|b| m.distance < b.distance)
@@ -36,7 +200,8 @@ fn brute_pair_min(i: usize, j: usize, a: &Outside, b: &Outside, within: f64) -> 
 }
 
 fn brute_all(splines: &[&Spline], within: f64) -> Vec<PairMin> {
-    let (paths, _) = fleet_segments(splines);
+    let (segs, _) = whole_segments(splines);
+    let paths = views(splines, &segs);
     let mut out = Vec::new();
     for i in 0..splines.len() {
         for j in (i + 1)..splines.len() {
@@ -112,9 +277,10 @@ fn pruning_matches_the_brute_force_certificate() {
             // Small batches make the search in order of bound stop early.
             for wider in [within, 2.0 * within + 0.5, 1e9] {
                 let want_min = brute_all(&splines, wider).into_iter().min_by(closer);
-                for batch in [1, 5, MIN_BATCH] {
-                    let sep = Separation::batched(&splines, within, wider, batch);
-                    let at = format!("seed {seed} {within} {wider} {batch}");
+                // Small windows split the pairs' segment pairs.
+                for (batch, window) in [(1, 1000), (5, 3), (MIN_BATCH, 1), (MIN_BATCH, 1000)] {
+                    let sep = sep(&splines, within, wider, batch, window);
+                    let at = format!("seed {seed} {within} {wider} {batch} {window}");
                     assert_eq!(sep.close_pairs(), want_close, "{at}");
                     assert_eq!(sep.min(), want_min, "{at}");
                 }
@@ -127,40 +293,131 @@ fn pruning_matches_the_brute_force_certificate() {
 
 #[test]
 fn pruning_matches_the_brute_force_on_a_planned_fleet() {
-    use crate::hierarchy::discrete::{self, Policy, fleets};
-    use crate::hierarchy::spline::{EndCondition, Params, Problem, solve};
-    let params = Params {
-        tau: 100.0,
-        epsilon: 0.1,
-        end: EndCondition::Dock,
-        ramp_steps: 0.0,
-    };
-    let plan = discrete::plan(&fleets::random_fleet(3, 40, 6), Policy::Hold).unwrap();
-    let owned: Vec<Spline> = plan
-        .paths
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let w: Vec<[f64; 2]> = p.cells().map(|c| c.centre()).collect();
-            let problem = Problem {
-                p0: w[0],
-                v0: [0.0, 0.0],
-                waypoints: w,
-            };
-            solve(i, &problem, &params).unwrap().spline
-        })
-        .collect();
+    let owned = planned_fleet(3, 40, 6, false);
     let splines: Vec<&Spline> = owned.iter().collect();
     for within in [0.4, 2.0, 1e9] {
         let want = brute_all(&splines, within).into_iter().min_by(closer);
         assert_eq!(min_separation(&splines, within), want, "within {within}");
         for below in [0.0f64, 0.4, 0.7] {
-            let sep = Separation::batched(&splines, below.min(within), within, 3);
+            let sep = sep(&splines, below.min(within), within, 3, 5);
             assert_eq!(sep.min(), want, "below {below} within {within}");
             assert_eq!(sep.close_pairs(), close_pairs(&splines, below.min(within)));
         }
     }
     assert!(min_separation(&splines, 2.0).is_some());
+}
+
+/// Fleets whose paths rest for many buckets: hand-made, and a planned
+/// `hold` fleet with its rests merged into constant pieces.
+fn resting_fleets(seed: u64) -> Vec<Vec<Spline>> {
+    let spread = [1.5, 3.0, 6.0][seed as usize % 3];
+    vec![
+        resting_splines(seed, 40, spread),
+        planned_fleet(seed, 40, 6, true),
+    ]
+}
+
+#[test]
+fn window_segments_are_the_whole_paths_segments_there() {
+    for seed in 0..4u64 {
+        for owned in resting_fleets(seed)
+            .into_iter()
+            .chain([random_splines(seed, 30, 3.0)])
+        {
+            let splines: Vec<&Spline> = owned.iter().collect();
+            let (whole, horizon) = whole_segments(&splines);
+            let buckets = Buckets::up_to(horizon);
+            for width in [1, 3, 50] {
+                let mut cursors = vec![0usize; splines.len()];
+                let mut out = Vec::new();
+                for k0 in (0..buckets.count()).step_by(width) {
+                    let k1 = (k0 + width).min(buckets.count());
+                    for (v, s) in splines.iter().enumerate() {
+                        window_segments(s, horizon, buckets, (k0, k1), &mut cursors[v], &mut out);
+                        let want: Vec<String> = whole[v]
+                            .iter()
+                            .filter(|sg| buckets.of(sg.t1) >= k0 && buckets.of(sg.t0) < k1)
+                            .map(|sg| format!("{sg:?}"))
+                            .collect();
+                        let got: Vec<String> = out.iter().map(|sg| format!("{sg:?}")).collect();
+                        assert_eq!(got, want, "seed {seed} width {width} k0 {k0} vehicle {v}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn windows_and_still_boxes_give_the_per_bucket_sweep() {
+    let (mut pairs_seen, mut long_pieces) = (0, 0);
+    for seed in 0..6u64 {
+        let fleets = resting_fleets(seed)
+            .into_iter()
+            .chain([random_splines(seed, 40, 3.0)]);
+        for owned in fleets {
+            long_pieces += owned
+                .iter()
+                .flat_map(|s| &s.pieces)
+                .filter(|p| p.t1 - p.t0 >= 8.0)
+                .count();
+            let splines: Vec<&Spline> = owned.iter().collect();
+            let (segs, horizon) = whole_segments(&splines);
+            for within in [0.05, 0.4, 2.0, 7.0] {
+                let want = candidates_per_bucket(&views(&splines, &segs), horizon, within);
+                pairs_seen += want.len();
+                for width in [1, 2, 5, 17, 10_000] {
+                    let got = windowed_candidates(&splines, within, width);
+                    assert_eq!(got, want, "seed {seed} within {within} width {width}");
+                }
+            }
+        }
+    }
+    // The fleets rest long (still boxes) and come near (pairs to find).
+    assert!(long_pieces > 200, "{long_pieces}");
+    assert!(pairs_seen > 2000, "{pairs_seen}");
+}
+
+/// `got == want`, showing only the pairs that differ.
+fn same_pairs(got: &[PairMin], want: &[PairMin], at: &str) {
+    let only = |a: &[PairMin], b: &[PairMin]| -> Vec<PairMin> {
+        a.iter().filter(|m| !b.contains(m)).copied().collect()
+    };
+    assert!(
+        got == want,
+        "{at}: {} vs {}; only got {:?}; only wanted {:?}",
+        got.len(),
+        want.len(),
+        only(got, want),
+        only(want, got)
+    );
+}
+
+#[test]
+fn separation_of_resting_fleets_matches_the_brute_force() {
+    let mut close_seen = 0;
+    for seed in 0..6u64 {
+        for owned in resting_fleets(seed) {
+            let splines: Vec<&Spline> = owned.iter().collect();
+            for (below, within) in [(0.0, 2.0), (0.4, 2.0), (0.7, 0.7), (1.0, 1e9)] {
+                let want_min = brute_all(&splines, within).into_iter().min_by(closer);
+                let mut want_close: Vec<PairMin> = brute_all(&splines, below)
+                    .into_iter()
+                    .filter(|m| m.distance < below)
+                    .collect();
+                want_close.sort_by_key(|m| (m.i, m.j));
+                close_seen += want_close.len();
+                for window in [1, 4, 1000] {
+                    let got = sep(&splines, below, within, 7, window);
+                    let at = format!("seed {seed} {below} {within} {window}");
+                    same_pairs(got.close_pairs(), &want_close, &at);
+                    assert_eq!(got.min(), want_min, "{at}");
+                }
+                same_pairs(&close_pairs(&splines, below), &want_close, "close_pairs");
+            }
+        }
+    }
+    assert!(close_seen > 50, "{close_seen}");
 }
 
 #[test]
@@ -207,10 +464,7 @@ fn closest_pair_search_reads_past_a_loose_bound() {
     assert_eq!((want.i, want.j), (2, 3));
     assert!((want.distance - 1.5).abs() < 1e-12, "{want:?}");
     for batch in [1, 2, MIN_BATCH] {
-        assert_eq!(
-            Separation::batched(&splines, 0.0, 3.0, batch).min(),
-            Some(want)
-        );
+        assert_eq!(sep(&splines, 0.0, 3.0, batch, 1).min(), Some(want));
     }
 }
 
