@@ -421,6 +421,38 @@ fn separation_of_resting_fleets_matches_the_brute_force() {
 }
 
 #[test]
+fn knot_positions_are_the_splines_positions() {
+    let mut fleets: Vec<Vec<Spline>> = (0..4u64)
+        .flat_map(|seed| {
+            [
+                random_splines(seed, 30, 3.0),
+                resting_splines(seed, 30, 3.0),
+            ]
+        })
+        .collect();
+    fleets.push(planned_fleet(2, 30, 5, true));
+    // Zero-length pieces, and no pieces at all.
+    let mut odd = random_splines(9, 5, 3.0);
+    for s in &mut odd {
+        let p = s.pieces[0];
+        s.pieces.insert(0, Piece { t1: p.t0, ..p });
+    }
+    odd.push(Spline { pieces: vec![] });
+    fleets.push(odd);
+    for s in fleets.iter().flatten() {
+        let n = s.end_time().max(0.0) as usize + 3;
+        let got: Vec<[u64; 2]> = p1::knot_positions(s)
+            .take(n)
+            .map(|p| p.map(f64::to_bits))
+            .collect();
+        let want: Vec<[u64; 2]> = (0..n)
+            .map(|k| s.position(k as f64).map(f64::to_bits))
+            .collect();
+        assert_eq!(got, want, "{s:?}");
+    }
+}
+
+#[test]
 fn gap_below_is_the_hypot_comparison() {
     use rand::{RngExt, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
