@@ -1,5 +1,6 @@
 //! A path's parts outside the terminal cell ([`Segment`]s), with their
-//! boxes. Pure; depends on [`crate::hierarchy::spline`] only.
+//! boxes, whole or per window of time. Pure; depends on
+//! [`crate::hierarchy::spline`] and [`super::candidates`]' buckets only.
 //!
 //! A segment does not store its polynomials: they are the spline piece's,
 //! recomputed (the same arithmetic, so the same bits) when a pair needs

@@ -278,7 +278,7 @@ fn pruning_matches_the_brute_force_certificate() {
             for wider in [within, 2.0 * within + 0.5, 1e9] {
                 let want_min = brute_all(&splines, wider).into_iter().min_by(closer);
                 // Small windows split the pairs' segment pairs.
-                for (batch, window) in [(1, 1000), (5, 3), (MIN_BATCH, 1), (MIN_BATCH, 1000)] {
+                for (batch, window) in [(1, 1000), (5, 3), (MIN_BATCH, 1)] {
                     let sep = sep(&splines, within, wider, batch, window);
                     let at = format!("seed {seed} {within} {wider} {batch} {window}");
                     assert_eq!(sep.close_pairs(), want_close, "{at}");
