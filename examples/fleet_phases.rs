@@ -23,9 +23,7 @@ use std::time::Instant;
 
 use mavdock::hierarchy::discrete::{self, Policy, fleets, p2_for_fleet};
 use mavdock::hierarchy::separation::{Separation, check_p1, check_p1_with, close_pairs, p1_radius};
-use mavdock::hierarchy::spline::{
-    Constraints, EndCondition, Params, Problem, hold_compression_counts, solve_with,
-};
+use mavdock::hierarchy::spline::{Constraints, EndCondition, Params, Problem, solve_with};
 use rayon::prelude::*;
 
 /// CPU seconds used by this process so far (all threads): steadier than the
@@ -96,10 +94,13 @@ fn main() {
             r2.total_holds,
             plan.horizon()
         );
-        let (compressed, fell_back) = hold_compression_counts();
+        let (compressed, fell_back) = sols.iter().fold((0usize, 0usize), |(c, f), s| {
+            let h = s.hold_compression;
+            (c + usize::from(h.axes), f + usize::from(h.fell_back))
+        });
         eprintln!(
             "rep {rep}: {} pieces; fast path: {compressed} axes with long holds compressed, \
-             {fell_back} of them fell back (counts since the start)",
+             {fell_back} of them fell back",
             sols.iter().map(|s| s.spline.pieces.len()).sum::<usize>()
         );
         let splines: Vec<_> = sols.iter().map(|s| &s.spline).collect();

@@ -51,11 +51,15 @@ pub use fleet::{FleetError, FleetPlan, solve_fleet};
 pub use solve::{Constraints, Cut, KnotBound, solve, solve_conic, solve_with};
 pub use unconstrained::solve_unconstrained;
 
-/// (axes the fast path solved with their long holds compressed, of which
-/// fell back to the uncompressed solve) since the process started: a
-/// profiling aid for the examples, process-wide.
-pub fn hold_compression_counts() -> (usize, usize) {
-    fast::compression_counts()
+/// How one solve's fast path used the compression of long holds
+/// (`fast/compress.rs`): the axes it compressed, and of those the ones whose
+/// optimum moved inside a hold, so that they were solved again uncompressed.
+/// A profiling aid (the examples sum it over a fleet); the result is the same
+/// either way.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HoldCompression {
+    pub axes: u8,
+    pub fell_back: u8,
 }
 
 /// One cubic Hermite piece on [t0, t1]: end positions and velocities in
@@ -419,6 +423,8 @@ pub struct Solution {
     /// false when none were asked for, or when no path met them and this
     /// is the optimum without them.
     pub ramped: bool,
+    /// The fast path's compression of long holds (zero off it).
+    pub hold_compression: HoldCompression,
 }
 
 /// How a [`Solution`] was found; both are the optimum of the continuous

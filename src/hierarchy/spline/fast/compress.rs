@@ -24,7 +24,6 @@
 //! the caller solves the axis uncompressed (correct, just slower).
 
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use super::axis::{Axis, Release};
 
@@ -33,20 +32,6 @@ use super::axis::{Axis, Release};
 /// fallback. Chosen on the 10,000 hold fleet (docs/performance.md): as fast
 /// as 4, faster than 16, no fallback.
 pub(super) const KEEP: usize = 8;
-
-/// Axes solved compressed, and of those how many fell back (process-wide,
-/// for the profiling examples: see [`counts`]).
-static COMPRESSED: AtomicUsize = AtomicUsize::new(0);
-static FELL_BACK: AtomicUsize = AtomicUsize::new(0);
-
-/// (axes solved compressed, of which fell back to the uncompressed solve)
-/// since the process started.
-pub(crate) fn counts() -> (usize, usize) {
-    (
-        COMPRESSED.load(Ordering::Relaxed),
-        FELL_BACK.load(Ordering::Relaxed),
-    )
-}
 
 /// One axis problem with its long holds compressed.
 pub(super) struct Compressed {
@@ -108,7 +93,6 @@ impl Compressed {
             }
             c.count.push(1.0);
         }
-        COMPRESSED.fetch_add(1, Ordering::Relaxed);
         Some(c)
     }
 
@@ -122,11 +106,6 @@ impl Compressed {
             uf.extend(std::iter::repeat_n(u[j], reps));
         }
         (yf, uf)
-    }
-
-    /// Notes a fallback (the compressed face was not the optimum's).
-    pub(super) fn fell_back(&self) {
-        FELL_BACK.fetch_add(1, Ordering::Relaxed);
     }
 }
 

@@ -163,7 +163,16 @@ fn compare(
         Strategy::DEFAULT,
         &mut Stats::default(),
     );
-    let wrapped = solve_axis_compressed(eta, y0, u0, tau, dock, half, ramps);
+    let wrapped = solve_axis_compressed(
+        eta,
+        y0,
+        u0,
+        tau,
+        dock,
+        half,
+        ramps,
+        &mut HoldCompression::default(),
+    );
     if c.broken.get() {
         assert_eq!(
             wrapped, full,
@@ -278,8 +287,25 @@ fn a_hold_the_optimum_leaves_early_falls_back_and_certifies() {
         small.is_none() && c.broken.get(),
         "the compressed face must break"
     );
-    let (y, u) = solve_axis_compressed(&eta, -6.0, 0.0, 1e-3, true, None, Ramps::default())
-        .expect("the uncompressed solve certifies");
+    let mut used = HoldCompression::default();
+    let (y, u) = solve_axis_compressed(
+        &eta,
+        -6.0,
+        0.0,
+        1e-3,
+        true,
+        None,
+        Ramps::default(),
+        &mut used,
+    )
+    .expect("the uncompressed solve certifies");
+    assert_eq!(
+        used,
+        HoldCompression {
+            axes: 1,
+            fell_back: 1
+        }
+    );
     // It moves inside what was the middle of the hold (knots 9..=191).
     assert!(y[185] > -6.0 + 1e-3, "{}", y[185]);
     assert!(certifies_uncompressed(
@@ -366,6 +392,17 @@ fn a_rested_run_is_one_piece_and_samples_the_same() {
             0.0,
         )
         .expect("certifies");
+        let (spline, used) = spline;
+        // Every moving axis of these paths has a long hold, none moves in it.
+        let moving = dir.iter().filter(|&&d| d != 0.0).count() as u8;
+        assert_eq!(
+            used,
+            HoldCompression {
+                axes: moving,
+                fell_back: 0
+            },
+            "path {i}"
+        );
         // The axes' knot states as `solve` finds them.
         let one_axis = dir.contains(&0.0);
         let states: [(Vec<f64>, Vec<f64>); 2] = std::array::from_fn(|a| {
@@ -386,6 +423,7 @@ fn a_rested_run_is_one_piece_and_samples_the_same() {
                 true,
                 half.as_deref(),
                 ramps[a],
+                &mut HoldCompression::default(),
             )
             .expect("certifies")
         });

@@ -75,10 +75,9 @@ mod energy;
 #[cfg(test)]
 mod tests;
 
-use super::{EndCondition, Piece, Problem, Spline};
+use super::{EndCondition, HoldCompression, Piece, Problem, Spline};
 use axis::{Axis, Ramps, Stats, Strategy};
 use compress::Compressed;
-pub(crate) use compress::counts as compression_counts;
 use energy::{axis_state, ramp_is_monotone, ramp_state, rest_window};
 
 const NEWTON_ITERS: usize = 80;
@@ -139,8 +138,9 @@ fn start_positions(
 }
 
 /// Solves one axis with its long holds compressed ([`compress`]), falling
-/// back to the uncompressed solve when a compressed hold must move; `None`
-/// if the certificate fails.
+/// back to the uncompressed solve when a compressed hold must move (counted
+/// in `used`); `None` if the certificate fails.
+#[allow(clippy::too_many_arguments)]
 fn solve_axis_compressed(
     eta: &[f64],
     y0: f64,
@@ -149,8 +149,10 @@ fn solve_axis_compressed(
     dock: bool,
     half_width: Option<&[f64]>,
     ramps: Ramps,
+    used: &mut HoldCompression,
 ) -> Option<(Vec<f64>, Vec<f64>)> {
     if let Some(c) = Compressed::of(eta, half_width, u0, compress::KEEP) {
+        used.axes += 1;
         let solved = solve_axis(
             &c.eta,
             y0,
@@ -166,7 +168,7 @@ fn solve_axis_compressed(
         if !c.broken.get() {
             return solved.map(|(y, u)| c.expand(&y, &u));
         }
-        c.fell_back();
+        used.fell_back += 1;
     }
     solve_axis(
         eta,
@@ -361,11 +363,12 @@ pub(super) fn solve(
     v0: [f64; 2],
     radius: f64,
     ramp_steps: f64,
-) -> Option<Spline> {
+) -> Option<(Spline, HoldCompression)> {
     let w = &problem.waypoints;
     let p = w.len() - 1;
     let dock = end == EndCondition::Dock;
     let mut states: [(Vec<f64>, Vec<f64>); 2] = Default::default();
+    let mut used = HoldCompression::default();
     // The same ramps as the conic program's (`solve/program.rs`): from the start
     // on every axis that moves, into the docked end.
     let ramps: [Ramps; 2] = std::array::from_fn(|a| Ramps {
@@ -396,6 +399,7 @@ pub(super) fn solve(
             dock,
             half.as_deref(),
             ramps[a],
+            &mut used,
         )?;
         if !dock && y[p] > 0.0 {
             return None; // not reached: the bound is kept
@@ -413,7 +417,7 @@ pub(super) fn solve(
             return None;
         }
     }
-    Some(rebuild(&states, dir, ramps, true))
+    Some((rebuild(&states, dir, ramps, true), used))
 }
 
 /// The exact 2-D path from both axes' knot states: per interval the Hermite

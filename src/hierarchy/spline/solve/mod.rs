@@ -216,9 +216,10 @@ fn solve_program(
             setup.radius,
             params.ramp_steps,
         );
-        if let Some(spline) = fast {
+        if let Some((spline, hold_compression)) = fast {
             let mut sol = setup.solution(spline);
             sol.method = Method::Certified;
+            sol.hold_compression = hold_compression;
             return Ok(sol);
         }
     }

@@ -278,6 +278,7 @@ impl<'a> Setup<'a> {
             objective_one_cubic: energy + penalty,
             method: Method::Conic,
             ramped: self.params.ramp_steps > 0.0,
+            hold_compression: Default::default(),
         }
     }
 }
