@@ -22,48 +22,16 @@ use mavdock::hierarchy::spline::{
     Constraints, EndCondition, Method, Params, Problem, solve, solve_conic, solve_fleet,
     solve_unconstrained,
 };
-use rand::{RngExt, SeedableRng};
 
-/// A staircase geodesic of `n` waypoints toward the terminal with a few holds.
+/// A staircase geodesic of `n` waypoints toward the terminal with a few
+/// holds (`fleets::staircase`).
 fn path(n: usize, seed: u64) -> Problem {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let moves = n - 1;
-    let holds = moves / 8;
-    let d = moves - holds;
-    let dx = d / 2;
-    let mut c = [-(dx as i32), -((d - dx) as i32)];
-    let mut cells = vec![c];
-    let mut hold_left = holds;
-    for step in 0..moves {
-        let left = moves - step;
-        if hold_left > 0 && rng.random_range(0..left) < hold_left && step > 0 {
-            hold_left -= 1;
-        } else if c[0] != 0 && (c[1] == 0 || rng.random_range(0..2) == 0) {
-            c[0] += 1;
-        } else {
-            c[1] += 1;
-        }
-        cells.push(c);
-    }
-    // Any holds not placed keep the path short of the terminal: finish it.
-    while *cells.last().unwrap() != [0, 0] {
-        let mut c = *cells.last().unwrap();
-        if c[0] != 0 {
-            c[0] += 1;
-        } else {
-            c[1] += 1;
-        }
-        cells.push(c);
-    }
-    let waypoints: Vec<[f64; 2]> = cells
-        .iter()
-        .map(|c| [f64::from(c[0]), f64::from(c[1])])
-        .collect();
-    Problem {
-        p0: waypoints[0],
-        v0: [0.0, 0.0],
-        waypoints,
-    }
+    Problem::at_rest(
+        fleets::staircase(n, seed)
+            .iter()
+            .map(|c| c.centre())
+            .collect(),
+    )
 }
 
 fn params() -> Params {

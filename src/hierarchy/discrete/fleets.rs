@@ -74,6 +74,41 @@ pub fn assumption_fleet(seed: u64, count: usize, max_level: u32) -> Vec<Vehicle>
     out
 }
 
+/// One vehicle's staircase geodesic of `n` cells (n ≥ 2) from the third
+/// quadrant to the terminal, about one step in eight a hold (seeded): the
+/// Level 1 benches' and tests' one-vehicle path.
+pub fn staircase(n: usize, seed: u64) -> Vec<Cell> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let moves = n - 1;
+    let holds = moves / 8;
+    let d = moves - holds;
+    let dx = d / 2;
+    let mut c = Cell::new(-(dx as i32), -((d - dx) as i32));
+    let mut cells = vec![c];
+    let mut hold_left = holds;
+    for step in 0..moves {
+        let left = moves - step;
+        if hold_left > 0 && rng.random_range(0..left) < hold_left && step > 0 {
+            hold_left -= 1;
+        } else if c.x != 0 && (c.y == 0 || rng.random_range(0..2) == 0) {
+            c.x += 1;
+        } else {
+            c.y += 1;
+        }
+        cells.push(c);
+    }
+    // Any holds not placed keep the path short of the terminal: finish it.
+    while c != Cell::new(0, 0) {
+        if c.x != 0 {
+            c.x += 1;
+        } else {
+            c.y += 1;
+        }
+        cells.push(c);
+    }
+    cells
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -41,23 +41,6 @@ fn held_axis(rng: &mut ChaCha8Rng, start: bool, before_dock: bool) -> Vec<f64> {
     eta
 }
 
-/// The bounds `solve_axis` puts on the knots.
-fn bounds(eta: &[f64], dock: bool, half: Option<&[f64]>) -> (Vec<f64>, Vec<f64>) {
-    let p = eta.len() - 1;
-    let mut lo = vec![f64::NEG_INFINITY; p + 1];
-    let mut hi = vec![f64::INFINITY; p + 1];
-    if let Some(w) = half {
-        for k in 1..=p {
-            lo[k] = eta[k] - w[k];
-            hi[k] = eta[k] + w[k];
-        }
-    }
-    if !dock {
-        hi[p] = hi[p].min(0.0);
-    }
-    (lo, hi)
-}
-
 /// The uncompressed certificate at (y, u), on the face the point lies on:
 /// Newton converges there without moving and every multiplier is right.
 #[allow(clippy::too_many_arguments)]
@@ -71,7 +54,7 @@ fn certifies_uncompressed(
     u: &[f64],
 ) -> bool {
     let p = eta.len() - 1;
-    let (lo, hi) = bounds(eta, dock, half);
+    let (lo, hi) = knot_bounds(eta, dock, half);
     let fix_u: Vec<bool> = (0..=p)
         .map(|k| k == 0 || (dock && k == p) || u[k] == 0.0)
         .collect();

@@ -137,6 +137,24 @@ fn start_positions(
     (ordered(&y) && bounded(&y)).then_some(y)
 }
 
+/// The bounds on an axis's knots: its disc where it is one-dimensional
+/// (`half_width`), and a free end never past the axis.
+fn knot_bounds(eta: &[f64], dock: bool, half_width: Option<&[f64]>) -> (Vec<f64>, Vec<f64>) {
+    let p = eta.len() - 1;
+    let mut lo = vec![f64::NEG_INFINITY; p + 1];
+    let mut hi = vec![f64::INFINITY; p + 1];
+    if let Some(w) = half_width {
+        for k in 1..=p {
+            lo[k] = eta[k] - w[k];
+            hi[k] = eta[k] + w[k];
+        }
+    }
+    if !dock {
+        hi[p] = hi[p].min(0.0);
+    }
+    (lo, hi)
+}
+
 /// Solves one axis with its long holds compressed ([`compress`]), falling
 /// back to the uncompressed solve when a compressed hold must move (counted
 /// in `used`); `None` if the certificate fails.
@@ -201,17 +219,7 @@ fn solve_axis(
     stats: &mut Stats,
 ) -> Option<(Vec<f64>, Vec<f64>)> {
     let p = eta.len() - 1;
-    let mut lo = vec![f64::NEG_INFINITY; p + 1];
-    let mut hi = vec![f64::INFINITY; p + 1];
-    if let Some(w) = half_width {
-        for k in 1..=p {
-            lo[k] = eta[k] - w[k];
-            hi[k] = eta[k] + w[k];
-        }
-    }
-    if !dock {
-        hi[p] = hi[p].min(0.0);
-    }
+    let (lo, hi) = knot_bounds(eta, dock, half_width);
     let mut fix_u = vec![false; p + 1];
     fix_u[0] = true;
     if dock {

@@ -588,44 +588,8 @@ fn a_one_step_dock_with_third_step_ramps_is_the_c2_reference() {
 
 /// The bench's staircase (benches/level1.rs `path`).
 pub(super) fn bench_path(n: usize, seed: u64) -> Problem {
-    use rand::{RngExt, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let moves = n - 1;
-    let holds = moves / 8;
-    let d = moves - holds;
-    let dx = d / 2;
-    let mut c = [-(dx as i32), -((d - dx) as i32)];
-    let mut cells = vec![c];
-    let mut hold_left = holds;
-    for step in 0..moves {
-        let left = moves - step;
-        if hold_left > 0 && rng.random_range(0..left) < hold_left && step > 0 {
-            hold_left -= 1;
-        } else if c[0] != 0 && (c[1] == 0 || rng.random_range(0..2) == 0) {
-            c[0] += 1;
-        } else {
-            c[1] += 1;
-        }
-        cells.push(c);
-    }
-    while *cells.last().unwrap() != [0, 0] {
-        let mut c = *cells.last().unwrap();
-        if c[0] != 0 {
-            c[0] += 1;
-        } else {
-            c[1] += 1;
-        }
-        cells.push(c);
-    }
-    let waypoints: Vec<[f64; 2]> = cells
-        .iter()
-        .map(|c| [f64::from(c[0]), f64::from(c[1])])
-        .collect();
-    Problem {
-        p0: waypoints[0],
-        v0: [0.0, 0.0],
-        waypoints,
-    }
+    let cells = crate::hierarchy::discrete::fleets::staircase(n, seed);
+    Problem::at_rest(cells.iter().map(|c| c.centre()).collect())
 }
 
 /// Each moving axis of `problem` solved by [`solve_axis`] with `strategy`
