@@ -127,33 +127,6 @@ pub fn check_p1_with(
     }
 }
 
-/// `s.position(k)` at k = 0, 1, 2, … (the same bits), walking the pieces
-/// once instead of a binary search per knot, for a path that starts at 0.
-pub(super) fn knot_positions(s: &Spline) -> impl Iterator<Item = [f64; 2]> + '_ {
-    let (pieces, mut at) = (&s.pieces, 0);
-    (0..).map_while(move |k: usize| {
-        let t = k as f64;
-        // `Spline::state`'s piece: the first that ends at or after t (else the last).
-        while at + 1 < pieces.len() && pieces[at].t1 < t {
-            at += 1;
-        }
-        let Some(piece) = pieces.get(at) else {
-            return Some(s.position(t));
-        };
-        if t < s.start_time() {
-            return Some(s.position(t));
-        }
-        if t >= piece.t1 {
-            return Some(piece.p1);
-        }
-        let tau = t - piece.t0;
-        Some(std::array::from_fn(|a| {
-            let c = piece.coeffs(a);
-            c[0] + tau * (c[1] + tau * (c[2] + tau * c[3]))
-        }))
-    })
-}
-
 /// P1's per-vehicle conditions on vehicle `v`'s path `s` (all but
 /// separation): its length, the terminal approach at the knots, monotonicity.
 fn vehicle_violations(v: usize, w: &[[f64; 2]], s: &Spline, epsilon: f64) -> Vec<P1Violation> {
@@ -167,7 +140,7 @@ fn vehicle_violations(v: usize, w: &[[f64; 2]], s: &Spline, epsilon: f64) -> Vec
         });
         return violations;
     }
-    for ((k, cell), at) in w.iter().enumerate().zip(knot_positions(s)) {
+    for ((k, cell), at) in w.iter().enumerate().zip(s.knot_positions()) {
         let (ok, radius) = if k == 0 {
             let off = (at[0] - cell[0]).abs().max((at[1] - cell[1]).abs());
             (off <= 0.5 + CHECK_TOL, 0.5)

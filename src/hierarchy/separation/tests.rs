@@ -441,7 +441,8 @@ fn knot_positions_are_the_splines_positions() {
     fleets.push(odd);
     for s in fleets.iter().flatten() {
         let n = s.end_time().max(0.0) as usize + 3;
-        let got: Vec<[u64; 2]> = p1::knot_positions(s)
+        let got: Vec<[u64; 2]> = s
+            .knot_positions()
             .take(n)
             .map(|p| p.map(f64::to_bits))
             .collect();

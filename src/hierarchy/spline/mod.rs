@@ -245,6 +245,34 @@ impl Spline {
         self.state(t).p
     }
 
+    /// `self.position(k)` at k = 0, 1, 2, … (the same bits, endlessly),
+    /// walking the pieces once instead of a binary search per knot, for a path
+    /// that starts at 0.
+    pub fn knot_positions(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
+        let (s, pieces, mut at) = (self, &self.pieces, 0);
+        (0..).map_while(move |k: usize| {
+            let t = k as f64;
+            // `Spline::state`'s piece: the first that ends at or after t (else the last).
+            while at + 1 < pieces.len() && pieces[at].t1 < t {
+                at += 1;
+            }
+            let Some(piece) = pieces.get(at) else {
+                return Some(s.position(t));
+            };
+            if t < s.start_time() {
+                return Some(s.position(t));
+            }
+            if t >= piece.t1 {
+                return Some(piece.p1);
+            }
+            let tau = t - piece.t0;
+            Some(std::array::from_fn(|a| {
+                let c = piece.coeffs(a);
+                c[0] + tau * (c[1] + tau * (c[2] + tau * c[3]))
+            }))
+        })
+    }
+
     pub fn velocity(&self, t: f64) -> [f64; 2] {
         self.state(t).v
     }

@@ -259,12 +259,10 @@ impl<'a> Setup<'a> {
     pub(super) fn solution(&self, spline: Spline) -> Solution {
         let (p, tau) = (self.p, self.params.tau);
         let energy = spline.energy();
-        let penalty: f64 = (0..=p)
-            .map(|k| {
-                let q = spline.position(k as f64);
-                let w = self.problem.waypoints[k];
-                tau * ((q[0] - w[0]).powi(2) + (q[1] - w[1]).powi(2))
-            })
+        let penalty: f64 = spline
+            .knot_positions()
+            .zip(&self.problem.waypoints[..=p])
+            .map(|(q, w)| tau * ((q[0] - w[0]).powi(2) + (q[1] - w[1]).powi(2)))
             .sum();
         Solution {
             spline,
