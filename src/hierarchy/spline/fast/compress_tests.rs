@@ -123,37 +123,43 @@ fn compare(
     let c = Compressed::of(eta, half, u0, KEEP).expect("a long hold");
     assert!(c.eta.len() < eta.len(), "{label}");
     let small = solve_axis(
-        &c.eta,
-        y0,
-        u0,
-        tau,
-        dock,
-        c.half.as_deref(),
-        ramps,
+        &AxisProblem {
+            eta: &c.eta,
+            y0,
+            u0,
+            tau,
+            dock,
+            half_width: c.half.as_deref(),
+            ramps,
+        },
         Some(&c),
         Strategy::DEFAULT,
         &mut Stats::default(),
     );
     let full = solve_axis(
-        eta,
-        y0,
-        u0,
-        tau,
-        dock,
-        half,
-        ramps,
+        &AxisProblem {
+            eta,
+            y0,
+            u0,
+            tau,
+            dock,
+            half_width: half,
+            ramps,
+        },
         None,
         Strategy::DEFAULT,
         &mut Stats::default(),
     );
     let wrapped = solve_axis_compressed(
-        eta,
-        y0,
-        u0,
-        tau,
-        dock,
-        half,
-        ramps,
+        &AxisProblem {
+            eta,
+            y0,
+            u0,
+            tau,
+            dock,
+            half_width: half,
+            ramps,
+        },
         &mut HoldCompression::default(),
     );
     if c.broken.get() {
@@ -255,13 +261,15 @@ fn a_hold_the_optimum_leaves_early_falls_back_and_certifies() {
     eta.extend([-5.0, -4.0, -3.0, -2.0, -1.0, 0.0]);
     let c = Compressed::of(&eta, None, 0.0, KEEP).expect("a long hold");
     let small = solve_axis(
-        &c.eta,
-        -6.0,
-        0.0,
-        1e-3,
-        true,
-        None,
-        Ramps::default(),
+        &AxisProblem {
+            eta: &c.eta,
+            y0: -6.0,
+            u0: 0.0,
+            tau: 1e-3,
+            dock: true,
+            half_width: None,
+            ramps: Ramps::default(),
+        },
         Some(&c),
         Strategy::DEFAULT,
         &mut Stats::default(),
@@ -272,13 +280,15 @@ fn a_hold_the_optimum_leaves_early_falls_back_and_certifies() {
     );
     let mut used = HoldCompression::default();
     let (y, u) = solve_axis_compressed(
-        &eta,
-        -6.0,
-        0.0,
-        1e-3,
-        true,
-        None,
-        Ramps::default(),
+        &AxisProblem {
+            eta: &eta,
+            y0: -6.0,
+            u0: 0.0,
+            tau: 1e-3,
+            dock: true,
+            half_width: None,
+            ramps: Ramps::default(),
+        },
         &mut used,
     )
     .expect("the uncompressed solve certifies");
@@ -399,13 +409,15 @@ fn a_rested_run_is_one_piece_and_samples_the_same() {
                     .collect()
             });
             solve_axis_compressed(
-                &eta,
-                dir[a] * problem.p0[a],
-                0.0,
-                100.0,
-                true,
-                half.as_deref(),
-                ramps[a],
+                &AxisProblem {
+                    eta: &eta,
+                    y0: dir[a] * problem.p0[a],
+                    u0: 0.0,
+                    tau: 100.0,
+                    dock: true,
+                    half_width: half.as_deref(),
+                    ramps: ramps[a],
+                },
                 &mut HoldCompression::default(),
             )
             .expect("certifies")

@@ -155,30 +155,35 @@ fn knot_bounds(eta: &[f64], dock: bool, half_width: Option<&[f64]>) -> (Vec<f64>
     (lo, hi)
 }
 
-/// Solves one axis with its long holds compressed ([`compress`]), falling
-/// back to the uncompressed solve when a compressed hold must move (counted
-/// in `used`); `None` if the certificate fails.
-#[allow(clippy::too_many_arguments)]
-fn solve_axis_compressed(
-    eta: &[f64],
+/// One axis's problem in toward-terminal coordinates: the waypoints, the
+/// start (position, velocity), the weight τ, a docked end, the half-widths
+/// of the knot discs where they bound this axis alone, the ramps.
+#[derive(Clone, Copy)]
+struct AxisProblem<'a> {
+    eta: &'a [f64],
     y0: f64,
     u0: f64,
     tau: f64,
     dock: bool,
-    half_width: Option<&[f64]>,
+    half_width: Option<&'a [f64]>,
     ramps: Ramps,
+}
+
+/// Solves one axis with its long holds compressed ([`compress`]), falling
+/// back to the uncompressed solve when a compressed hold must move (counted
+/// in `used`); `None` if the certificate fails.
+fn solve_axis_compressed(
+    axis: &AxisProblem,
     used: &mut HoldCompression,
 ) -> Option<(Vec<f64>, Vec<f64>)> {
-    if let Some(c) = Compressed::of(eta, half_width, u0, compress::KEEP) {
+    if let Some(c) = Compressed::of(axis.eta, axis.half_width, axis.u0, compress::KEEP) {
         used.axes += 1;
         let solved = solve_axis(
-            &c.eta,
-            y0,
-            u0,
-            tau,
-            dock,
-            c.half.as_deref(),
-            ramps,
+            &AxisProblem {
+                eta: &c.eta,
+                half_width: c.half.as_deref(),
+                ..*axis
+            },
             Some(&c),
             Strategy::DEFAULT,
             &mut Stats::default(),
@@ -188,7 +193,19 @@ fn solve_axis_compressed(
         }
         used.fell_back += 1;
     }
-    solve_axis(
+    solve_axis(axis, None, Strategy::DEFAULT, &mut Stats::default())
+}
+
+/// Solves one axis (`compressed`: its compressed form, whose weights and
+/// locked rests it carries); `None` if the certificate fails. `stats`:
+/// what it cost.
+fn solve_axis(
+    axis_problem: &AxisProblem,
+    compressed: Option<&Compressed>,
+    strategy: Strategy,
+    stats: &mut Stats,
+) -> Option<(Vec<f64>, Vec<f64>)> {
+    let AxisProblem {
         eta,
         y0,
         u0,
@@ -196,28 +213,7 @@ fn solve_axis_compressed(
         dock,
         half_width,
         ramps,
-        None,
-        Strategy::DEFAULT,
-        &mut Stats::default(),
-    )
-}
-
-/// Solves one axis (`compressed`: its compressed form, whose weights and
-/// locked rests it carries); `None` if the certificate fails. `stats`:
-/// what it cost.
-#[allow(clippy::too_many_arguments)]
-fn solve_axis(
-    eta: &[f64],
-    y0: f64,
-    u0: f64,
-    tau: f64,
-    dock: bool,
-    half_width: Option<&[f64]>,
-    ramps: Ramps,
-    compressed: Option<&Compressed>,
-    strategy: Strategy,
-    stats: &mut Stats,
-) -> Option<(Vec<f64>, Vec<f64>)> {
+    } = *axis_problem;
     let p = eta.len() - 1;
     let (lo, hi) = knot_bounds(eta, dock, half_width);
     let mut fix_u = vec![false; p + 1];
@@ -400,13 +396,15 @@ pub(super) fn solve(
                 .collect()
         });
         let (y, u) = solve_axis_compressed(
-            &eta,
-            d * problem.p0[a],
-            d * v0[a],
-            tau,
-            dock,
-            half.as_deref(),
-            ramps[a],
+            &AxisProblem {
+                eta: &eta,
+                y0: d * problem.p0[a],
+                u0: d * v0[a],
+                tau,
+                dock,
+                half_width: half.as_deref(),
+                ramps: ramps[a],
+            },
             &mut used,
         )?;
         if !dock && y[p] > 0.0 {

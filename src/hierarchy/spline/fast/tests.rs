@@ -619,13 +619,15 @@ fn axis_runs(problem: &Problem, params: &Params, strategy: Strategy) -> Vec<Axis
         });
         let mut stats = Stats::default();
         let solved = solve_axis(
-            &eta,
-            d * problem.p0[a],
-            d * v0[a],
-            params.tau,
-            dock,
-            half.as_deref(),
-            ramps,
+            &AxisProblem {
+                eta: &eta,
+                y0: d * problem.p0[a],
+                u0: d * v0[a],
+                tau: params.tau,
+                dock,
+                half_width: half.as_deref(),
+                ramps,
+            },
             None,
             strategy,
             &mut stats,
