@@ -122,46 +122,27 @@ fn compare(
 ) -> Outcome {
     let c = Compressed::of(eta, half, u0, KEEP).expect("a long hold");
     assert!(c.eta.len() < eta.len(), "{label}");
+    let axis = AxisProblem {
+        eta,
+        y0,
+        u0,
+        tau,
+        dock,
+        half_width: half,
+        ramps,
+    };
     let small = solve_axis(
         &AxisProblem {
             eta: &c.eta,
-            y0,
-            u0,
-            tau,
-            dock,
             half_width: c.half.as_deref(),
-            ramps,
+            ..axis
         },
         Some(&c),
         Strategy::DEFAULT,
         &mut Stats::default(),
     );
-    let full = solve_axis(
-        &AxisProblem {
-            eta,
-            y0,
-            u0,
-            tau,
-            dock,
-            half_width: half,
-            ramps,
-        },
-        None,
-        Strategy::DEFAULT,
-        &mut Stats::default(),
-    );
-    let wrapped = solve_axis_compressed(
-        &AxisProblem {
-            eta,
-            y0,
-            u0,
-            tau,
-            dock,
-            half_width: half,
-            ramps,
-        },
-        &mut HoldCompression::default(),
-    );
+    let full = solve_axis(&axis, None, Strategy::DEFAULT, &mut Stats::default());
+    let wrapped = solve_axis_compressed(&axis, &mut HoldCompression::default());
     if c.broken.get() {
         assert_eq!(
             wrapped, full,
