@@ -5,7 +5,7 @@
 use rayon::prelude::*;
 
 use super::{PairMin, Separation};
-use crate::hierarchy::spline::{Piece, Spline};
+use crate::hierarchy::spline::Spline;
 
 /// A failure of P1 (Def. 2.4).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -168,25 +168,13 @@ fn vehicle_violations(v: usize, w: &[[f64; 2]], s: &Spline, epsilon: f64) -> Vec
         for piece in &s.pieces {
             let (t, vmin) = if d == 0.0 {
                 let (t1, lo) = piece.min_velocity(axis);
-                let neg = Piece {
-                    p0: [-piece.p0[0], -piece.p0[1]],
-                    v0: [-piece.v0[0], -piece.v0[1]],
-                    p1: [-piece.p1[0], -piece.p1[1]],
-                    v1: [-piece.v1[0], -piece.v1[1]],
-                    ..*piece
-                };
+                let neg = piece.negated();
                 let (t2, hi) = neg.min_velocity(axis);
                 if lo < hi { (t1, lo) } else { (t2, hi) }
             } else if d > 0.0 {
                 piece.min_velocity(axis)
             } else {
-                let neg = Piece {
-                    p0: [-piece.p0[0], -piece.p0[1]],
-                    v0: [-piece.v0[0], -piece.v0[1]],
-                    p1: [-piece.p1[0], -piece.p1[1]],
-                    v1: [-piece.v1[0], -piece.v1[1]],
-                    ..*piece
-                };
+                let neg = piece.negated();
                 neg.min_velocity(axis)
             };
             if vmin < -CHECK_TOL {

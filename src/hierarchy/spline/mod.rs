@@ -95,6 +95,19 @@ impl Piece {
             .sum()
     }
 
+    /// The piece mirrored through the origin (positions and velocities
+    /// negated, the same times): its minimum velocity is this one's maximum,
+    /// negated.
+    pub fn negated(&self) -> Piece {
+        Piece {
+            p0: self.p0.map(|x| -x),
+            v0: self.v0.map(|x| -x),
+            p1: self.p1.map(|x| -x),
+            v1: self.v1.map(|x| -x),
+            ..*self
+        }
+    }
+
     /// The exact minimum over the piece of axis `a`'s velocity, and where.
     pub fn min_velocity(&self, a: usize) -> (f64, f64) {
         let c = self.coeffs(a);
