@@ -249,13 +249,19 @@ impl<'a, F: Fn(usize) -> Option<Level1Fields<'a>> + Sync> Streamed<'a, F> {
         fn raw(w: &mut impl std::io::Write, b: &[u8]) -> serde_json::Result<()> {
             w.write_all(b).map_err(serde_json::Error::io)
         }
+        // A key (with what precedes it) and its value.
+        fn field(
+            w: &mut impl std::io::Write,
+            key: &[u8],
+            value: &impl Serialize,
+        ) -> serde_json::Result<()> {
+            raw(w, key)?;
+            serde_json::to_writer(w, value)
+        }
         let h = self.head;
-        raw(w, b"{\"feasible\":")?;
-        serde_json::to_writer(&mut *w, &h.feasible)?;
-        raw(w, b",\"policy\":")?;
-        serde_json::to_writer(&mut *w, &h.policy)?;
-        raw(w, b",\"blocked\":")?;
-        serde_json::to_writer(&mut *w, &h.blocked)?;
+        field(w, b"{\"feasible\":", &h.feasible)?;
+        field(w, b",\"policy\":", &h.policy)?;
+        field(w, b",\"blocked\":", &h.blocked)?;
         raw(w, b",\"vehicles\":[")?;
         let n = self.paths.len();
         for from in (0..n).step_by(VEHICLES_PER_BATCH) {
@@ -270,23 +276,16 @@ impl<'a, F: Fn(usize) -> Option<Level1Fields<'a>> + Sync> Streamed<'a, F> {
                 raw(w, bytes)?;
             }
         }
-        raw(w, b"],\"docked\":")?;
-        serde_json::to_writer(&mut *w, &h.docked)?;
-        raw(w, b",\"unplanned\":")?;
-        serde_json::to_writer(&mut *w, &h.unplanned)?;
-        raw(w, b",\"p2\":")?;
-        serde_json::to_writer(&mut *w, &h.p2)?;
-        raw(w, b",\"step_s\":")?;
-        serde_json::to_writer(&mut *w, &h.step_s)?;
-        raw(w, b",\"cell_m\":")?;
-        serde_json::to_writer(&mut *w, &h.cell_m)?;
+        field(w, b"],\"docked\":", &h.docked)?;
+        field(w, b",\"unplanned\":", &h.unplanned)?;
+        field(w, b",\"p2\":", &h.p2)?;
+        field(w, b",\"step_s\":", &h.step_s)?;
+        field(w, b",\"cell_m\":", &h.cell_m)?;
         if let Some(sep) = &h.separation {
-            raw(w, b",\"separation\":")?;
-            serde_json::to_writer(&mut *w, sep)?;
+            field(w, b",\"separation\":", sep)?;
         }
         if let Some(start) = &h.start {
-            raw(w, b",\"start\":")?;
-            serde_json::to_writer(&mut *w, start)?;
+            field(w, b",\"start\":", start)?;
         }
         raw(w, b"}")
     }
