@@ -51,9 +51,8 @@ impl Compressed {
     /// The holds are the intervals `super::solve_axis` starts at rest.
     pub(super) fn of(eta: &[f64], half: Option<&[f64]>, u0: f64, keep: usize) -> Option<Self> {
         let p = eta.len() - 1;
-        let hold = |k: usize| {
-            eta[k + 1] == eta[k] && !(k == 0 && u0 > 0.0) && half.is_none_or(|w| w[k + 1] == w[k])
-        };
+        let hold =
+            |k: usize| super::starts_at_rest(eta, u0, k) && half.is_none_or(|w| w[k + 1] == w[k]);
         let mut mid = vec![false; p + 1];
         let mut any = false;
         let mut k = 0;

@@ -137,6 +137,12 @@ fn start_positions(
     (ordered(&y) && bounded(&y)).then_some(y)
 }
 
+/// Whether interval k starts at rest: a hold of the waypoints, unless the
+/// vehicle is moving at t = 0 there (the compression's holds are these).
+fn starts_at_rest(eta: &[f64], u0: f64, k: usize) -> bool {
+    eta[k + 1] == eta[k] && !(k == 0 && u0 > 0.0)
+}
+
 /// The bounds on an axis's knots: its disc where it is one-dimensional
 /// (`half_width`), and a free end never past the axis.
 fn knot_bounds(eta: &[f64], dock: bool, half_width: Option<&[f64]>) -> (Vec<f64>, Vec<f64>) {
@@ -225,7 +231,7 @@ fn solve_axis(
     // at t = 0 there); the multipliers free what should move.
     let mut rest = vec![false; p];
     for k in 0..p {
-        if eta[k + 1] == eta[k] && !(k == 0 && u0 > 0.0) {
+        if starts_at_rest(eta, u0, k) {
             rest[k] = true;
             fix_u[k] = true;
             fix_u[k + 1] = true;
